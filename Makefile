@@ -1,0 +1,28 @@
+# `make test` and `make demo` set up .venv on first use (CPU torch pinned: an unpinned torch pulls CUDA).
+VENV   ?= .venv
+PY     := $(VENV)/bin/python
+STAMP  := $(VENV)/.installed
+
+.PHONY: test demo lint bench clean
+
+$(STAMP): pyproject.toml
+	test -x $(PY) || python3 -m venv $(VENV)
+	$(PY) -m pip install -q --upgrade pip
+	$(PY) -m pip install -q torch==2.13.0
+	$(PY) -m pip install -q -e '.[dev]'
+	touch $(STAMP)
+
+test: $(STAMP)
+	$(PY) -m pytest -q
+
+demo: $(STAMP)
+	$(VENV)/bin/rulealign run recipes/tiny-cpu
+
+lint: $(STAMP)
+	$(VENV)/bin/ruff check pipeline recipes eval tests benchmarks
+
+bench: $(STAMP)
+	$(PY) benchmarks/bench.py
+
+clean:
+	rm -rf runs data/states data/traces

@@ -1,0 +1,158 @@
+"""Artifacts on disk: atomic writes, manifests that record the config that made them, dataset cards.
+
+A stage writes into `<out>.tmp-<pid>` and renames it to `<out>` when done, so a crash never leaves
+a half-written artifact under the final name; `is_fresh(out, config)` tells a rerun to skip it.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import hashlib
+import json
+import logging
+import os
+import platform
+import shutil
+import time
+from collections.abc import Iterator
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+logger = logging.getLogger(__name__)
+MANIFEST = "manifest.json"
+# Config fields that do not change what an artifact contains: never part of its hash.
+NON_SEMANTIC = ("push_to_hub", "overwrite", "report_to", "logging_steps", "disable_tqdm")
+
+
+def jsonable(obj: Any) -> Any:
+    if dataclasses.is_dataclass(obj) and not isinstance(obj, type):
+        return {f.name: jsonable(getattr(obj, f.name)) for f in dataclasses.fields(obj)}
+    if hasattr(obj, "to_dict") and callable(obj.to_dict) and not isinstance(obj, dict):
+        try:
+            return jsonable(obj.to_dict())
+        except TypeError:
+            pass
+    if isinstance(obj, dict):
+        return {str(k): jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple, set)):
+        return [jsonable(v) for v in obj]
+    if isinstance(obj, (str, int, float, bool)) or obj is None:
+        return obj
+    if hasattr(obj, "item"):
+        return obj.item()
+    return str(obj)
+
+
+def config_hash(config: Any, ignore: tuple[str, ...] = ()) -> str:
+    d = jsonable(config)
+    if isinstance(d, dict):
+        d = {k: v for k, v in d.items() if k not in ignore and k not in NON_SEMANTIC}
+    return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def versions() -> dict[str, str]:
+    import importlib.metadata as md
+
+    out = {"python": platform.python_version()}
+    for pkg in ("rulealign", "torch", "transformers", "trl", "peft", "datasets", "accelerate", "numpy"):
+        try:
+            out[pkg] = md.version(pkg)
+        except md.PackageNotFoundError:
+            pass
+    return out
+
+
+def read_manifest(out: str | Path) -> dict[str, Any] | None:
+    p = Path(out) / MANIFEST
+    if not p.is_file():
+        return None
+    try:
+        return json.loads(p.read_text())
+    except json.JSONDecodeError:
+        return None
+
+
+def is_fresh(out: str | Path, config: Any, ignore: tuple[str, ...] = ()) -> bool:
+    """True when `out` holds a finished artifact made by the same config."""
+    m = read_manifest(out)
+    return m is not None and m.get("config_hash") == config_hash(config, ignore) and m.get("complete", False)
+
+
+def write_json_atomic(path: str | Path, obj: Any) -> None:
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    tmp.write_text(json.dumps(jsonable(obj), indent=2, sort_keys=True))
+    os.replace(tmp, path)
+
+
+@contextmanager
+def atomic_dir(out: str | Path) -> Iterator[Path]:
+    """Yield a temporary folder beside `out`; on success it replaces `out`, on error it is removed."""
+    out = Path(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f"{out.name}.tmp-{os.getpid()}")
+    if tmp.exists():
+        shutil.rmtree(tmp)
+    tmp.mkdir()
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    old = out.with_name(f"{out.name}.old-{os.getpid()}")
+    if out.exists():
+        os.replace(out, old)
+    os.replace(tmp, out)
+    shutil.rmtree(old, ignore_errors=True)
+
+
+def write_manifest(folder: str | Path, config: Any, stage: str, extra: dict | None = None,
+                   ignore: tuple[str, ...] = ()) -> dict[str, Any]:
+    m = {
+        "stage": stage,
+        "config": jsonable(config),
+        "config_hash": config_hash(config, ignore),
+        "versions": versions(),
+        "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "complete": True,
+        **(extra or {}),
+    }
+    write_json_atomic(Path(folder) / MANIFEST, m)
+    return m
+
+
+def dataset_card(title: str, description: str, config: Any, stats: dict[str, Any] | None = None,
+                 tags: tuple[str, ...] = ("rulealign", "control", "thermal")) -> str:
+    cfg = json.dumps(jsonable(config), indent=2, sort_keys=True)
+    lines = ["---", "tags:"] + [f"- {t}" for t in tags] + ["---", "", f"# {title}", "", description, ""]
+    if stats:
+        lines += ["## Statistics", "", "| quantity | value |", "|---|---|"]
+        lines += [f"| {k} | {v} |" for k, v in stats.items()] + [""]
+    lines += ["## Config that made it", "", "```json", cfg, "```", "",
+              f"Made with rulealign; versions: `{json.dumps(versions())}`.", ""]
+    return "\n".join(lines)
+
+
+def save_dataset_dir(
+    dataset: Any, out: str | Path, config: Any, stage: str, card: str, extra: dict | None = None
+) -> Path:
+    """Save a Dataset/DatasetDict atomically with README.md (card) and manifest.json beside it."""
+    out = Path(out)
+    with atomic_dir(out) as tmp:
+        dataset.save_to_disk(str(tmp))
+        (tmp / "README.md").write_text(card)
+        write_manifest(tmp, config, stage, extra)
+    logger.info("wrote %s", out)
+    return out
+
+
+def push_dataset(dataset: Any, repo_id: str, card_path: str | Path | None = None, private: bool = False) -> None:
+    """Push a dataset and its card to the Hub (needs network and a token)."""
+    dataset.push_to_hub(repo_id, private=private)
+    if card_path is not None and Path(card_path).is_file():
+        from huggingface_hub import HfApi
+
+        HfApi().upload_file(path_or_fileobj=str(card_path), path_in_repo="README.md", repo_id=repo_id,
+                            repo_type="dataset")

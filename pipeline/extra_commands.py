@@ -1,0 +1,3 @@
+"""Commands of the later stages, registered lazily (their imports are heavy)."""
+
+from __future__ import annotations

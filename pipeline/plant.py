@@ -1,0 +1,288 @@
+"""The thermal zone (SPEC §1): a first-order energy balance, vectorised over episodes.
+
+    T[t+1] = T[t] + dt/C * (UA * (T_out[t] - T[t]) + Q * a[t] + eps[t]),  eps ~ N(0, sigma_q^2)
+
+Scenarios (initial temperature, setpoint, ambient trajectory) are sampled from a seed; every
+random stream of the project is named in `STREAMS` so that training and evaluation never share one.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import numpy as np
+
+from .spec import to_tenths
+
+# Named, disjoint seed streams: a stage draws from np.random.SeedSequence([seed, STREAMS[name]]).
+STREAMS: dict[str, int] = {
+    "train": 0,  # training states / traces / GRPO prompts
+    "test": 1,  # held-out states (SFT / GRPO accuracy)
+    "eval": 2,  # protocol (i) and (iii) scenarios
+    "benchmark": 3,  # protocol (ii) fixed state set
+    "profile": 4,  # error profiling (hard scenarios)
+    "heldout_failures": 5,  # failures the agents never trained on
+    "plant_noise": 6,  # process noise during evaluation
+    "feasible": 7,  # the feasible scenario set
+}
+SCENARIO_KINDS = ("paper", "feasible", "hard")
+
+
+def rng_for(seed: int, stream: str) -> np.random.Generator:
+    if stream not in STREAMS:
+        raise ValueError(f"unknown seed stream {stream!r}; allowed: {sorted(STREAMS)}")
+    return np.random.default_rng(np.random.SeedSequence([int(seed), STREAMS[stream]]))
+
+
+@dataclass(frozen=True)
+class PlantParams:
+    C: float = field(default=20.0, metadata={"help": "Thermal capacity."})
+    UA: float = field(default=0.5, metadata={"help": "Heat-loss coefficient to ambient."})
+    Q: float = field(default=5.0, metadata={"help": "Base power unit of one action step."})
+    sigma_q: float = field(default=0.5, metadata={"help": "Std of the process noise, in power units."})
+    dt: float = field(default=1.0, metadata={"help": "Euler step."})
+
+    def __post_init__(self) -> None:
+        for name in ("C", "UA", "Q", "dt"):
+            if not getattr(self, name) > 0:
+                raise ValueError(f"PlantParams.{name}={getattr(self, name)!r}; allowed: a number > 0")
+        if not self.sigma_q >= 0:
+            raise ValueError(f"PlantParams.sigma_q={self.sigma_q!r}; allowed: a number >= 0")
+
+
+class ThermalPlant:
+    """Advances B zones at once; `a` is the integer multiple of Q in {-2..2}."""
+
+    def __init__(self, params: PlantParams | None = None) -> None:
+        self.p = params or PlantParams()
+
+    def drift(self, T: np.ndarray, T_out: np.ndarray, a: np.ndarray) -> np.ndarray:
+        p = self.p
+        return p.UA * (np.asarray(T_out) - T) + p.Q * np.asarray(a, dtype=np.float64)
+
+    def nominal_step(self, T: np.ndarray, T_out: np.ndarray, a: np.ndarray) -> np.ndarray:
+        """Noise-free prediction (what the digital-twin validator rolls forward)."""
+        return T + self.p.dt / self.p.C * self.drift(T, T_out, a)
+
+    def step(self, T: np.ndarray, T_out: np.ndarray, a: np.ndarray, z: np.ndarray) -> np.ndarray:
+        """One Euler step; `z` is standard-normal noise (eps = sigma_q * z), pre-drawn per scenario so
+        that every controller run on the same scenarios sees the same disturbances."""
+        T = np.asarray(T, dtype=np.float64)
+        return T + self.p.dt / self.p.C * (self.drift(T, T_out, a) + self.p.sigma_q * np.asarray(z))
+
+
+@dataclass
+class Scenarios:
+    """B scenarios: initial temperature, setpoint (rounded to tenths, as shown), ambient trajectory
+    (B, steps) and standard-normal process noise (B, steps)."""
+
+    T0: np.ndarray
+    T_set: np.ndarray
+    T_out: np.ndarray
+    noise: np.ndarray
+    kind: str = "paper"
+
+    def __len__(self) -> int:
+        return len(self.T0)
+
+    @property
+    def steps(self) -> int:
+        return self.T_out.shape[1]
+
+    def subset(self, idx) -> Scenarios:
+        idx = np.atleast_1d(idx)
+        return Scenarios(self.T0[idx], self.T_set[idx], self.T_out[idx], self.noise[idx], self.kind)
+
+
+def _ambient(
+    rng: np.random.Generator,
+    base: np.ndarray,
+    amplitude: np.ndarray,
+    steps: int,
+    walk_std: float,
+    period_range: tuple[float, float] = (100.0, 500.0),
+    lo: float = -20.0,
+    hi: float = 40.0,
+) -> np.ndarray:
+    n = len(base)
+    period = rng.uniform(*period_range, n)
+    phase = rng.uniform(0, 2 * np.pi, n)
+    t = np.arange(steps)
+    sinus = amplitude[:, None] * np.sin(2 * np.pi * t[None, :] / period[:, None] + phase[:, None])
+    walk = np.cumsum(rng.normal(0.0, walk_std, (n, steps)), axis=1)
+    return np.clip(base[:, None] + sinus + walk, lo, hi)
+
+
+def sample_scenarios(n: int, steps: int = 500, seed: int = 0, stream: str = "eval", kind: str = "paper") -> Scenarios:
+    """Randomised scenarios from a named seed stream.
+
+    kind="paper":    T0 ~ U[0,45], T_set ~ U[0,40], T_out base ~ U[-20,40] + sinusoid (amp U[0,5],
+                     period U[100,500]) + random walk, clipped to [-20, 40] (SPEC §1).
+    kind="feasible": T_set ~ U[10,30], T_out base T_set + U[-6,6], amplitude <= 2 (SPEC §7).
+    kind="hard":     setpoints near the ambient limits, fast ambient swings, starts outside the
+                     safety envelope (error profiling, SPEC §6.5).
+    """
+    if kind not in SCENARIO_KINDS:
+        raise ValueError(f"scenario kind={kind!r}; allowed: {list(SCENARIO_KINDS)}")
+    if n < 1 or steps < 1:
+        raise ValueError(f"n={n}, steps={steps}; allowed: integers >= 1")
+    rng = rng_for(seed, stream)
+    if kind == "paper":
+        T0 = rng.uniform(0, 45, n)
+        T_set = rng.uniform(0, 40, n)
+        T_out = _ambient(rng, rng.uniform(-20, 40, n), rng.uniform(0, 5, n), steps, 0.05)
+    elif kind == "feasible":
+        T0 = rng.uniform(0, 45, n)
+        T_set = rng.uniform(10, 30, n)
+        T_out = _ambient(rng, T_set + rng.uniform(-6, 6, n), rng.uniform(0, 2, n), steps, 0.02)
+    else:  # hard
+        T_set = np.where(rng.random(n) < 0.5, rng.uniform(0, 6, n), rng.uniform(34, 40, n))
+        far = rng.uniform(6, 15, n) * np.where(rng.random(n) < 0.5, -1, 1)
+        T0 = np.clip(T_set + far, -10, 55)
+        T_out = _ambient(rng, rng.uniform(-20, 40, n), rng.uniform(3, 10, n), steps, 0.15, (30.0, 120.0))
+    T_set = to_tenths(T_set) / 10.0
+    noise = rng.standard_normal((n, steps))
+    return Scenarios(T0=T0, T_set=T_set, T_out=T_out, noise=noise, kind=kind)
+
+
+@dataclass
+class Rollout:
+    """Per-step arrays of a closed-loop run, each (B, steps). Temperatures are exact (not rounded)."""
+
+    T: np.ndarray
+    T_next: np.ndarray
+    T_out: np.ndarray
+    a_prev: np.ndarray
+    action: np.ndarray
+    rule: np.ndarray  # rule index of the expert on that state
+    expert_action: np.ndarray
+    thresholds: dict[str, np.ndarray]  # (B,) each, in tenths
+
+
+def thresholds_tenths(T_set: np.ndarray, band: float, safety_margin: float) -> dict[str, np.ndarray]:
+    s = to_tenths(T_set)
+    b, m = int(to_tenths(band)), int(to_tenths(safety_margin))
+    return {"T_low": s - b, "T_high": s + b, "T_safe_low": s - m, "T_safe_high": s + m}
+
+
+def rollout_hrbc(
+    scenarios: Scenarios, band: float = 2.0, safety_margin: float = 5.0, plant: PlantParams | None = None
+) -> Rollout:
+    """All episodes under the expert controller, advanced in lockstep (one array op per step)."""
+    from .rules import expert_action_tenths
+
+    pl = ThermalPlant(plant)
+    B, S = len(scenarios), scenarios.steps
+    th = thresholds_tenths(scenarios.T_set, band, safety_margin)
+    out = {k: np.empty((B, S), dtype=np.float64) for k in ("T", "T_next")}
+    ints = {k: np.empty((B, S), dtype=np.int64) for k in ("a_prev", "action", "rule")}
+    T, a_prev = scenarios.T0.astype(np.float64).copy(), np.zeros(B, dtype=np.int64)
+    for t in range(S):
+        a, idx = expert_action_tenths(to_tenths(T), th["T_low"], th["T_high"], th["T_safe_low"],
+                                      th["T_safe_high"], a_prev)
+        T_next = pl.step(T, scenarios.T_out[:, t], a, scenarios.noise[:, t])
+        out["T"][:, t], out["T_next"][:, t] = T, T_next
+        ints["a_prev"][:, t], ints["action"][:, t], ints["rule"][:, t] = a_prev, a, idx
+        T, a_prev = T_next, a
+    return Rollout(out["T"], out["T_next"], scenarios.T_out.copy(), ints["a_prev"], ints["action"],
+                   ints["rule"], ints["action"].copy(), th)
+
+
+def in_range(T: np.ndarray, T_low_tenths: np.ndarray, T_high_tenths: np.ndarray) -> np.ndarray:
+    """T_low <= T <= T_high, judged on T as shown (tenths), like the rules."""
+    t = to_tenths(T)
+    lo = np.asarray(T_low_tenths)[..., None] if np.ndim(T) > np.ndim(T_low_tenths) else T_low_tenths
+    hi = np.asarray(T_high_tenths)[..., None] if np.ndim(T) > np.ndim(T_high_tenths) else T_high_tenths
+    return (t >= lo) & (t <= hi)
+
+
+# ------------------------------------------------------------------------------------------------
+# Gymnasium environment
+# ------------------------------------------------------------------------------------------------
+import gymnasium as gym  # noqa: E402
+from gymnasium import spaces  # noqa: E402
+
+OBS_FIELDS = ("T", "T_set", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev")
+
+
+class ThermalZoneEnv(gym.Env):
+    """One thermal zone under a requirement spec.
+
+    Action: Discrete(5, start=-2), the multiple of Q. Observation: what the rules read, as shown
+    (one decimal): OBS_FIELDS. Reward: the SPEC §4 table of the action against the expert action.
+    """
+
+    metadata = {"render_modes": []}
+
+    def __init__(
+        self,
+        steps: int = 500,
+        band: float = 2.0,
+        safety_margin: float = 5.0,
+        plant: PlantParams | None = None,
+        scenario_kind: str = "paper",
+        reward_table: dict | None = None,
+    ) -> None:
+        from .rewards import RewardTable
+        from .spec import RequirementSpec
+
+        RequirementSpec(band=band, safety_margin=safety_margin)  # validates
+        if scenario_kind not in SCENARIO_KINDS:
+            raise ValueError(f"scenario_kind={scenario_kind!r}; allowed: {list(SCENARIO_KINDS)}")
+        self.steps, self.band, self.safety_margin = int(steps), band, safety_margin
+        self.plant = ThermalPlant(plant)
+        self.scenario_kind = scenario_kind
+        self.table = RewardTable.from_dict(reward_table)
+        self.action_space = spaces.Discrete(5, start=-2)
+        low = np.array([-100.0] * 7 + [-2.0], dtype=np.float32)
+        high = np.array([200.0] * 7 + [2.0], dtype=np.float32)
+        self.observation_space = spaces.Box(low, high, dtype=np.float32)
+        self._scn: Scenarios | None = None
+
+    def _thresholds(self) -> tuple[int, int, int, int]:
+        s = int(to_tenths(self._scn.T_set[0]))
+        b, m = int(to_tenths(self.band)), int(to_tenths(self.safety_margin))
+        return s - b, s + b, s - m, s + m
+
+    def _obs(self) -> np.ndarray:
+        lo, hi, slo, shi = self._thresholds()
+        T_out = self._scn.T_out[0, min(self.t, self.steps - 1)]
+        vals = [to_tenths(self.T) / 10, self._scn.T_set[0], lo / 10, hi / 10, slo / 10, shi / 10,
+                to_tenths(T_out) / 10, self.a_prev]
+        return np.clip(np.asarray(vals, dtype=np.float32), self.observation_space.low,
+                       self.observation_space.high)
+
+    def expert(self) -> tuple[int, str]:
+        from .rules import RULES, expert_action_tenths
+
+        lo, hi, slo, shi = self._thresholds()
+        a, idx = expert_action_tenths(to_tenths(self.T), lo, hi, slo, shi, self.a_prev)
+        return int(a), RULES[int(idx)]
+
+    def reset(self, *, seed: int | None = None, options: dict | None = None):
+        super().reset(seed=seed)
+        scn_seed = int(self.np_random.integers(0, 2**31 - 1))
+        self._scn = sample_scenarios(1, self.steps, seed=scn_seed, stream="eval", kind=self.scenario_kind)
+        self.T, self.a_prev, self.t = float(self._scn.T0[0]), 0, 0
+        a, rule = self.expert()
+        return self._obs(), {"expert_action": a, "rule": rule}
+
+    def step(self, action):
+        from .rewards import score
+
+        a = int(action)
+        if not self.action_space.contains(a):
+            raise ValueError(f"action={action!r}; allowed: integers in -2..2")
+        a_star, rule = self.expert()
+        reward = float(score([a], [a_star], [rule], self.table)[0])
+        lo, hi, _, _ = self._thresholds()
+        in_range = lo <= int(to_tenths(self.T)) <= hi
+        self.T = float(self.plant.step(np.array([self.T]), self._scn.T_out[0, self.t], np.array([a]),
+                                       self._scn.noise[0, self.t])[0])
+        self.a_prev, self.t = a, self.t + 1
+        truncated = self.t >= self.steps
+        next_a, next_rule = self.expert()
+        # expert_action/rule describe the new observation (what to do next); scored_* the step just taken.
+        info = {"expert_action": next_a, "rule": next_rule, "scored_expert_action": a_star,
+                "scored_rule": rule, "in_range": in_range}
+        return self._obs(), reward, False, truncated, info

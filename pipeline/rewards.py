@@ -1,0 +1,127 @@
+"""The reward table (SPEC §4) as data, and trl reward functions built from it.
+
+Reward functions have trl's signature `fn(prompts, completions, **kwargs) -> list[float]`; the
+ground truth arrives as dataset columns: `action` (int, -2..2), `rule` (rule id) and `unit`.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from typing import Any
+
+import numpy as np
+
+from .rules import LATCH_RULES, RULES
+from .text import parse_completion, unit_of_prompt
+
+CASES: tuple[str, ...] = ("correct", "latch_early_exit", "polarity_inversion", "invalid", "other")
+INVALID = -99  # sentinel for "no parsable action" in integer arrays
+
+
+@dataclass(frozen=True)
+class RewardTable:
+    correct: float = field(default=1.0, metadata={"help": "a_hat == a*"})
+    latch_early_exit: float = field(default=-0.5, metadata={"help": "a* from a latch rule, a_hat == 0"})
+    polarity_inversion: float = field(default=-0.75, metadata={"help": "sign(a_hat) == -sign(a*) != 0"})
+    invalid: float = field(default=-1.0, metadata={"help": "no well-formed answer for the prompt's unit"})
+    other: float = field(default=0.0, metadata={"help": "any other wrong action"})
+
+    @classmethod
+    def from_dict(cls, d: dict[str, float] | None) -> RewardTable:
+        d = dict(d or {})
+        unknown = sorted(set(d) - set(CASES))
+        if unknown:
+            raise ValueError(f"reward table key {unknown[0]!r}; allowed: {list(CASES)}")
+        return cls(**{k: float(v) for k, v in d.items()})
+
+    def scores(self) -> np.ndarray:
+        return np.array([getattr(self, c) for c in CASES], dtype=np.float64)
+
+    def to_dict(self) -> dict[str, float]:
+        return asdict(self)
+
+
+def classify(pred: Any, truth: Any, rule: Any) -> np.ndarray:
+    """Index into CASES per completion. `pred` uses INVALID (or None) for unparsable answers."""
+    pred = np.asarray([INVALID if p is None else p for p in np.atleast_1d(pred).tolist()], dtype=np.int64)
+    truth = np.atleast_1d(np.asarray(truth, dtype=np.int64))
+    rule = np.atleast_1d(np.asarray(rule, dtype=object))
+    is_latch = np.isin(rule, list(LATCH_RULES))
+    invalid = pred == INVALID
+    correct = ~invalid & (pred == truth)
+    latch_exit = ~invalid & ~correct & is_latch & (pred == 0)
+    polarity = ~invalid & ~correct & (np.sign(pred) == -np.sign(truth)) & (np.sign(truth) != 0)
+    return np.select([correct, invalid, latch_exit, polarity], [0, 3, 1, 2], default=4).astype(np.int64)
+
+
+def score(pred: Any, truth: Any, rule: Any, table: RewardTable | None = None) -> np.ndarray:
+    return (table or RewardTable()).scores()[classify(pred, truth, rule)]
+
+
+def case_shares(cases: np.ndarray) -> dict[str, float]:
+    n = max(len(cases), 1)
+    counts = np.bincount(np.asarray(cases, dtype=np.int64), minlength=len(CASES))
+    return {c: float(counts[i]) / n for i, c in enumerate(CASES)}
+
+
+def _units(prompts: Sequence[Any] | None, n: int, kwargs: dict[str, Any]) -> list[str]:
+    if kwargs.get("unit") is not None:
+        return list(kwargs["unit"])
+    if prompts is not None:
+        return [unit_of_prompt(p) for p in prompts]
+    return ["Q"] * n
+
+
+def make_action_reward(table: RewardTable | None = None) -> Callable[..., list[float]]:
+    """The SPEC §4 reward; logs the share of each case and accuracy per rule id when trl offers log_metric."""
+    table = table or RewardTable()
+
+    def action_reward(prompts=None, completions=None, **kwargs) -> list[float]:
+        completions = list(completions or [])
+        if "action" not in kwargs or "rule" not in kwargs:
+            raise KeyError("action_reward needs dataset columns 'action' (ground truth) and 'rule' (rule id)")
+        units = _units(prompts, len(completions), kwargs)
+        pred = [parse_completion(c, u).action for c, u in zip(completions, units)]
+        cases = classify(pred, kwargs["action"], kwargs["rule"])
+        log_metric = kwargs.get("log_metric")
+        if callable(log_metric):
+            for name, share in case_shares(cases).items():
+                log_metric(f"cases/{name}", share)
+            rules = np.asarray(kwargs["rule"], dtype=object)
+            for r in RULES:
+                m = rules == r
+                if m.any():
+                    log_metric(f"rule_acc/{r}", float((cases[m] == 0).mean()))
+        return table.scores()[cases].tolist()
+
+    action_reward.__name__ = "action_reward"
+    return action_reward
+
+
+def format_reward(prompts=None, completions=None, **kwargs) -> list[float]:
+    """1.0 for `<think>...</think><answer>ACTION</answer>` with a valid action in the prompt's unit, else 0.0."""
+    completions = list(completions or [])
+    units = _units(prompts, len(completions), kwargs)
+    out = []
+    for c, u in zip(completions, units):
+        p = parse_completion(c, u)
+        out.append(1.0 if (p.valid and p.has_think) else 0.0)
+    return out
+
+
+REWARD_REGISTRY: dict[str, Callable[[RewardTable], Callable[..., list[float]]]] = {
+    "action": make_action_reward,
+    "format": lambda table: format_reward,
+}
+
+
+def get_reward_funcs(names: Sequence[str], table: RewardTable | dict | None = None) -> list[Callable[..., list[float]]]:
+    if isinstance(table, dict) or table is None:
+        table = RewardTable.from_dict(table)
+    funcs = []
+    for n in names:
+        if n not in REWARD_REGISTRY:
+            raise ValueError(f"reward_funcs entry {n!r}; allowed: {sorted(REWARD_REGISTRY)}")
+        funcs.append(REWARD_REGISTRY[n](table))
+    return funcs

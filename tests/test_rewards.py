@@ -1,0 +1,68 @@
+import numpy as np
+import pytest
+
+from pipeline.rewards import CASES, RewardTable, classify, format_reward, get_reward_funcs, make_action_reward
+
+
+def completion(ans, think=True):
+    body = ("<think>check</think>" if think else "") + f"<answer>{ans}</answer>"
+    return [{"role": "assistant", "content": body}]
+
+
+@pytest.mark.parametrize(
+    "answer, truth, rule, case, score",
+    [
+        ("+Q", 1, "lower_band", "correct", 1.0),
+        ("0", 1, "latch_heat", "latch_early_exit", -0.5),
+        ("0", -1, "latch_cool", "latch_early_exit", -0.5),
+        ("-Q", 1, "lower_band", "polarity_inversion", -0.75),
+        ("+2Q", -2, "safety_high", "polarity_inversion", -0.75),
+        ("garbage", 1, "lower_band", "invalid", -1.0),
+        ("+F", 1, "lower_band", "invalid", -1.0),
+        ("+2Q", 1, "lower_band", "other", 0.0),
+        ("0", 1, "lower_band", "other", 0.0),  # zero is an early exit only for latch rules
+        ("+Q", 0, "default", "other", 0.0),  # truth 0 has no polarity
+    ],
+)
+def test_reward_table_rows(answer, truth, rule, case, score):
+    fn = make_action_reward()
+    got = fn(prompts=[[{"role": "user", "content": "T=+25.0 ... unit=Q"}]], completions=[completion(answer)],
+             action=[truth], rule=[rule], unit=["Q"])
+    assert got == [score]
+    from pipeline.text import parse_action
+    assert CASES[classify([parse_action(completion(answer))], [truth], [rule])[0]] == case
+
+
+def test_scores_are_data():
+    fn = get_reward_funcs(["action"], {"latch_early_exit": -0.9, "invalid": -2.0})[0]
+    got = fn(prompts=None, completions=[completion("0"), completion("x")], action=[1, 1],
+             rule=["latch_heat", "latch_heat"], unit=["Q", "Q"])
+    assert got == [-0.9, -2.0]
+    with pytest.raises(ValueError, match="allowed"):
+        RewardTable.from_dict({"bonus": 1.0})
+    with pytest.raises(ValueError, match="reward_funcs"):
+        get_reward_funcs(["length"])
+
+
+def test_unit_from_prompt_when_no_column():
+    fn = make_action_reward()
+    prompts = [[{"role": "user", "content": "T=+25.0 lo=+23.0 hi=+27.0 slo=+20.0 shi=+30.0 prev=0 unit=F"}]]
+    assert fn(prompts=prompts, completions=[completion("+F")], action=[1], rule=["lower_band"]) == [1.0]
+    assert fn(prompts=prompts, completions=[completion("+Q")], action=[1], rule=["lower_band"]) == [-1.0]
+
+
+def test_logged_case_shares_sum_to_one():
+    logged = {}
+    fn = make_action_reward()
+    answers = ["+Q", "0", "-Q", "x", "+2Q", "+Q", "+Q", "+Q"]
+    fn(prompts=None, completions=[completion(a) for a in answers], action=[1] * 8, rule=["latch_heat"] * 8,
+       unit=["Q"] * 8, log_metric=lambda k, v: logged.__setitem__(k, v))
+    shares = {k: v for k, v in logged.items() if k.startswith("cases/")}
+    assert set(shares) == {f"cases/{c}" for c in CASES}
+    assert np.isclose(sum(shares.values()), 1.0)
+    assert shares["cases/correct"] == 0.5 and logged["rule_acc/latch_heat"] == 0.5
+
+
+def test_format_reward():
+    assert format_reward(completions=[completion("+Q"), completion("+Q", think=False), completion("?")],
+                         unit=["Q"] * 3) == [1.0, 0.0, 0.0]
