@@ -1,0 +1,109 @@
+"""`rulealign act`: the action agent, greedy and batched, on a JSONL file of states."""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .spec import RequirementSpec, SpecError, validate_unit
+from .text import PROMPT_STYLES
+
+logger = logging.getLogger(__name__)
+THRESHOLDS = ("T_low", "T_high", "T_safe_low", "T_safe_high")
+
+
+@dataclass
+class ActConfig:
+    model: str = field(default="runs/tiny-cpu/grpo", metadata={"help": "Checkpoint folder or hub name."})
+    input: str = field(default="states.jsonl", metadata={"help": "One JSON state per line."})
+    output: str = field(default="actions.jsonl", metadata={"help": "One JSON decision per line."})
+    batch_size: int = field(default=256, metadata={"help": "States per generate call."})
+    max_new_tokens: int = field(default=160, metadata={"help": "Completion budget."})
+    prompt_style: str = field(default="compact", metadata={"help": f"One of {list(PROMPT_STYLES)}."})
+    band: float = field(default=2.0, metadata={"help": "Band used when a line gives T_set instead of thresholds."})
+    safety_margin: float = field(default=5.0, metadata={"help": "Safety margin used with T_set."})
+    device: str | None = field(default=None, metadata={"help": "cpu / cuda (default: cuda when available)."})
+
+    def __post_init__(self) -> None:
+        if self.prompt_style not in PROMPT_STYLES:
+            raise ValueError(f"prompt_style={self.prompt_style!r}; allowed: {list(PROMPT_STYLES)}")
+        if self.batch_size < 1:
+            raise ValueError(f"batch_size={self.batch_size}; allowed: an integer >= 1")
+
+
+def _number(rec: dict, key: str, where: str) -> float:
+    v = rec.get(key)
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        raise ValueError(f"{where}: field {key!r}={v!r}; allowed: a finite number")
+    return float(v)
+
+
+def normalize_state(rec: Any, where: str, band: float = 2.0, safety_margin: float = 5.0) -> dict[str, Any]:
+    """A state line -> the SPEC §2 fields; accepts the four thresholds or T_set (+ band, safety_margin)."""
+    if not isinstance(rec, dict):
+        raise ValueError(f"{where}: expected a JSON object, got {type(rec).__name__}")
+    out: dict[str, Any] = {"T": _number(rec, "T", where)}
+    if all(k in rec for k in THRESHOLDS):
+        out.update({k: _number(rec, k, where) for k in THRESHOLDS})
+    elif "T_set" in rec:
+        try:
+            spec = RequirementSpec(T_set=_number(rec, "T_set", where), band=float(rec.get("band", band)),
+                                   safety_margin=float(rec.get("safety_margin", safety_margin)))
+        except SpecError as e:
+            raise ValueError(f"{where}: {e}") from None
+        out.update({k: getattr(spec, k) for k in THRESHOLDS})
+    else:
+        raise ValueError(f"{where}: give either all of {list(THRESHOLDS)} or 'T_set'")
+    a_prev = rec.get("a_prev", 0)
+    if isinstance(a_prev, bool) or a_prev not in (-2, -1, 0, 1, 2):
+        raise ValueError(f"{where}: field 'a_prev'={a_prev!r}; allowed: -2, -1, 0, 1, 2")
+    out["a_prev"] = int(a_prev)
+    unit = rec.get("unit", "Q")
+    try:
+        out["unit"] = validate_unit(unit)
+    except SpecError as e:
+        raise ValueError(f"{where}: {e}") from None
+    return out
+
+
+def read_states(path: str | Path, band: float = 2.0, safety_margin: float = 5.0) -> list[dict[str, Any]]:
+    rows = []
+    with open(path) as f:
+        for i, line in enumerate(f, 1):
+            if not line.strip():
+                continue
+            try:
+                rec = json.loads(line)
+            except json.JSONDecodeError as e:
+                raise ValueError(f"{path}:{i}: not valid JSON ({e.msg})") from None
+            rows.append(normalize_state(rec, f"{path}:{i}", band, safety_margin))
+    return rows
+
+
+def run_act(cfg: ActConfig) -> Path:
+    from .agents import ActionAgent, TransformersBackend
+    from .teachers import expert_of, state_of
+
+    rows = read_states(cfg.input, cfg.band, cfg.safety_margin)
+    backend = TransformersBackend.from_path(cfg.model, cfg.device, max_new_tokens=cfg.max_new_tokens,
+                                            batch_size=cfg.batch_size)
+    decisions = ActionAgent(backend, cfg.prompt_style).act(rows, do_sample=False)
+    out = Path(cfg.output)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    n_ok = 0
+    with open(tmp, "w") as f:
+        for r, d in zip(rows, decisions):
+            expert, rule = expert_of(state_of(r))
+            n_ok += d.action == expert
+            f.write(json.dumps({**r, "completion": d.completion, "action": d.action, "tokens": d.tokens,
+                                "latency_s": round(d.latency_s, 5), "batch_size": cfg.batch_size,
+                                "expert_action": expert, "rule": rule}) + "\n")
+    os.replace(tmp, out)
+    print(f"act: {len(rows)} states -> {out}; agreement with the expert rules {n_ok / max(len(rows), 1):.4f}")
+    return out

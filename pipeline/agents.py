@@ -1,0 +1,128 @@
+"""Agents (SPEC §5) and their generation backends.
+
+Backends turn chat prompts into completions, batched:
+- `TransformersBackend`: a local model (greedy or sampled), left-padded batches with KV cache.
+- `OpenAIBackend`: any OpenAI-compatible endpoint (GPT-4o, DeepSeek-V3, a vLLM server).
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from collections.abc import Sequence
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .teachers import state_of
+from .text import parse_completion, render_prompt
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class Generation:
+    text: str
+    tokens: int  # completion tokens
+    latency_s: float  # wall time of the call that produced it (the whole batch, for batched backends)
+
+
+class TransformersBackend:
+    def __init__(self, model: Any, tokenizer: Any, max_new_tokens: int = 160, batch_size: int = 256,
+                 do_sample: bool = False, temperature: float = 1.0, top_p: float = 1.0) -> None:
+        self.model, self.tok = model, tokenizer
+        self.max_new_tokens, self.batch_size = max_new_tokens, batch_size
+        self.do_sample, self.temperature, self.top_p = do_sample, temperature, top_p
+        self.tok.padding_side = "left"
+        eos = {self.tok.eos_token_id}
+        gen_eos = getattr(getattr(model, "generation_config", None), "eos_token_id", None)
+        if gen_eos is not None:
+            eos |= set(gen_eos if isinstance(gen_eos, (list, tuple)) else [gen_eos])
+        im_end = self.tok.convert_tokens_to_ids("<|im_end|>")
+        if isinstance(im_end, int) and im_end >= 0 and im_end != self.tok.unk_token_id:
+            eos.add(im_end)
+        self.eos_ids = sorted(i for i in eos if i is not None)
+        self.name = getattr(getattr(model, "config", None), "_name_or_path", "local")
+
+    @classmethod
+    def from_path(cls, path: str, device: str | None = None, **kw: Any) -> TransformersBackend:
+        from .models import load_for_inference
+
+        model, tok = load_for_inference(path, device)
+        return cls(model, tok, **kw)
+
+    def generate(self, prompts: Sequence[list[dict[str, str]]], do_sample: bool | None = None,
+                 seed: int | None = None) -> list[Generation]:
+        import torch
+
+        do_sample = self.do_sample if do_sample is None else do_sample
+        if seed is not None:
+            torch.manual_seed(seed)
+        out: list[Generation] = []
+        device = next(self.model.parameters()).device
+        for start in range(0, len(prompts), self.batch_size):
+            chunk = prompts[start:start + self.batch_size]
+            texts = [self.tok.apply_chat_template(p, tokenize=False, add_generation_prompt=True) for p in chunk]
+            enc = self.tok(texts, return_tensors="pt", padding=True, add_special_tokens=False).to(device)
+            t0 = time.perf_counter()
+            with torch.no_grad():
+                gen = self.model.generate(
+                    **enc, max_new_tokens=self.max_new_tokens, do_sample=do_sample,
+                    temperature=self.temperature if do_sample else None, top_p=self.top_p if do_sample else None,
+                    top_k=None, eos_token_id=self.eos_ids, pad_token_id=self.tok.pad_token_id,
+                )
+            if device.type == "cuda":
+                torch.cuda.synchronize()
+            dt = time.perf_counter() - t0
+            new = gen[:, enc["input_ids"].shape[1]:]
+            for row in new:
+                ids = row.tolist()
+                n = next((i + 1 for i, t in enumerate(ids) if t in self.eos_ids), len(ids))
+                out.append(Generation(self.tok.decode(ids[:n], skip_special_tokens=True), n, dt))
+        return out
+
+
+@dataclass
+class Decision:
+    completion: str
+    action: int | None
+    tokens: int
+    latency_s: float
+
+
+class ActionAgent:
+    """LM(state prompt [+ hint]) -> completion -> action."""
+
+    def __init__(self, backend: Any, prompt_style: str = "compact") -> None:
+        self.backend, self.prompt_style = backend, prompt_style
+
+    def prompts(self, rows: Sequence[dict[str, Any]], hints: Sequence[str | None] | None = None):
+        hints = hints if hints is not None else [None] * len(rows)
+        out = []
+        for r, h in zip(rows, hints):
+            s = state_of(r)
+            out.append(render_prompt(s["T"], s["T_low"], s["T_high"], s["T_safe_low"], s["T_safe_high"],
+                                     s["a_prev"], r.get("unit", "Q"), self.prompt_style, h))
+        return out
+
+    def act(self, rows: Sequence[dict[str, Any]], hints: Sequence[str | None] | None = None,
+            do_sample: bool | None = None, seed: int | None = None) -> list[Decision]:
+        gens = self.backend.generate(self.prompts(rows, hints), do_sample=do_sample, seed=seed)
+        return [Decision(g.text, parse_completion(g.text, r.get("unit", "Q")).action, g.tokens, g.latency_s)
+                for g, r in zip(gens, rows)]
+
+
+def greedy_accuracy(agent: ActionAgent, rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
+    """Accuracy (overall, per rule id), format rate, and the decisions."""
+    from .rules import RULES
+
+    dec = agent.act(rows, do_sample=False)
+    pred = np.array([-99 if d.action is None else d.action for d in dec])
+    truth = np.array([r["action"] for r in rows])
+    rules = np.array([r["rule"] for r in rows])
+    ok = pred == truth
+    per_rule = {r: float(ok[rules == r].mean()) for r in RULES if (rules == r).any()}
+    return {"accuracy": float(ok.mean()), "n": len(rows), "format_rate": float((pred != -99).mean()),
+            "per_rule": per_rule, "errors": int((~ok).sum()),
+            "mean_tokens": float(np.mean([d.tokens for d in dec])), "decisions": dec}

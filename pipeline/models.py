@@ -1,0 +1,195 @@
+"""Models: loading real ones (AutoModelForCausalLM / AutoTokenizer, optional LoRA) and building tiny ones.
+
+The tiny model is a `Qwen2ForCausalLM` from a `Qwen2Config` (random init) with a byte-level BPE
+tokenizer trained here on the task's own text (prompts, reasoning, hints). Digits are always single
+tokens, so every number is a sequence of aligned digit tokens; `<think>`/`<answer>` tags are ordinary
+added tokens (trl decodes with skip_special_tokens=True, which would drop special ones).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+logger = logging.getLogger(__name__)
+
+CHAT_TEMPLATE = (
+    "{% for message in messages %}"
+    "{{ '<|im_start|>' + message['role'] + '\n' + message['content'] + '<|im_end|>' + '\n' }}"
+    "{% endfor %}"
+    "{% if add_generation_prompt %}{{ '<|im_start|>assistant\n' }}{% endif %}"
+)
+SPECIAL_TOKENS = ["<|endoftext|>", "<|im_start|>", "<|im_end|>"]
+TAG_TOKENS = ["<think>", "</think>", "<answer>", "</answer>"]
+
+
+@dataclass
+class TinyModelConfig:
+    out: str = field(default="runs/tiny-model", metadata={"help": "Folder for the model + tokenizer."})
+    hidden_size: int = field(default=128, metadata={"help": "Model width."})
+    num_hidden_layers: int = field(default=4, metadata={"help": "Transformer blocks."})
+    num_attention_heads: int = field(default=4, metadata={"help": "Attention heads."})
+    num_key_value_heads: int = field(default=4, metadata={"help": "KV heads (GQA when < heads)."})
+    intermediate_size: int = field(default=512, metadata={"help": "MLP width."})
+    max_position_embeddings: int = field(default=512, metadata={"help": "Longest sequence."})
+    vocab_size: int = field(default=512, metadata={"help": "BPE vocabulary size (upper bound)."})
+    corpus_states: int = field(default=4000, metadata={"help": "States whose text trains the tokenizer."})
+    seed: int = field(default=0, metadata={"help": "Init and corpus seed."})
+    overwrite: bool = field(default=False, metadata={"help": "Rebuild even if the folder exists."})
+
+
+def task_corpus(n_states: int = 4000, seed: int = 0) -> list[str]:
+    """Text the pipeline writes: prompts in both styles and units, digit and word reasoning, hints."""
+    from .stages.states import sample_states, states_to_columns
+    from .teachers import _HINT_TEMPLATES, AUDITOR_SYSTEM, RuleTeacher
+    from .text import FULL_SYSTEM, action_texts
+
+    arr = sample_states(n_states, seed, "train")
+    out: list[str] = []
+    for style, teacher_style in (("compact", "digits"), ("full", "words")):
+        cols = states_to_columns(arr, ["Q", "F"], style, seed)
+        rows = [{k: cols[k][i] for k in ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev", "unit")}
+                for i in range(n_states)]
+        out += ["\n".join(m["content"] for m in p) for p in cols["prompt"]]
+        out += RuleTeacher(teacher_style).traces(rows, seed)
+    for templates in _HINT_TEMPLATES.values():
+        out += list(templates)
+    out += [FULL_SYSTEM, AUDITOR_SYSTEM, " ".join(action_texts("Q") + action_texts("F")), "user assistant system"]
+    return out
+
+
+def build_tokenizer(corpus: list[str], vocab_size: int = 512) -> Any:
+    from tokenizers import Regex, Tokenizer, decoders, models, pre_tokenizers, trainers
+    from transformers import PreTrainedTokenizerFast
+
+    tok = Tokenizer(models.BPE())
+    tok.pre_tokenizer = pre_tokenizers.Sequence(
+        [
+            pre_tokenizers.Split(Regex(r"</?(think|answer)>"), behavior="isolated"),
+            pre_tokenizers.Digits(individual_digits=True),
+            pre_tokenizers.ByteLevel(add_prefix_space=False, use_regex=True),
+        ]
+    )
+    tok.decoder = decoders.ByteLevel()
+    trainer = trainers.BpeTrainer(
+        vocab_size=vocab_size,
+        special_tokens=SPECIAL_TOKENS,
+        initial_alphabet=pre_tokenizers.ByteLevel.alphabet(),
+        show_progress=False,
+    )
+    tok.train_from_iterator(corpus, trainer)
+    fast = PreTrainedTokenizerFast(
+        tokenizer_object=tok,
+        bos_token=None,
+        eos_token="<|im_end|>",
+        pad_token="<|endoftext|>",
+        unk_token=None,
+        padding_side="left",
+        chat_template=CHAT_TEMPLATE,
+    )
+    fast.add_tokens(TAG_TOKENS)  # ordinary added tokens: they survive skip_special_tokens decoding
+    return fast
+
+
+def build_tiny_model(cfg: TinyModelConfig) -> Path:
+    """Make and save a tiny Qwen2 model + tokenizer; reloadable with the Auto* classes."""
+    import torch
+    from transformers import AutoModelForCausalLM, GenerationConfig, Qwen2Config
+
+    from .artifacts import atomic_dir, is_fresh, write_manifest
+
+    out = Path(cfg.out)
+    if not cfg.overwrite and is_fresh(out, cfg):
+        logger.info("tiny-model: %s is up to date, skipping", out)
+        return out
+    torch.manual_seed(cfg.seed)
+    tok = build_tokenizer(task_corpus(cfg.corpus_states, cfg.seed), cfg.vocab_size)
+    mcfg = Qwen2Config(
+        vocab_size=len(tok),
+        hidden_size=cfg.hidden_size,
+        intermediate_size=cfg.intermediate_size,
+        num_hidden_layers=cfg.num_hidden_layers,
+        num_attention_heads=cfg.num_attention_heads,
+        num_key_value_heads=cfg.num_key_value_heads,
+        max_position_embeddings=cfg.max_position_embeddings,
+        tie_word_embeddings=True,
+        pad_token_id=tok.pad_token_id,
+        eos_token_id=tok.eos_token_id,
+        bos_token_id=None,
+    )
+    model = AutoModelForCausalLM.from_config(mcfg)
+    model.generation_config = GenerationConfig(eos_token_id=tok.eos_token_id, pad_token_id=tok.pad_token_id,
+                                               do_sample=False, max_new_tokens=128)
+    with atomic_dir(out) as tmp:
+        model.save_pretrained(tmp)
+        tok.save_pretrained(tmp)
+        n_params = sum(p.numel() for p in model.parameters())
+        write_manifest(tmp, cfg, "tiny-model", {"parameters": n_params, "vocab": len(tok)})
+    logger.info("tiny-model: %d parameters, vocab %d -> %s", n_params, len(tok), out)
+    return out
+
+
+def load_tokenizer(name_or_path: str, revision: str | None = None, trust_remote_code: bool = False) -> Any:
+    from transformers import AutoTokenizer
+
+    tok = AutoTokenizer.from_pretrained(name_or_path, revision=revision, trust_remote_code=trust_remote_code,
+                                        padding_side="left")
+    if tok.pad_token is None:
+        tok.pad_token = tok.eos_token
+    return tok
+
+
+def model_init_kwargs(model_args: Any, device_map: Any = None) -> dict[str, Any]:
+    """kwargs for from_pretrained from trl's ModelConfig (dtype, attention implementation, remote code)."""
+    import torch
+
+    dtype = getattr(model_args, "dtype", None) or getattr(model_args, "torch_dtype", None) or "auto"
+    if dtype not in ("auto", None):
+        dtype = getattr(torch, dtype) if isinstance(dtype, str) else dtype
+    kw: dict[str, Any] = {
+        "revision": getattr(model_args, "model_revision", None),
+        "trust_remote_code": bool(getattr(model_args, "trust_remote_code", False)),
+        "dtype": dtype,
+    }
+    if getattr(model_args, "attn_implementation", None):
+        kw["attn_implementation"] = model_args.attn_implementation
+    if device_map is not None:
+        kw["device_map"] = device_map
+    return kw
+
+
+def load_model(model_args: Any, device_map: Any = None) -> tuple[Any, Any]:
+    """(model, tokenizer) from trl's ModelConfig; LoRA (peft) when model_args.use_peft."""
+    from transformers import AutoModelForCausalLM
+
+    path = model_args.model_name_or_path
+    tok = load_tokenizer(path, getattr(model_args, "model_revision", None),
+                         bool(getattr(model_args, "trust_remote_code", False)))
+    model = AutoModelForCausalLM.from_pretrained(path, **model_init_kwargs(model_args, device_map))
+    if getattr(model_args, "use_peft", False):
+        from trl import get_peft_config
+
+        from peft import get_peft_model
+
+        model = get_peft_model(model, get_peft_config(model_args))
+    return model, tok
+
+
+def load_for_inference(path: str, device: str | None = None, dtype: str = "auto") -> tuple[Any, Any]:
+    """A trained checkpoint (full model or LoRA adapter folder) ready for generation."""
+    import torch
+    from transformers import AutoModelForCausalLM
+
+    device = device or ("cuda" if torch.cuda.is_available() else "cpu")
+    p = Path(path)
+    if (p / "adapter_config.json").is_file():
+        from peft import AutoPeftModelForCausalLM
+
+        model = AutoPeftModelForCausalLM.from_pretrained(path, dtype=dtype).merge_and_unload()
+    else:
+        model = AutoModelForCausalLM.from_pretrained(path, dtype=dtype)
+    model.to(device).eval()
+    tok = load_tokenizer(path)
+    return model, tok

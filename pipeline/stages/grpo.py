@@ -1,0 +1,148 @@
+"""Stage 4 (SPEC §6.4): GRPO of the action agent with the reward table (trl GRPOTrainer).
+
+Starts from the SFT checkpoint. Rewards are chosen by name from `pipeline.rewards.REWARD_REGISTRY`,
+their scores come from the recipe (`reward_table`). An SFT model is nearly deterministic, so most
+groups of G completions get identical rewards and carry no gradient; `pass_rate_filter` keeps the
+GRPO prompts where a few sampled completions disagree with each other or the rules (open-r1 style
+pass-rate filtering), so every step has signal.
+"""
+
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from .sft import (
+    ActionScriptArguments,
+    _train_key,
+    evaluate_heldout,
+    heldout_rows,
+    last_checkpoint,
+    write_heldout,
+)
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class GRPOScriptArguments(ActionScriptArguments):
+    reward_funcs: list[str] = field(default_factory=lambda: ["action", "format"],
+                                    metadata={"help": "Reward functions by registry name."})
+    reward_table: dict[str, float] | str | None = field(
+        default=None, metadata={"help": "Scores of the SPEC §4 cases (correct, latch_early_exit, polarity_inversion, "
+                                        "invalid, other); unset keys keep SPEC values."})
+    prompt_pool: int = field(default=4000, metadata={"help": "Training states considered for GRPO prompts."})
+    pass_rate_filter: bool = field(default=True, metadata={"help": "Keep only prompts the model is unsure of."})
+    pass_rate_samples: int = field(default=4, metadata={"help": "Sampled completions per prompt for the filter."})
+    pass_rate_temperature: float = field(default=1.0, metadata={"help": "Sampling temperature for the filter."})
+    pass_rate_max: float = field(default=0.99, metadata={"help": "Drop prompts whose sampled pass rate exceeds this."})
+    min_prompts: int = field(default=64, metadata={"help": "Pad the filtered set with random prompts to this size."})
+
+
+def _table(script_args: GRPOScriptArguments) -> dict[str, float] | None:
+    t = script_args.reward_table
+    if isinstance(t, str):
+        import json
+
+        t = json.loads(t)
+    return t
+
+
+def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, seed: int) -> tuple[Any, dict]:
+    """GRPO prompts from the training states (never the held-out split)."""
+    from datasets import load_from_disk
+
+    from ..agents import ActionAgent, TransformersBackend
+
+    src = load_from_disk(script_args.train_data)["train"]
+    rng = np.random.default_rng(seed)
+    idx = rng.permutation(len(src))[: min(script_args.prompt_pool, len(src))]
+    pool = src.select(idx.tolist())
+    stats: dict[str, Any] = {"pool": len(pool)}
+    if script_args.pass_rate_filter and len(pool):
+        rows = pool.select_columns(["T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev", "unit",
+                                    "action"]).to_list()
+        backend = TransformersBackend(model, tok, max_new_tokens=script_args.max_new_tokens,
+                                      batch_size=script_args.eval_batch_size, do_sample=True,
+                                      temperature=script_args.pass_rate_temperature)
+        agent = ActionAgent(backend)
+        t0 = time.perf_counter()
+        was_training = model.training
+        model.eval()
+        hits = np.zeros(len(rows))
+        for k in range(script_args.pass_rate_samples):
+            dec = agent.act(rows, do_sample=True, seed=seed + k)
+            hits += np.array([d.action == r["action"] for d, r in zip(dec, rows)])
+        if was_training:
+            model.train()
+        rate = hits / script_args.pass_rate_samples
+        keep = np.flatnonzero(rate <= script_args.pass_rate_max)
+        if len(keep) < script_args.min_prompts:
+            rest = np.setdiff1d(np.arange(len(rows)), keep)
+            keep = np.concatenate([keep, rng.permutation(rest)[: script_args.min_prompts - len(keep)]])
+        stats.update(kept=int(len(keep)), mean_pass_rate=float(rate.mean()), filter_seconds=round(
+            time.perf_counter() - t0, 1))
+        pool = pool.select(sorted(keep.tolist()))
+        logger.info("grpo: pass-rate filter kept %d of %d prompts (mean sampled pass rate %.3f)", len(keep),
+                    len(rows), rate.mean())
+    cols = ["prompt", "action", "rule", "unit"]
+    return pool.select_columns(cols), stats
+
+
+def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: Any) -> Path:
+    from trl import GRPOTrainer
+
+    from ..artifacts import is_fresh, write_manifest
+    from ..models import load_model
+    from ..rewards import get_reward_funcs
+
+    out = Path(training_args.output_dir)
+    key = {"script": script_args, "model": model_args, "train": _train_key(training_args)}
+    if is_fresh(out, key):
+        logger.info("grpo: %s is up to date, skipping", out)
+        return out
+    if not Path(model_args.model_name_or_path).exists() and "/" not in model_args.model_name_or_path:
+        raise FileNotFoundError(f"grpo: model_name_or_path={model_args.model_name_or_path!r} does not exist; "
+                                "run the SFT stage first")
+    if not Path(script_args.train_data).exists():
+        raise FileNotFoundError(f"grpo: train_data={script_args.train_data!r} does not exist; run `rulealign states`")
+    reward_funcs = get_reward_funcs(script_args.reward_funcs, _table(script_args))
+    model, tok = load_model(model_args)
+    rows = heldout_rows(script_args.eval_states, script_args.eval_n) if script_args.eval_n else []
+    before = None
+    if rows:
+        before = evaluate_heldout(model, tok, rows, script_args.eval_batch_size, script_args.max_new_tokens)
+        print(f"grpo: held-out greedy accuracy before GRPO {before['accuracy']:.4f} on {before['n']} states")
+    train, prompt_stats = build_grpo_prompts(script_args, model, tok, training_args.seed)
+    trainer = GRPOTrainer(model=model, reward_funcs=reward_funcs, args=training_args, train_dataset=train,
+                          processing_class=tok)
+    resume = last_checkpoint(str(out)) if training_args.resume_from_checkpoint is None else \
+        training_args.resume_from_checkpoint
+    if resume:
+        logger.info("grpo: resuming from %s", resume)
+    t0 = time.perf_counter()
+    trainer.train(resume_from_checkpoint=resume)
+    train_seconds = time.perf_counter() - t0
+    trainer.save_model(str(out))
+    tok.save_pretrained(str(out))
+    extra: dict[str, Any] = {"train_seconds": round(train_seconds, 1), "global_step": trainer.state.global_step,
+                             "prompts": prompt_stats, "log_history": trainer.state.log_history}
+    if rows and trainer.is_world_process_zero():
+        res = evaluate_heldout(trainer.model, tok, rows, script_args.eval_batch_size, script_args.max_new_tokens)
+        err_b, err_a = 1 - before["accuracy"], 1 - res["accuracy"]
+        rel = (err_b - err_a) / err_b if err_b > 0 else 0.0
+        summary = {"stage": "grpo", "checkpoint": str(out), "accuracy_before": before["accuracy"],
+                   "error_rate_before": err_b, "error_rate_after": err_a, "relative_error_reduction": rel,
+                   "per_rule_before": before["per_rule"]}
+        write_heldout(out, res, rows, summary)
+        extra.update(heldout_accuracy=res["accuracy"], heldout_accuracy_before=before["accuracy"])
+        print(f"grpo: held-out greedy accuracy {before['accuracy']:.4f} -> {res['accuracy']:.4f} "
+              f"(error {err_b:.4f} -> {err_a:.4f}, {100 * rel:+.1f} % relative reduction)")
+    if trainer.is_world_process_zero():
+        write_manifest(out, key, "grpo", extra)
+    return out

@@ -1,0 +1,88 @@
+"""Stage 2 (SPEC §6.2): teacher traces with rejection sampling.
+
+The teacher writes reasoning + answer for N training states; a trace is kept only when its parsed
+answer equals the expert action (traces whose answer disagrees with the rules are dropped).
+"""
+
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..artifacts import dataset_card, is_fresh, push_dataset, save_dataset_dir
+from ..teachers import REASONING_STYLES, APITeacherConfig, make_teacher
+from ..text import parse_action
+
+logger = logging.getLogger(__name__)
+STATE_COLUMNS = ("T", "T_set", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev", "action", "rule",
+                 "unit")
+
+
+@dataclass
+class TracesConfig:
+    states: str = field(default="data/states", metadata={"help": "States DatasetDict (its train split is used)."})
+    out: str = field(default="data/traces", metadata={"help": "Output folder."})
+    n: int = field(default=5000, metadata={"help": "States to ask the teacher about (paper: ~5,000)."})
+    teacher: str = field(default="rule", metadata={"help": "'rule' (built in) or 'api' (OpenAI-compatible)."})
+    reasoning_style: str = field(default="digits", metadata={"help": f"Rule teacher style: {list(REASONING_STYLES)}."})
+    seed: int = field(default=7, metadata={"help": "Row selection and phrasing seed."})
+    push_to_hub: str | None = field(default=None, metadata={"help": "Hub dataset repo id to push to."})
+    overwrite: bool = field(default=False, metadata={"help": "Rebuild even if a fresh artifact exists."})
+
+    def __post_init__(self) -> None:
+        if self.teacher not in ("rule", "api"):
+            raise ValueError(f"teacher={self.teacher!r}; allowed: ['rule', 'api']")
+        if self.reasoning_style not in REASONING_STYLES:
+            raise ValueError(f"reasoning_style={self.reasoning_style!r}; allowed: {list(REASONING_STYLES)}")
+        if self.n < 1:
+            raise ValueError(f"n={self.n}; allowed: an integer >= 1")
+
+
+def build_traces(cfg: TracesConfig, api: APITeacherConfig | None = None) -> Path:
+    from datasets import DatasetDict, load_from_disk
+
+    out = Path(cfg.out)
+    key = {"traces": cfg, "api": api if cfg.teacher == "api" else None}
+    if not cfg.overwrite and is_fresh(out, key):
+        logger.info("traces: %s is up to date, skipping", out)
+    else:
+        if not Path(cfg.states).exists():
+            raise FileNotFoundError(f"traces: states={cfg.states!r} does not exist; run `rulealign states` first")
+        train = load_from_disk(cfg.states)["train"]
+        n = min(cfg.n, len(train))
+        if n < cfg.n:
+            logger.warning("traces: only %d states available (asked for %d)", n, cfg.n)
+        idx = np.random.default_rng(cfg.seed).permutation(len(train))[:n]
+        rows = train.select(idx.tolist())
+        state_rows = rows.select_columns(list(STATE_COLUMNS)).to_list()
+        teacher = make_teacher(cfg.teacher, cfg.reasoning_style, api)
+        completions = teacher.traces(state_rows, cfg.seed)
+        parsed = [parse_action(c, r["unit"]) if c is not None else None for c, r in zip(completions, state_rows)]
+        keep = [p is not None and p == r["action"] for p, r in zip(parsed, state_rows)]
+        kept_idx = [i for i, k in enumerate(keep) if k]
+        ds = rows.select(kept_idx).add_column("completion", [
+            [{"role": "assistant", "content": completions[i]}] for i in kept_idx
+        ])
+        ds = ds.add_column("teacher", [teacher.name] * len(ds))
+        kept = len(kept_idx) / max(n, 1)
+        rules = np.array(ds["rule"]) if len(ds) else np.array([])
+        stats = {"asked": n, "kept": len(kept_idx), "kept_fraction": round(kept, 4),
+                 "answered": sum(c is not None for c in completions), "teacher": teacher.name,
+                 **{f"share {r}": round(float((rules == r).mean()), 3) for r in sorted(set(rules.tolist()))}}
+        card = dataset_card(
+            "rulealign teacher traces",
+            f"Reasoning + answer written by the `{teacher.name}` teacher for {n} training states; rejection "
+            "sampling kept only traces whose parsed answer equals the expert action. Columns `prompt` and "
+            "`completion` are chat messages (trl prompt-completion format); the state and its label ride along.",
+            key, stats)
+        save_dataset_dir(DatasetDict({"train": ds}), out, key, "traces", card, {"stats": stats})
+        logger.info("traces: kept %d of %d (%.1f %%)", len(kept_idx), n, 100 * kept)
+        print(f"traces: kept {len(kept_idx)} of {n} teacher traces ({100 * kept:.1f} %) -> {out}")
+    if cfg.push_to_hub:
+        from datasets import load_from_disk
+
+        push_dataset(load_from_disk(str(out)), cfg.push_to_hub, out / "README.md")
+    return out

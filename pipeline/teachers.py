@@ -1,0 +1,387 @@
+"""Teachers: who writes reasoning traces and "Wait..." hints (SPEC §5, §6.2, §6.6).
+
+Two kinds behind one interface:
+- `RuleTeacher`: built in, no network. Writes the step-by-step check of the rule hierarchy for a
+  state, in the SPEC §3 grammar, ending in the right answer, and hints for wrong answers.
+- `APITeacher`: any OpenAI-compatible endpoint (DeepSeek-R1, a vLLM or Ollama server), with bounded
+  concurrency, timeouts, retries with backoff and an append-only on-disk cache keyed by request.
+
+Reasoning styles:
+- `digits` (for tiny models trained from scratch): each comparison is written as aligned digit
+  pairs, sign first, e.g. T=+25.3 against shi=+30.0 -> `shi ++ 23 50 30 < no`. The pair that
+  decides is then a local pattern, not a long-range subtraction (see the README for why).
+- `words` (for pretrained models): the same checks in plain language, in a few phrasings chosen by
+  seed so the student does not learn one string.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import os
+import re
+import threading
+import time
+from collections.abc import Sequence
+from concurrent.futures import ThreadPoolExecutor
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Protocol
+
+import numpy as np
+
+from .rules import RULES, expert_action_tenths
+from .spec import to_tenths
+from .text import HINT_PREFIX, action_text, fmt_plain, render_prompt
+
+logger = logging.getLogger(__name__)
+REASONING_STYLES = ("digits", "words")
+# (threshold key, short name, comparison, rule it decides)
+CHECKS = (
+    ("T_safe_high", "shi", ">=", "safety_high"),
+    ("T_safe_low", "slo", "<=", "safety_low"),
+    ("T_high", "hi", ">", "upper_band"),
+    ("T_low", "lo", "<", "lower_band"),
+)
+_WORD_NAME = {"T_safe_high": "T_safe_high", "T_safe_low": "T_safe_low", "T_high": "T_high", "T_low": "T_low"}
+
+
+def _relation(a: int, b: int) -> str:
+    return ">" if a > b else ("<" if a < b else "=")
+
+
+def _holds(rel: str, op: str) -> bool:
+    return {">=": rel in (">", "="), "<=": rel in ("<", "="), ">": rel == ">", "<": rel == "<"}[op]
+
+
+def digit_pairs(a: int, b: int) -> str:
+    """Aligned digit pairs of two tenths values, sign first: (253, 300) -> '++ 23 50 30'.
+
+    When both are negative the pairs are written b-digit first ((-63, -50) -> '-- 00 56 03'), so that
+    one reading holds for every sign pair: at the first unequal pair, left > right means a > b.
+    """
+    sa, sb = ("-" if a < 0 else "+"), ("-" if b < 0 else "+")
+    da, db = f"{abs(a):03d}", f"{abs(b):03d}"
+    w = max(len(da), len(db))
+    da, db = da.zfill(w), db.zfill(w)
+    if a < 0 and b < 0:
+        da, db = db, da
+    return " ".join([sa + sb] + [x + y for x, y in zip(da, db)])
+
+
+def state_of(row: dict[str, Any]) -> dict[str, int]:
+    """Integer-tenths view of a state row (dataset row or JSON record)."""
+    out = {k: int(to_tenths(row[k])) for k in ("T", "T_low", "T_high", "T_safe_low", "T_safe_high")}
+    out["a_prev"] = int(row["a_prev"])
+    return out
+
+
+def expert_of(s: dict[str, int]) -> tuple[int, str]:
+    a, idx = expert_action_tenths(s["T"], s["T_low"], s["T_high"], s["T_safe_low"], s["T_safe_high"], s["a_prev"])
+    return int(a), RULES[int(idx)]
+
+
+def _digits_reasoning(s: dict[str, int], unit: str) -> tuple[str, int]:
+    lines = []
+    for key, short, op, rule in CHECKS:
+        rel = _relation(s["T"], s[key])
+        fires = _holds(rel, op)
+        lines.append(f"{short} {digit_pairs(s['T'], s[key])} {rel} {'yes ' + rule if fires else 'no'}")
+        if fires:
+            a = expert_of(s)[0]
+            return "\n".join(lines), a
+    prev = s["a_prev"]
+    rule = "latch_heat" if prev > 0 else ("latch_cool" if prev < 0 else "default")
+    lines.append(f"band prev {action_text(prev, unit)} {rule}")
+    return "\n".join(lines), expert_of(s)[0]
+
+
+_WORD_TEMPLATES = (
+    ("Check {rule}: is T = {T} {op} {name} = {thr}? {ans}.", "Inside the band; the previous action {prev} is "
+     "{sign}, so {rule} applies."),
+    ("{rule}: T {op} {name} means {T} {op} {thr}, which is {ans_l}.", "T lies between T_low and T_high and the "
+     "last action was {prev} ({sign}): rule {rule}."),
+    ("Rule {rule} needs T {op} {name}. Here {T} vs {thr}: {ans_l}.", "No band rule fired and a_prev = {prev} is "
+     "{sign}, hence {rule}."),
+)
+
+
+def _words_reasoning(s: dict[str, int], unit: str, variant: int) -> tuple[str, int]:
+    check_t, latch_t = _WORD_TEMPLATES[variant % len(_WORD_TEMPLATES)]
+    lines = []
+    for key, _, op, rule in CHECKS:
+        fires = _holds(_relation(s["T"], s[key]), op)
+        lines.append(check_t.format(rule=rule, T=fmt_plain(s["T"]), op=op, name=_WORD_NAME[key],
+                                    thr=fmt_plain(s[key]), ans="Yes" if fires else "No",
+                                    ans_l="true" if fires else "false"))
+        if fires:
+            lines.append(f"So {rule} decides.")
+            return " ".join(lines), expert_of(s)[0]
+    prev = s["a_prev"]
+    rule = "latch_heat" if prev > 0 else ("latch_cool" if prev < 0 else "default")
+    sign = "positive" if prev > 0 else ("negative" if prev < 0 else "zero")
+    lines.append(latch_t.format(prev=action_text(prev, unit), sign=sign, rule=rule))
+    return " ".join(lines), expert_of(s)[0]
+
+
+def format_completion(reasoning: str, action: int, unit: str) -> str:
+    return f"<think>\n{reasoning}\n</think>\n<answer>{action_text(action, unit)}</answer>"
+
+
+# --------------------------------------------------------------------------------------------
+# Hints
+# --------------------------------------------------------------------------------------------
+def leaks_answer(hint: str, truth: int, unit: str) -> bool:
+    """A hint leaks when it contains the ground-truth action as a token, or says what the answer is."""
+    if re.search(r"answer\s+is|correct\s+(action|answer)\s+is|you\s+should\s+(answer|output)", hint, re.I):
+        return True
+    text = action_text(truth, unit)
+    if truth == 0:
+        pat = r"(?<![\w.+\-])0(?![\w.])"
+    else:
+        pat = r"(?<![\w+\-])" + re.escape(text) + r"(?!\w)"
+    return re.search(pat, hint) is not None
+
+
+_HINT_TEMPLATES = {
+    "safety_high": ("Wait... compare T with the upper safety limit shi again, digit by digit.",
+                    "Wait... is T at or above T_safe_high? Check that limit before any band rule."),
+    "safety_low": ("Wait... compare T with the lower safety limit slo again, digit by digit.",
+                   "Wait... is T at or below T_safe_low? The safety rules come first."),
+    "upper_band": ("Wait... T is below shi but look again at T against hi.",
+                   "Wait... re-check T against the upper band edge T_high."),
+    "lower_band": ("Wait... T is above slo but look again at T against lo.",
+                   "Wait... re-check T against the lower band edge T_low."),
+    "latch_heat": ("Wait... T is inside the band; the previous action was heating, and the latch keeps it.",
+                   "Wait... no band edge is crossed, so look at the sign of the previous action."),
+    "latch_cool": ("Wait... T is inside the band; the previous action was cooling, and the latch keeps it.",
+                   "Wait... no band edge is crossed, so look at the sign of the previous action."),
+    "default": ("Wait... T is inside the band and nothing was running before; which rule is left?",
+                "Wait... no edge is crossed and the previous action did not heat or cool."),
+}
+
+
+def rule_hint(rule: str, wrong_rule: str | None, variant: int = 0) -> str:
+    """A hint that names the overlooked boundary or rule; never the action."""
+    t = _HINT_TEMPLATES[rule]
+    h = t[variant % len(t)]
+    if wrong_rule and wrong_rule != rule and wrong_rule in RULES:
+        h += f" It is not {wrong_rule}."
+    return h
+
+
+# --------------------------------------------------------------------------------------------
+# Teacher interface
+# --------------------------------------------------------------------------------------------
+class Teacher(Protocol):
+    name: str
+
+    def traces(self, rows: Sequence[dict[str, Any]], seed: int = 0) -> list[str | None]: ...
+
+    def hints(self, failures: Sequence[dict[str, Any]], seed: int = 0) -> list[str | None]: ...
+
+
+@dataclass
+class RuleTeacher:
+    """The built-in teacher: exact, instant, no network."""
+
+    style: str = "digits"
+    name: str = "rule"
+
+    def __post_init__(self) -> None:
+        if self.style not in REASONING_STYLES:
+            raise ValueError(f"teacher reasoning style={self.style!r}; allowed: {list(REASONING_STYLES)}")
+
+    def trace(self, row: dict[str, Any], variant: int = 0) -> str:
+        s, unit = state_of(row), row.get("unit", "Q")
+        if self.style == "digits":
+            reasoning, a = _digits_reasoning(s, unit)
+        else:
+            reasoning, a = _words_reasoning(s, unit, variant)
+        return format_completion(reasoning, a, unit)
+
+    def traces(self, rows: Sequence[dict[str, Any]], seed: int = 0) -> list[str | None]:
+        variants = np.random.default_rng(seed).integers(0, len(_WORD_TEMPLATES), len(rows))
+        return [self.trace(r, int(v)) for r, v in zip(rows, variants)]
+
+    def hint(self, failure: dict[str, Any], variant: int = 0) -> str:
+        s = state_of(failure)
+        _, rule = expert_of(s)
+        return rule_hint(rule, failure.get("wrong_rule"), variant)
+
+    def hints(self, failures: Sequence[dict[str, Any]], seed: int = 0) -> list[str | None]:
+        variants = np.random.default_rng(seed).integers(0, 2, len(failures))
+        return [self.hint(f, int(v)) for f, v in zip(failures, variants)]
+
+
+# --------------------------------------------------------------------------------------------
+# OpenAI-compatible API teacher
+# --------------------------------------------------------------------------------------------
+AUDITOR_SYSTEM = (
+    "You are a Logic Auditor for a rule-based thermal controller. You see a state, the rules in priority "
+    "order, and an action agent's wrong reasoning and answer. Write ONE short corrective hint that starts "
+    "with 'Wait...', points at the boundary or rule the agent overlooked, and never states the correct "
+    "action or says what the answer is."
+)
+
+
+@dataclass
+class APITeacherConfig:
+    base_url: str = field(default="https://api.deepseek.com", metadata={"help": "OpenAI-compatible endpoint."})
+    model: str = field(default="deepseek-reasoner", metadata={"help": "Model name at the endpoint."})
+    api_key_env: str = field(default="DEEPSEEK_API_KEY", metadata={"help": "Env var holding the API key."})
+    max_concurrency: int = field(default=8, metadata={"help": "Requests in flight at once."})
+    timeout_s: float = field(default=120.0, metadata={"help": "Per-request timeout."})
+    max_retries: int = field(default=5, metadata={"help": "Retries per request (exponential backoff)."})
+    backoff_s: float = field(default=1.0, metadata={"help": "First backoff; doubles each retry."})
+    temperature: float = field(default=0.6, metadata={"help": "Sampling temperature."})
+    max_tokens: int = field(default=2048, metadata={"help": "Completion budget per request."})
+    cache: str = field(default="data/teacher_cache.jsonl", metadata={"help": "Append-only request cache."})
+
+    def __post_init__(self) -> None:
+        if self.max_concurrency < 1 or self.max_retries < 0 or self.timeout_s <= 0:
+            raise ValueError(f"APITeacherConfig: max_concurrency={self.max_concurrency} (>= 1), max_retries="
+                             f"{self.max_retries} (>= 0), timeout_s={self.timeout_s} (> 0)")
+
+
+class RequestCache:
+    """Append-only JSONL cache: one line per finished request, keyed by the hash of the request body.
+
+    A line is written (and flushed, fsync'd) as soon as its answer arrives, so a killed run loses at
+    most the requests in flight; a torn last line is ignored on reload.
+    """
+
+    def __init__(self, path: str | Path) -> None:
+        self.path = Path(path)
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._lock = threading.Lock()
+        self._data: dict[str, Any] = {}
+        if self.path.exists():
+            for line in self.path.read_text().splitlines():
+                try:
+                    rec = json.loads(line)
+                    self._data[rec["key"]] = rec["response"]
+                except (json.JSONDecodeError, KeyError, TypeError):
+                    continue
+
+    @staticmethod
+    def key(request: dict[str, Any]) -> str:
+        return hashlib.sha256(json.dumps(request, sort_keys=True).encode()).hexdigest()
+
+    def get(self, key: str) -> Any:
+        return self._data.get(key)
+
+    def __contains__(self, key: str) -> bool:
+        return key in self._data
+
+    def __len__(self) -> int:
+        return len(self._data)
+
+    def put(self, key: str, response: Any) -> None:
+        with self._lock:
+            self._data[key] = response
+            with open(self.path, "a") as f:
+                f.write(json.dumps({"key": key, "response": response}) + "\n")
+                f.flush()
+                os.fsync(f.fileno())
+
+
+class APITeacher:
+    """A teacher behind an OpenAI-compatible chat endpoint. The API key is read from the environment
+    variable the config names and is never logged or cached."""
+
+    name = "api"
+
+    def __init__(self, cfg: APITeacherConfig, client: Any = None) -> None:
+        self.cfg = cfg
+        self.cache = RequestCache(cfg.cache)
+        if client is None:
+            from openai import OpenAI
+
+            key = os.environ.get(cfg.api_key_env)
+            if not key:
+                raise RuntimeError(f"APITeacher: set the environment variable {cfg.api_key_env} to the API key "
+                                   f"for {cfg.base_url} (api_key_env names it)")
+            client = OpenAI(base_url=cfg.base_url, api_key=key, timeout=cfg.timeout_s, max_retries=0)
+        self.client = client
+        self.requests_sent = 0
+
+    def _request(self, messages: list[dict[str, str]]) -> dict[str, Any]:
+        return {"model": self.cfg.model, "messages": messages, "temperature": self.cfg.temperature,
+                "max_tokens": self.cfg.max_tokens}
+
+    def _call(self, request: dict[str, Any]) -> dict[str, str] | None:
+        key = RequestCache.key(request)
+        if key in self.cache:
+            return self.cache.get(key)
+        delay = self.cfg.backoff_s
+        for attempt in range(self.cfg.max_retries + 1):
+            try:
+                self.requests_sent += 1
+                resp = self.client.chat.completions.create(**request)
+                msg = resp.choices[0].message
+                out = {"content": msg.content or "", "reasoning": getattr(msg, "reasoning_content", None) or ""}
+                self.cache.put(key, out)
+                return out
+            except Exception as e:  # noqa: BLE001  (network errors, rate limits, 5xx: all retried)
+                if attempt == self.cfg.max_retries:
+                    logger.warning("APITeacher: request failed after %d tries: %s", attempt + 1, type(e).__name__)
+                    return None
+                time.sleep(delay)
+                delay *= 2
+        return None
+
+    def _map(self, requests: list[dict[str, Any]]) -> list[dict[str, str] | None]:
+        from tqdm.auto import tqdm
+
+        with ThreadPoolExecutor(self.cfg.max_concurrency) as pool:
+            return list(tqdm(pool.map(self._call, requests), total=len(requests), desc=f"teacher {self.cfg.model}",
+                             disable=len(requests) < 50))
+
+    def traces(self, rows: Sequence[dict[str, Any]], seed: int = 0) -> list[str | None]:
+        reqs = []
+        for r in rows:
+            s = state_of(r)
+            msgs = render_prompt(s["T"], s["T_low"], s["T_high"], s["T_safe_low"], s["T_safe_high"], s["a_prev"],
+                                 r.get("unit", "Q"), "full")
+            reqs.append(self._request(msgs))
+        out = []
+        for r in self._map(reqs):
+            if r is None:
+                out.append(None)
+                continue
+            content, reasoning = r["content"].strip(), r["reasoning"].strip()
+            if reasoning and "<think>" not in content:  # reasoning models return the chain of thought apart
+                content = f"<think>\n{reasoning}\n</think>\n{content}"
+            out.append(content)
+        return out
+
+    def hints(self, failures: Sequence[dict[str, Any]], seed: int = 0) -> list[str | None]:
+        reqs = []
+        for f in failures:
+            s = state_of(f)
+            unit = f.get("unit", "Q")
+            state = render_prompt(s["T"], s["T_low"], s["T_high"], s["T_safe_low"], s["T_safe_high"], s["a_prev"],
+                                  unit, "full")
+            user = (f"{state[0]['content']}\n\n{state[1]['content']}\n\nAgent's completion:\n{f.get('completion', '')}"
+                    f"\n\nWrite the hint.")
+            reqs.append(self._request([{"role": "system", "content": AUDITOR_SYSTEM},
+                                       {"role": "user", "content": user}]))
+        out = []
+        for r in self._map(reqs):
+            h = (r or {}).get("content", "").strip() if r else None
+            out.append(h or None)
+        return out
+
+
+def make_teacher(kind: str, style: str = "digits", api: APITeacherConfig | None = None) -> Teacher:
+    if kind == "rule":
+        return RuleTeacher(style=style)
+    if kind == "api":
+        return APITeacher(api or APITeacherConfig())
+    raise ValueError(f"teacher={kind!r}; allowed: ['rule', 'api']")
+
+
+def hint_ok(hint: str | None, truth: int, unit: str) -> bool:
+    return bool(hint) and hint.startswith(HINT_PREFIX) and not leaks_answer(hint, truth, unit)

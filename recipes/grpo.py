@@ -1,0 +1,20 @@
+"""GRPO of the action agent with the SPEC §4 reward table.
+
+    accelerate launch recipes/grpo.py --config recipes/tiny-cpu/grpo.yaml
+    accelerate launch --config_file recipes/accelerate/zero2.yaml recipes/grpo.py \
+        --config recipes/qwen2.5-1.5b/grpo.yaml
+"""
+
+from trl import GRPOConfig, ModelConfig, TrlParser
+
+from pipeline.stages.grpo import GRPOScriptArguments, run_grpo
+
+
+def main() -> None:
+    parser = TrlParser((GRPOScriptArguments, GRPOConfig, ModelConfig))
+    script_args, training_args, model_args = parser.parse_args_and_config()
+    run_grpo(script_args, training_args, model_args)
+
+
+if __name__ == "__main__":
+    main()

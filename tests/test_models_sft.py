@@ -1,0 +1,56 @@
+import json
+
+import pytest
+import torch
+from transformers import AutoModelForCausalLM, AutoTokenizer
+from trl import ModelConfig, SFTConfig
+
+from pipeline.cli import main
+from pipeline.models import TinyModelConfig, build_tiny_model
+from pipeline.stages.sft import ActionScriptArguments, run_sft
+from pipeline.teachers import RuleTeacher
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    out = tmp_path_factory.mktemp("m") / "tiny"
+    build_tiny_model(TinyModelConfig(out=str(out), hidden_size=32, num_hidden_layers=2, num_attention_heads=2,
+                                     num_key_value_heads=2, intermediate_size=64, corpus_states=500))
+    return out
+
+
+def test_tiny_model_round_trips(tiny):
+    tok = AutoTokenizer.from_pretrained(tiny)
+    model = AutoModelForCausalLM.from_pretrained(tiny)
+    assert model.config.model_type == "qwen2" and tok.padding_side == "left"
+    trace = RuleTeacher().trace(dict(T=25.3, T_low=23.0, T_high=27.0, T_safe_low=20.0, T_safe_high=30.0, a_prev=-1))
+    ids = tok(trace)["input_ids"]
+    assert tok.decode(ids, skip_special_tokens=True) == trace  # tags survive skip_special_tokens
+    digits = [t for t in tok.convert_ids_to_tokens(tok("+25.3 -07.1")["input_ids"]) if any(c.isdigit() for c in t)]
+    assert all(len(t) == 1 for t in digits)  # one token per digit
+    chat = tok.apply_chat_template([{"role": "user", "content": "T=+25.3"}], tokenize=False,
+                                   add_generation_prompt=True)
+    assert chat.endswith("<|im_start|>assistant\n")
+    assert tok.decode(tok("unit=F")["input_ids"]) == "unit=F"  # unseen symbols still encode
+
+
+def test_sft_changes_parameters_and_lowers_loss(tiny, tmp_path):
+    states, traces = tmp_path / "states", tmp_path / "traces"
+    main(["states", "--n", "400", "--n_test", "20", "--seed", "1", "--out", str(states)])
+    main(["traces", "--states", str(states), "--out", str(traces), "--n", "400"])
+    before = {k: v.clone() for k, v in AutoModelForCausalLM.from_pretrained(tiny).state_dict().items()}
+    out = tmp_path / "sft"
+    args = SFTConfig(output_dir=str(out), use_cpu=True, bf16=False, activation_checkpointing=False, max_steps=30,
+                     per_device_train_batch_size=16, learning_rate=3e-3, warmup_steps=0, logging_steps=5,
+                     report_to="none", save_strategy="no", max_length=256, disable_tqdm=True)
+    run_sft(ActionScriptArguments(train_data=str(traces), eval_states=str(states), eval_n=20), args,
+            ModelConfig(model_name_or_path=str(tiny), dtype="float32"))
+    after = AutoModelForCausalLM.from_pretrained(out).state_dict()
+    assert any(not torch.equal(before[k], after[k]) for k in before)
+    m = json.loads((out / "manifest.json").read_text())
+    losses = [h["loss"] for h in m.get("log_history", [])] or None
+    ev = json.loads((out / "heldout_eval.json").read_text())
+    assert ev["n"] == 20 and 0.0 <= ev["accuracy"] <= 1.0 and set(ev["per_rule"]) <= set(
+        ["safety_high", "safety_low", "upper_band", "lower_band", "latch_heat", "latch_cool", "default"])
+    assert (out / "heldout_decisions.jsonl").exists()
+    assert losses is not None and losses[-1] < losses[0]

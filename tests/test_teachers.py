@@ -1,0 +1,115 @@
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+from datasets import load_from_disk
+from fake_openai import State, serve
+from reference import reference_rule
+
+from pipeline.cli import main
+from pipeline.stages.states import sample_states, states_to_columns
+from pipeline.teachers import APITeacher, APITeacherConfig, RuleTeacher, leaks_answer, rule_hint
+from pipeline.text import action_text, parse_completion
+
+
+def rows(n=400, seed=0):
+    arr = sample_states(n, seed)
+    cols = states_to_columns(arr, ["Q", "F"], "compact", seed)
+    keys = ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev", "unit", "action", "rule")
+    return [{k: cols[k][i] for k in keys} for i in range(n)]
+
+
+@pytest.mark.parametrize("style", ["digits", "words"])
+def test_rule_teacher_is_right_and_grammatical(style):
+    rs = rows()
+    for r, c in zip(rs, RuleTeacher(style).traces(rs, seed=1)):
+        p = parse_completion(c, r["unit"])
+        assert p.has_think and p.action == reference_rule(r["T"], r["T_low"], r["T_high"], r["T_safe_low"],
+                                                           r["T_safe_high"], r["a_prev"])[0]
+
+
+def test_word_phrasings_vary():
+    r = rows(50)
+    assert len({c.split("\n")[1].split(" ")[0] for c in RuleTeacher("words").traces(r, seed=3)}) >= 2
+
+
+def test_rule_hints_never_leak():
+    rs = rows(2000)
+    t = RuleTeacher()
+    for r, h in zip(rs, t.hints([{**r, "wrong_rule": "default"} for r in rs])):
+        assert h.startswith("Wait...") and not leaks_answer(h, r["action"], r["unit"]), (h, r)
+
+
+def test_leak_check():
+    assert leaks_answer("Wait... try +Q instead", 1, "Q")
+    assert leaks_answer("Wait... the answer is heating", 1, "Q")
+    assert leaks_answer("Wait... output 0 here", 0, "Q")
+    assert not leaks_answer("Wait... T=+27.0 is the edge", 0, "Q")  # 0 inside a number is not an action
+    assert not leaks_answer("Wait... try +2Q", 1, "Q")
+    assert leaks_answer(f"Wait... {action_text(-2, 'F')}", -2, "F")
+    assert not rule_hint("latch_heat", "default").count("+Q")
+
+
+def test_api_teacher_in_process(tmp_path):
+    st = State(tmp_path / "served.log", wrong_every=0)
+    srv, url = serve(st)
+    try:
+        cfg = APITeacherConfig(base_url=url, model="fake-r1", api_key_env="FAKE_KEY", cache=str(tmp_path / "c.jsonl"),
+                               max_concurrency=4)
+        import os
+        os.environ["FAKE_KEY"] = "sk-secret-123"
+        rs = rows(40)
+        t = APITeacher(cfg)
+        out = t.traces(rs)
+        assert all(parse_completion(c, r["unit"]).action == r["action"] for c, r in zip(out, rs))
+        assert all(c.startswith("<think>") for c in out)
+        assert "sk-secret-123" not in (tmp_path / "c.jsonl").read_text()
+        sent = t.requests_sent
+        again = APITeacher(cfg).traces(rs)  # all from the cache
+        assert again == out and st.answered == sent == 40
+        hints = t.hints([{**r, "completion": "<answer>0</answer>"} for r in rs[:3]])
+        assert all(h.startswith("Wait...") for h in hints)
+    finally:
+        srv.shutdown()
+
+
+def test_api_teacher_missing_key_is_clear(tmp_path, monkeypatch):
+    monkeypatch.delenv("NO_SUCH_KEY", raising=False)
+    with pytest.raises(RuntimeError, match="NO_SUCH_KEY"):
+        APITeacher(APITeacherConfig(api_key_env="NO_SUCH_KEY", cache=str(tmp_path / "c.jsonl")))
+
+
+def test_api_traces_survive_kill_and_resume(tmp_path):
+    states = tmp_path / "states"
+    main(["states", "--n", "300", "--n_test", "10", "--seed", "3", "--out", str(states), "--prompt_style", "full"])
+    proc = {}
+    st = State(tmp_path / "served.log", wrong_every=5, kill_after=60, client_pid=lambda: proc["p"].pid)
+    srv, url = serve(st)
+    cmd = [sys.executable, "-m", "pipeline.cli", "traces", "--teacher", "api", "--states", str(states),
+           "--out", str(tmp_path / "traces"), "--n", "150", "--base_url", url, "--model", "fake-r1",
+           "--api_key_env", "FAKE_KEY", "--cache", str(tmp_path / "cache.jsonl"), "--max_concurrency", "4",
+           "--max_retries", "0"]
+    env = {**__import__("os").environ, "FAKE_KEY": "k"}
+    try:
+        proc["p"] = subprocess.Popen(cmd, env=env, stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+        proc["p"].wait(timeout=120)
+        assert proc["p"].returncode == -9  # killed midway by the server
+        assert not (tmp_path / "traces").exists()  # nothing half-written under the final name
+        first = st.answered
+        assert first == 60
+        st.kill_after, st.killed = None, False
+        done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
+        assert done.returncode == 0, done.stdout + done.stderr
+    finally:
+        srv.shutdown()
+    served = (tmp_path / "served.log").read_text().split()
+    assert len(served) == len(set(served)) == 150  # no request asked twice, none skipped
+    ds = load_from_disk(str(tmp_path / "traces"))["train"]
+    # rejection filter: every kept trace agrees with the rules, and about 1 in 5 was dropped
+    assert 0.65 < len(ds) / 150 < 0.95
+    for r in ds:
+        ref = reference_rule(r["T"], r["T_low"], r["T_high"], r["T_safe_low"], r["T_safe_high"], r["a_prev"])[0]
+        assert parse_completion(r["completion"], r["unit"]).action == ref == r["action"]
+    assert "kept" in done.stdout
+    assert np.isclose(len(ds), sum(1 for _ in ds))
