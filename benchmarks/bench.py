@@ -3,7 +3,9 @@
     python benchmarks/bench.py [--only states,...]
 
 - states: generating + labelling 1,000,000 states (no prompts); rendering prompts for 100,000.
-- (later sections add the lockstep evaluator against sequential episodes and per-decision latency.)
+- lockstep: the protocol (i) loop with all 30 episodes advanced together vs one episode at a time.
+- latency: per-decision latency (p50/p95/p99) of the tiny model at batch 1.
+The model sections need a trained checkpoint (default runs/tiny-cpu/grpo; `make demo` makes it).
 """
 
 from __future__ import annotations
@@ -37,12 +39,60 @@ def bench_states() -> list[tuple[str, float, str]]:
     return rows
 
 
-SECTIONS = {"states": bench_states}
+def _agent(model: str):
+    from pipeline.agents import ActionAgent, TransformersBackend
+
+    return ActionAgent(TransformersBackend.from_path(model, "cpu", batch_size=512))
+
+
+def bench_lockstep(model: str = "runs/tiny-cpu/grpo", episodes: int = 30, steps: int = 40):
+    """Protocol (i) loop: all episodes in lockstep vs the same episodes one after another (same model)."""
+    from pipeline.loop import LoopConfig, TeacherRepromptAgent, run_closed_loop
+    from pipeline.plant import sample_scenarios
+    from pipeline.teachers import RuleTeacher
+
+    agent = _agent(model)
+    scn = sample_scenarios(episodes, steps, seed=7, stream="eval")
+    rp = TeacherRepromptAgent(RuleTeacher())
+    t = time.perf_counter()
+    run_closed_loop(scn, agent, LoopConfig(), rp, progress=False)
+    lock = time.perf_counter() - t
+    t = time.perf_counter()
+    for e in range(episodes):
+        run_closed_loop(scn.subset([e]), agent, LoopConfig(), rp, progress=False)
+    seq = time.perf_counter() - t
+    return [(f"lockstep: {episodes} episodes x {steps} steps", lock, f"{model}"),
+            (f"sequential: same {episodes} episodes one by one", seq, f"ratio {seq / lock:.1f}x (target >= 10x)")]
+
+
+def bench_latency(model: str = "runs/tiny-cpu/grpo", n: int = 200):
+    """Per-decision latency at batch 1 (what one controller sees), greedy, p50/p95/p99."""
+    from pipeline.stages.states import sample_states, states_to_columns
+
+    agent = _agent(model)
+    arr = sample_states(n, 0, "benchmark")
+    cols = states_to_columns(arr, ["Q"], "compact", 0)
+    keys = ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev", "unit")
+    rows = [{k: cols[k][i] for k in keys} for i in range(n)]
+    lat, toks = [], []
+    for r in rows:
+        t = time.perf_counter()
+        d = agent.act([r])[0]
+        lat.append(time.perf_counter() - t)
+        toks.append(d.tokens)
+    lat = np.array(lat) * 1000
+    p50, p95, p99 = np.percentile(lat, [50, 95, 99])
+    return [(f"latency per decision, batch 1 ({n} states)", float(np.mean(lat)) / 1000,
+             f"p50 {p50:.1f} ms, p95 {p95:.1f} ms, p99 {p99:.1f} ms, {np.mean(toks):.1f} tokens")]
+
+
+SECTIONS = {"states": bench_states, "lockstep": bench_lockstep, "latency": bench_latency}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--only", default=",".join(SECTIONS), help=f"comma list of {list(SECTIONS)}")
+    ap.add_argument("--model", default="runs/tiny-cpu/grpo", help="checkpoint for the model sections")
     args = ap.parse_args()
     import os
 
@@ -50,7 +100,9 @@ def main() -> None:
           f"python={platform.python_version()} numpy={np.__version__}")
     print(f"{'benchmark':<48} {'seconds':>10}  note")
     for name in args.only.split(","):
-        for label, secs, note in SECTIONS[name]():
+        fn = SECTIONS[name]
+        rows = fn() if name == "states" else fn(args.model)
+        for label, secs, note in rows:
             print(f"{label:<48} {secs:>10.3f}  {note}")
 
 

@@ -126,3 +126,67 @@ def greedy_accuracy(agent: ActionAgent, rows: Sequence[dict[str, Any]]) -> dict[
     return {"accuracy": float(ok.mean()), "n": len(rows), "format_rate": float((pred != -99).mean()),
             "per_rule": per_rule, "errors": int((~ok).sum()),
             "mean_tokens": float(np.mean([d.tokens for d in dec])), "decisions": dec}
+
+
+class OpenAIBackend:
+    """An OpenAI-compatible chat endpoint (GPT-4o, DeepSeek-V3, a vLLM server); requests run concurrently
+    and each completion's latency is its own request's wall time."""
+
+    def __init__(self, model: str, base_url: str | None = None, api_key_env: str = "OPENAI_API_KEY",
+                 max_concurrency: int = 16, timeout_s: float = 120.0, max_retries: int = 3,
+                 max_tokens: int = 1024, temperature: float = 0.0, client: Any = None) -> None:
+        import os
+
+        self.model, self.max_concurrency, self.max_tokens = model, max_concurrency, max_tokens
+        self.temperature = temperature
+        self.name = f"openai:{model}"
+        if client is None:
+            from openai import OpenAI
+
+            key = os.environ.get(api_key_env)
+            if not key:
+                raise RuntimeError(f"OpenAIBackend: set the environment variable {api_key_env} (api_key_env)")
+            client = OpenAI(base_url=base_url, api_key=key, timeout=timeout_s, max_retries=max_retries)
+        self.client = client
+
+    def _one(self, messages: list[dict[str, str]], do_sample: bool) -> Generation:
+        t0 = time.perf_counter()
+        try:
+            resp = self.client.chat.completions.create(model=self.model, messages=messages,
+                                                       max_tokens=self.max_tokens,
+                                                       temperature=self.temperature if not do_sample else 0.7)
+            text = resp.choices[0].message.content or ""
+            tokens = int(getattr(getattr(resp, "usage", None), "completion_tokens", 0) or 0)
+        except Exception as e:  # noqa: BLE001  (a failed request is an invalid answer, not a crash)
+            logger.warning("OpenAIBackend: request failed: %s", type(e).__name__)
+            text, tokens = "", 0
+        return Generation(text, tokens, time.perf_counter() - t0)
+
+    def generate(self, prompts, do_sample: bool | None = None, seed: int | None = None) -> list[Generation]:
+        from concurrent.futures import ThreadPoolExecutor
+
+        with ThreadPoolExecutor(self.max_concurrency) as pool:
+            return list(pool.map(lambda p: self._one(p, bool(do_sample)), prompts))
+
+
+class VLLMBackend:
+    """vLLM in-process (the `vllm` extra, GPUs): `LLM.chat` over a batch of prompts."""
+
+    def __init__(self, model: str, max_new_tokens: int = 512, temperature: float = 1.0,
+                 gpu_memory_utilization: float = 0.8, **llm_kwargs: Any) -> None:
+        try:
+            from vllm import LLM, SamplingParams
+        except ImportError as e:  # pragma: no cover - GPU machines only
+            raise ImportError("VLLMBackend needs the vllm extra: pip install -e '.[vllm]'") from e
+        self._SamplingParams = SamplingParams
+        self.llm = LLM(model=model, gpu_memory_utilization=gpu_memory_utilization, **llm_kwargs)
+        self.max_new_tokens, self.temperature = max_new_tokens, temperature
+        self.name = f"vllm:{model}"
+
+    def generate(self, prompts, do_sample: bool | None = None, seed: int | None = None) -> list[Generation]:
+        params = self._SamplingParams(max_tokens=self.max_new_tokens, seed=seed,
+                                      temperature=self.temperature if do_sample else 0.0)
+        t0 = time.perf_counter()
+        outs = self.llm.chat(list(prompts), params, use_tqdm=False)
+        dt = time.perf_counter() - t0
+        return [Generation(o.outputs[0].text, len(o.outputs[0].token_ids), dt) for o in outs]

@@ -37,6 +37,7 @@ def register(name: str, help_text: str, loader: Callable[[], tuple[tuple[type, .
 def _usage() -> str:
     lines = ["usage: rulealign <command> [--config FILE] [--field VALUE ...]", "", "commands:"]
     lines += [f"  {name:<12} {help_text}" for name, (help_text, _) in COMMANDS.items()]
+    lines += [f"  {'run':<12} every stage of a recipe folder in order: rulealign run recipes/tiny-cpu"]
     lines += ["", "`rulealign <command> --help` lists a command's fields."]
     return "\n".join(lines)
 
@@ -49,6 +50,11 @@ def main(argv: list[str] | None = None) -> Any:
         print(_usage())
         return 0
     name, rest = argv[0], argv[1:]
+    if name == "run":
+        from .runner import main as run_main
+
+        logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+        return run_main(rest)
     if name not in COMMANDS:
         print(f"rulealign: unknown command {name!r}; allowed: {sorted(COMMANDS)}\n\n{_usage()}", file=sys.stderr)
         return 2

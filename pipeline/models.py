@@ -169,9 +169,8 @@ def load_model(model_args: Any, device_map: Any = None) -> tuple[Any, Any]:
                          bool(getattr(model_args, "trust_remote_code", False)))
     model = AutoModelForCausalLM.from_pretrained(path, **model_init_kwargs(model_args, device_map))
     if getattr(model_args, "use_peft", False):
-        from trl import get_peft_config
-
         from peft import get_peft_model
+        from trl import get_peft_config
 
         model = get_peft_model(model, get_peft_config(model_args))
     return model, tok

@@ -8,8 +8,9 @@ Two kinds behind one interface:
 
 Reasoning styles:
 - `digits` (for tiny models trained from scratch): each comparison is written as aligned digit
-  pairs, sign first, e.g. T=+25.3 against shi=+30.0 -> `shi ++ 23 50 30 < no`. The pair that
-  decides is then a local pattern, not a long-range subtraction (see the README for why).
+  pairs, sign first, up to the first pair that differs, e.g. T=+25.3 against shi=+30.0 ->
+  `shi ++ 23 < no`. The relation is then decided by two adjacent digits, not by a long-range
+  subtraction (see the README for the measurements behind this choice).
 - `words` (for pretrained models): the same checks in plain language, in a few phrasings chosen by
   seed so the student does not learn one string.
 """
@@ -55,19 +56,29 @@ def _holds(rel: str, op: str) -> bool:
     return {">=": rel in (">", "="), "<=": rel in ("<", "="), ">": rel == ">", "<": rel == "<"}[op]
 
 
-def digit_pairs(a: int, b: int) -> str:
-    """Aligned digit pairs of two tenths values, sign first: (253, 300) -> '++ 23 50 30'.
+def digit_pairs(a: int, b: int) -> tuple[str, str]:
+    """(pairs, relation) of two tenths values, compared as a person does it, left to right.
 
-    When both are negative the pairs are written b-digit first ((-63, -50) -> '-- 00 56 03'), so that
-    one reading holds for every sign pair: at the first unequal pair, left > right means a > b.
+    The sign pair comes first, then aligned digit pairs up to the first pair that differs; that last
+    pair alone decides, so the relation is always a local comparison of two adjacent digits:
+    (253, 300) -> ('++ 23', '<'), (253, 230) -> ('++ 22 53', '>'), (300, 300) -> ('++ 33 00 00', '=').
+    When both are negative the pairs are written b-digit first, so that at the deciding pair
+    left > right means a > b for every sign pair: (-63, -50) -> ('-- 00 56', '<').
     """
     sa, sb = ("-" if a < 0 else "+"), ("-" if b < 0 else "+")
+    if sa != sb:
+        return sa + sb, (">" if sa == "+" else "<")
     da, db = f"{abs(a):03d}", f"{abs(b):03d}"
     w = max(len(da), len(db))
     da, db = da.zfill(w), db.zfill(w)
     if a < 0 and b < 0:
         da, db = db, da
-    return " ".join([sa + sb] + [x + y for x, y in zip(da, db)])
+    pairs = [sa + sb]
+    for x, y in zip(da, db):
+        pairs.append(x + y)
+        if x != y:
+            return " ".join(pairs), (">" if x > y else "<")
+    return " ".join(pairs), "="
 
 
 def state_of(row: dict[str, Any]) -> dict[str, int]:
@@ -85,9 +96,10 @@ def expert_of(s: dict[str, int]) -> tuple[int, str]:
 def _digits_reasoning(s: dict[str, int], unit: str) -> tuple[str, int]:
     lines = []
     for key, short, op, rule in CHECKS:
-        rel = _relation(s["T"], s[key])
+        pairs, rel = digit_pairs(s["T"], s[key])
+        assert rel == _relation(s["T"], s[key])
         fires = _holds(rel, op)
-        lines.append(f"{short} {digit_pairs(s['T'], s[key])} {rel} {'yes ' + rule if fires else 'no'}")
+        lines.append(f"{short} {pairs} {rel} {'yes ' + rule if fires else 'no'}")
         if fires:
             a = expert_of(s)[0]
             return "\n".join(lines), a

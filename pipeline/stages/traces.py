@@ -29,6 +29,9 @@ class TracesConfig:
     teacher: str = field(default="rule", metadata={"help": "'rule' (built in) or 'api' (OpenAI-compatible)."})
     reasoning_style: str = field(default="digits", metadata={"help": f"Rule teacher style: {list(REASONING_STYLES)}."})
     seed: int = field(default=7, metadata={"help": "Row selection and phrasing seed."})
+    hinted_fraction: float = field(default=0.0, metadata={
+        "help": "Off by default (the paper's claim is zero-shot correction): add this share of extra rows whose "
+                "prompt carries a rule-teacher Wait... hint, so the action agent learns to read hints."})
     push_to_hub: str | None = field(default=None, metadata={"help": "Hub dataset repo id to push to."})
     overwrite: bool = field(default=False, metadata={"help": "Rebuild even if a fresh artifact exists."})
 
@@ -37,8 +40,31 @@ class TracesConfig:
             raise ValueError(f"teacher={self.teacher!r}; allowed: ['rule', 'api']")
         if self.reasoning_style not in REASONING_STYLES:
             raise ValueError(f"reasoning_style={self.reasoning_style!r}; allowed: {list(REASONING_STYLES)}")
+        if not 0.0 <= self.hinted_fraction <= 1.0:
+            raise ValueError(f"hinted_fraction={self.hinted_fraction!r}; allowed: a number in [0, 1]")
         if self.n < 1:
             raise ValueError(f"n={self.n}; allowed: an integer >= 1")
+
+
+def _add_hinted(ds, cfg: TracesConfig):
+    """Extra rows whose user turn ends with a rule-teacher hint (as a failure would get), same completion."""
+    from datasets import concatenate_datasets
+
+    from ..teachers import RuleTeacher
+    from ..text import hint_suffix
+
+    rng = np.random.default_rng(cfg.seed + 1)
+    k = int(round(cfg.hinted_fraction * len(ds)))
+    pick = rng.permutation(len(ds))[:k].tolist()
+    sub = ds.select(pick)
+    hints = RuleTeacher().hints(sub.select_columns(list(STATE_COLUMNS)).to_list(), cfg.seed)
+
+    def add(row, i):
+        msgs = [dict(m) for m in row["prompt"]]
+        msgs[-1]["content"] += hint_suffix(hints[i])
+        return {"prompt": msgs, "hinted": True}
+
+    return concatenate_datasets([ds, sub.map(add, with_indices=True)])
 
 
 def build_traces(cfg: TracesConfig, api: APITeacherConfig | None = None) -> Path:
@@ -67,6 +93,9 @@ def build_traces(cfg: TracesConfig, api: APITeacherConfig | None = None) -> Path
             [{"role": "assistant", "content": completions[i]}] for i in kept_idx
         ])
         ds = ds.add_column("teacher", [teacher.name] * len(ds))
+        ds = ds.add_column("hinted", [False] * len(ds))
+        if cfg.hinted_fraction > 0 and len(ds):
+            ds = _add_hinted(ds, cfg)
         kept = len(kept_idx) / max(n, 1)
         rules = np.array(ds["rule"]) if len(ds) else np.array([])
         stats = {"asked": n, "kept": len(kept_idx), "kept_fraction": round(kept, 4),

@@ -1,0 +1,17 @@
+"""The report (Markdown + self-contained HTML with PNG plots) from saved evaluation records.
+
+    python eval/report.py --eval_dir runs/tiny-cpu/eval --out runs/tiny-cpu/report
+"""
+
+from trl import TrlParser
+
+from pipeline.report import ReportConfig, build_report
+
+
+def main() -> None:
+    (cfg,) = TrlParser((ReportConfig,)).parse_args_and_config()
+    build_report(cfg)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,18 @@
+"""The three evaluation protocols (SPEC §7) for any set of controllers.
+
+    python eval/run.py --config recipes/tiny-cpu/eval.yaml
+    python eval/run.py --controllers hrbc runs/tiny-cpu/grpo openai:gpt-4o --api_base_url https://api.openai.com/v1
+"""
+
+from trl import TrlParser
+
+from pipeline.stages.evaluate import EvalConfig, run_evaluate
+
+
+def main() -> None:
+    (cfg,) = TrlParser((EvalConfig,)).parse_args_and_config()
+    run_evaluate(cfg)
+
+
+if __name__ == "__main__":
+    main()

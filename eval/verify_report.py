@@ -1,0 +1,66 @@
+"""Recompute the report's numbers from the saved per-step records, independently of pipeline.metrics.
+
+    python eval/verify_report.py --eval_dir runs/tiny-cpu/eval --report runs/tiny-cpu/report
+
+Exits 1 (and lists the differences) when any number in report.json disagrees with the records.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import statistics
+import sys
+from pathlib import Path
+
+
+def recompute(recs: list[dict]) -> dict[str, float]:
+    n = len(recs)
+    out = {
+        "n": n,
+        "accuracy": sum(r["final_action"] == r["expert_action"] for r in recs) / n,
+        "first_attempt_accuracy": sum(r["attempts"][0]["action"] == r["expert_action"] for r in recs) / n,
+        "avg_reprompts": sum(len(r["attempts"]) - 1 for r in recs) / n,
+        "fallback_rate": sum(r["outcome"] == "failure" for r in recs) / n,
+        "tokens_per_decision": sum(sum(a["tokens"] for a in r["attempts"]) for r in recs) / n,
+        "latency_mean": statistics.fmean(r["latency_s"] for r in recs),
+        "latency_max": max(r["latency_s"] for r in recs),
+    }
+    if "in_range" in recs[0]:
+        inr = [r["T_low"] - 1e-9 <= round(r["T_exact"], 1) <= r["T_high"] + 1e-9 for r in recs]
+        out["in_range_rate"] = sum(inr) / n
+    return out
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--eval_dir", required=True)
+    ap.add_argument("--report", required=True)
+    args = ap.parse_args()
+    from datasets import load_from_disk
+
+    numbers = json.loads((Path(args.report) / "report.json").read_text())
+    bad, checked = [], 0
+    for rec_dir in sorted(Path(args.eval_dir).glob("*/*/records")):
+        ctrl, run = rec_dir.parent.parent.name, rec_dir.parent.name
+        recs = load_from_disk(str(rec_dir)).to_list()
+        groups = {"": recs}
+        for s in sorted({r.get("scenario_set") for r in recs if r.get("scenario_set")}):
+            groups[f"set:{s}"] = [r for r in recs if r.get("scenario_set") == s]
+        for g, rs in groups.items():
+            rep = numbers[ctrl][run] if not g else numbers[ctrl][run][g]
+            mine = recompute(rs)
+            rep_flat = {**rep, "latency_mean": rep["latency_s"]["mean"], "latency_max": rep["latency_s"]["max"]}
+            for k, v in mine.items():
+                checked += 1
+                if not math.isclose(v, rep_flat[k], rel_tol=1e-9, abs_tol=1e-12):
+                    bad.append(f"{ctrl}/{run}/{g or 'all'} {k}: report {rep_flat[k]} != records {v}")
+    print(f"verify_report: {checked} numbers checked, {len(bad)} differences")
+    for b in bad:
+        print("  " + b)
+    return 1 if bad else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

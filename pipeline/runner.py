@@ -1,0 +1,163 @@
+"""`rulealign run RECIPE_DIR`: every stage of a recipe, in order, resumable.
+
+A recipe folder holds `pipeline.yaml` (the stage list) and one YAML per stage. A stage is skipped
+when its stamp (the hash of its YAML, its overrides and every upstream stamp) is unchanged; a
+changed config reruns it and everything after it; a stage that was interrupted (no stamp yet)
+runs again and resumes from what it left (trainers from their last checkpoint, API teachers from
+their request cache).
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import logging
+import shutil
+import sys
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+logger = logging.getLogger(__name__)
+
+# stage kind -> (dataclass types, function); trainer stages parse trl configs too.
+def _stage_table() -> dict[str, Any]:
+    from trl import GRPOConfig, ModelConfig, SFTConfig
+
+    from .report import ReportConfig, build_report
+    from .simulate import SimulateConfig, run_simulate
+    from .stages.evaluate import EvalConfig, run_evaluate
+    from .stages.grpo import GRPOScriptArguments, run_grpo
+    from .stages.reprompt import (
+        HintsConfig,
+        ProfileConfig,
+        RepromptScriptArguments,
+        run_hints,
+        run_profile,
+        run_reprompt,
+    )
+    from .stages.sft import ActionScriptArguments, run_sft
+    from .stages.states import StatesConfig, build_states
+    from .stages.traces import TracesConfig, build_traces
+    from .teachers import APITeacherConfig
+
+    return {
+        "states": ((StatesConfig,), build_states),
+        "simulate": ((SimulateConfig,), run_simulate),
+        "traces": ((TracesConfig, APITeacherConfig), build_traces),
+        "sft": ((ActionScriptArguments, SFTConfig, ModelConfig), run_sft),
+        "grpo": ((GRPOScriptArguments, GRPOConfig, ModelConfig), run_grpo),
+        "profile": ((ProfileConfig,), run_profile),
+        "hints": ((HintsConfig, APITeacherConfig), run_hints),
+        "reprompt": ((RepromptScriptArguments, SFTConfig, ModelConfig), run_reprompt),
+        "eval": ((EvalConfig,), run_evaluate),
+        "report": ((ReportConfig,), build_report),
+    }
+
+
+@dataclass
+class RunConfig:
+    recipe: str = field(default="recipes/tiny-cpu", metadata={"help": "Recipe folder with pipeline.yaml."})
+    only: list[str] | None = field(default=None, metadata={"help": "Run only these stages (names)."})
+    set: list[str] | None = field(default=None, metadata={"help": "Overrides 'stage.field=value' (repeatable)."})
+
+
+def _stamp(prev: str, cfg_text: str, overrides: list[str]) -> str:
+    return hashlib.sha256(json.dumps([prev, cfg_text, overrides]).encode()).hexdigest()[:16]
+
+
+def load_pipeline(recipe: Path) -> dict[str, Any]:
+    import yaml
+
+    p = recipe / "pipeline.yaml"
+    if not p.is_file():
+        raise FileNotFoundError(f"run: {p} not found; a recipe folder needs a pipeline.yaml listing its stages")
+    spec = yaml.safe_load(p.read_text()) or {}
+    table = _stage_table()
+    for i, st in enumerate(spec.get("stages", [])):
+        for k in ("name", "kind", "config", "output"):
+            if k not in st:
+                raise ValueError(f"run: {p}: stages[{i}] lacks {k!r} (needs name, kind, config, output)")
+        if st["kind"] not in table:
+            raise ValueError(f"run: {p}: stages[{i}].kind={st['kind']!r}; allowed: {sorted(table)}")
+    return spec
+
+
+def run_pipeline(cfg: RunConfig) -> dict[str, Any]:
+    from trl import TrlParser
+
+    recipe = Path(cfg.recipe)
+    spec = load_pipeline(recipe)
+    table = _stage_table()
+    root = Path(spec.get("out", f"runs/{recipe.name}"))
+    stamps_dir = root / ".stamps"
+    stamps_dir.mkdir(parents=True, exist_ok=True)
+    overrides: dict[str, list[str]] = {}
+    for o in cfg.set or []:
+        if "." not in o or "=" not in o:
+            raise ValueError(f"run: --set {o!r}; allowed form: stage.field=value")
+        stage, rest = o.split(".", 1)
+        k, v = rest.split("=", 1)
+        overrides.setdefault(stage, []).extend([f"--{k}", v])
+    prev = ""
+    t_all = time.perf_counter()
+    timings: list[tuple[str, str, float]] = []
+    for i, st in enumerate(spec["stages"]):
+        name, kind = st["name"], st["kind"]
+        cfg_path = recipe / st["config"]
+        ov = list(st.get("args", [])) + overrides.get(name, [])
+        stamp = _stamp(prev, cfg_path.read_text(), ov)
+        prev = stamp
+        stamp_file = stamps_dir / f"{name}.json"
+        old = json.loads(stamp_file.read_text()) if stamp_file.exists() else None
+        if cfg.only and name not in cfg.only:
+            continue
+        head = f"[{i + 1}/{len(spec['stages'])}] {name}"
+        if old and old.get("stamp") == stamp and Path(st["output"]).exists():
+            print(f"{head}: up to date, skipped", flush=True)
+            timings.append((name, "skipped", 0.0))
+            continue
+        if old and old.get("stamp") != stamp and Path(st["output"]).exists():
+            # config (or something upstream) changed: what this stage made is stale
+            logger.info("run: %s changed, removing %s", name, st["output"])
+            p = Path(st["output"])
+            shutil.rmtree(p) if p.is_dir() else p.unlink()
+            stamp_file.unlink()
+        print(f"{head}: running ({kind}, {cfg_path})", flush=True)
+        t0 = time.perf_counter()
+        types, fn = table[kind]
+        configs = TrlParser(types).parse_args_and_config(args=["--config", str(cfg_path), *ov])
+        fn(*configs)
+        dt = time.perf_counter() - t0
+        stamp_file.write_text(json.dumps({"stamp": stamp, "seconds": round(dt, 1), "config": str(cfg_path),
+                                          "overrides": ov, "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S")}))
+        timings.append((name, "ran", dt))
+        print(f"{head}: done in {dt:.0f} s (total {time.perf_counter() - t_all:.0f} s)", flush=True)
+    total = time.perf_counter() - t_all
+    print(f"run: {recipe} finished in {total:.0f} s")
+    summary = {"timings": timings, "total_seconds": total}
+    report = spec.get("report")
+    if report and (Path(report) / "report.json").exists():
+        from .report import headline
+
+        h = headline(report, spec.get("main_controller", ""))
+        if h:
+            print(f"run: report {Path(report) / 'report.md'}\n"
+                  f"run: protocol (i) Acc {100 * h['accuracy']:.2f} % (first attempt "
+                  f"{100 * h['first_attempt_accuracy']:.2f} %), reprompts/step {h['avg_reprompts']:.3f}, "
+                  f"fallback {100 * h['fallback_rate']:.2f} %, format {100 * h['format_consistency']:.2f} %, "
+                  f"IRR {100 * h.get('in_range_rate', float('nan')):.1f} %")
+            summary["headline"] = h
+    return summary
+
+
+def main(argv: list[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    if argv and not argv[0].startswith("-"):
+        argv = ["--recipe", argv[0], *argv[1:]]
+    from trl import TrlParser
+
+    (cfg,) = TrlParser((RunConfig,)).parse_args_and_config(args=argv)
+    run_pipeline(cfg)
+    return 0

@@ -1,0 +1,246 @@
+"""Stage 8 (SPEC §7): the three evaluation protocols, never mixed.
+
+- closed_loop (i): 30 randomised experiments x 500 steps from the `eval` seed stream, plus the
+  feasible set (`feasible` stream) in the same lockstep batch; rule validator; expert fallback.
+- benchmark (ii): a fixed set of 1,500 states from the `benchmark` stream, the same for every model.
+- remap (iii): unit renamed (default F); the agent's own actions drive the plant (fallback = agent),
+  once with no validator and once per extra validator (default: the digital twin).
+
+Each run writes its per-step records as a dataset under `<out>/<controller>/<run>/`, with the HRBC
+reference on the same scenarios, and a summary computed from those records.
+"""
+
+from __future__ import annotations
+
+import logging
+import re
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..artifacts import atomic_dir, is_fresh, write_json_atomic, write_manifest
+from ..loop import LoopConfig, RuleActionAgent, run_closed_loop, run_static
+from ..metrics import in_range_of_rollout, summarize
+from ..plant import PlantParams, Scenarios, rollout_hrbc, sample_scenarios
+from ..spec import validate_unit
+
+logger = logging.getLogger(__name__)
+PROTOCOLS = ("closed_loop", "benchmark", "remap")
+
+
+@dataclass
+class EvalConfig:
+    out: str = field(default="runs/eval", metadata={"help": "Output folder."})
+    controllers: list[str] = field(default_factory=lambda: ["hrbc"], metadata={
+        "help": "Each: 'hrbc', a local checkpoint path, 'vllm:<path>' (vLLM in-process) or 'openai:<model>' "
+                "(OpenAI-compatible endpoint)."})
+    protocols: list[str] = field(default_factory=lambda: list(PROTOCOLS), metadata={"help": f"Of {list(PROTOCOLS)}."})
+    episodes: int = field(default=30, metadata={"help": "Experiments per scenario set."})
+    steps: int = field(default=500, metadata={"help": "Steps per experiment."})
+    feasible: bool = field(default=True, metadata={"help": "Also run the feasible scenario set (SPEC §7)."})
+    remap_episodes: int | None = field(default=None, metadata={"help": "Experiments for remap (default: episodes)."})
+    remap_steps: int | None = field(default=None, metadata={"help": "Steps for remap (default: steps)."})
+    starts_steps: int = field(default=200, metadata={"help": "Steps of the cold/hot-start runs (0: skip)."})
+    benchmark_states: int = field(default=1500, metadata={"help": "States of protocol (ii)."})
+    seed: int = field(default=7, metadata={"help": "Root seed (eval / feasible / benchmark streams)."})
+    n_max: int = field(default=3, metadata={"help": "Attempts per step."})
+    reprompt: str = field(default="rule", metadata={"help": "'rule', 'empty' (plain retry), 'none' (no retry), "
+                                                            "'api', or a reprompt-agent checkpoint path."})
+    retry_temperature: float = field(default=0.0, metadata={"help": "Sampling temperature of retries (0: greedy)."})
+    remap_unit: str = field(default="F", metadata={"help": "Unit symbol of protocol (iii)."})
+    remap_validators: list[str] = field(default_factory=lambda: ["none", "twin"],
+                                        metadata={"help": "Validators of protocol (iii) runs."})
+    prompt_style: str = field(default="compact", metadata={"help": "Prompt style of local models."})
+    api_prompt_style: str = field(default="full", metadata={"help": "Prompt style of API models."})
+    api_base_url: str | None = field(default=None, metadata={"help": "OpenAI-compatible endpoint of API models."})
+    api_key_env: str = field(default="OPENAI_API_KEY", metadata={"help": "Env var with the API key."})
+    batch_size: int = field(default=256, metadata={"help": "Generate batch size of local models."})
+    max_new_tokens: int = field(default=160, metadata={"help": "Completion budget of local models."})
+    band: float = field(default=2.0, metadata={"help": "Spec band."})
+    safety_margin: float = field(default=5.0, metadata={"help": "Spec safety margin."})
+    device: str | None = field(default=None, metadata={"help": "cpu / cuda."})
+    overwrite: bool = field(default=False, metadata={"help": "Rerun finished runs."})
+
+    def __post_init__(self) -> None:
+        bad = [p for p in self.protocols if p not in PROTOCOLS]
+        if bad:
+            raise ValueError(f"protocols entry {bad[0]!r}; allowed: {list(PROTOCOLS)}")
+        for v in self.remap_validators:
+            if v not in ("none", "twin", "rules"):
+                raise ValueError(f"remap_validators entry {v!r}; allowed: ['none', 'twin', 'rules']")
+        validate_unit(self.remap_unit)
+        if self.episodes < 1 or self.steps < 1 or self.benchmark_states < 1:
+            raise ValueError("episodes, steps and benchmark_states must be integers >= 1")
+
+
+def controller_name(spec: str) -> str:
+    if spec == "hrbc":
+        return "hrbc"
+    if spec.startswith(("openai:", "vllm:")):
+        kind, rest = spec.split(":", 1)
+        return f"{kind}-" + re.sub(r"[^A-Za-z0-9._-]", "_", Path(rest).name if kind == "vllm" else rest)
+    return re.sub(r"[^A-Za-z0-9._-]", "_", Path(spec).name or "model")
+
+
+def make_agent(spec: str, cfg: EvalConfig) -> Any:
+    from ..agents import ActionAgent, OpenAIBackend, TransformersBackend
+
+    if spec == "hrbc":
+        return RuleActionAgent()
+    if spec.startswith("openai:"):
+        return ActionAgent(OpenAIBackend(spec.split(":", 1)[1], cfg.api_base_url, cfg.api_key_env),
+                           cfg.api_prompt_style)
+    if spec.startswith("vllm:"):
+        from ..agents import VLLMBackend
+
+        return ActionAgent(VLLMBackend(spec.split(":", 1)[1], cfg.max_new_tokens), cfg.prompt_style)
+    if not Path(spec).exists():
+        raise FileNotFoundError(f"controllers entry {spec!r}: no such checkpoint (or use 'hrbc' / 'openai:<model>')")
+    return ActionAgent(TransformersBackend.from_path(spec, cfg.device, max_new_tokens=cfg.max_new_tokens,
+                                                     batch_size=cfg.batch_size), cfg.prompt_style)
+
+
+def make_reprompt(spec: str, cfg: EvalConfig) -> Any:
+    from ..loop import EmptyRepromptAgent, TeacherRepromptAgent
+    from ..teachers import APITeacher, APITeacherConfig, RuleTeacher
+
+    if spec == "rule":
+        return TeacherRepromptAgent(RuleTeacher())
+    if spec == "empty":
+        return EmptyRepromptAgent()
+    if spec == "none":
+        return None
+    if spec == "api":
+        return TeacherRepromptAgent(APITeacher(APITeacherConfig()))
+    if Path(spec).exists():
+        from .reprompt import ModelRepromptAgent
+
+        return ModelRepromptAgent.from_path(spec, cfg.device, batch_size=cfg.batch_size)
+    raise ValueError(f"reprompt={spec!r}; allowed: 'rule', 'empty', 'none', 'api', or a checkpoint path")
+
+
+def scenario_sets(cfg: EvalConfig, episodes: int, steps: int) -> tuple[Scenarios, list[str]]:
+    sets = [sample_scenarios(episodes, steps, cfg.seed, "eval", "paper")]
+    names = ["paper"] * episodes
+    if cfg.feasible:
+        sets.append(sample_scenarios(episodes, steps, cfg.seed, "feasible", "feasible"))
+        names += ["feasible"] * episodes
+    scn = Scenarios(np.concatenate([s.T0 for s in sets]), np.concatenate([s.T_set for s in sets]),
+                    np.concatenate([s.T_out for s in sets]), np.concatenate([s.noise for s in sets]), "mixed")
+    return scn, names
+
+
+def start_scenarios(steps: int = 200, seed: int = 7) -> Scenarios:
+    """Cold (T_out = 22) and hot (T_out = 28) starts from T0 = 12, 17, ..., 42 with T_set = 25 (paper figures)."""
+    T0 = np.tile(np.arange(12.0, 42.1, 5.0), 2)
+    amb = np.repeat([22.0, 28.0], len(T0) // 2)
+    rng = np.random.default_rng(np.random.SeedSequence([seed, 99]))
+    return Scenarios(T0, np.full(len(T0), 25.0), np.repeat(amb[:, None], steps, axis=1),
+                     rng.standard_normal((len(T0), steps)), "starts")
+
+
+def _save_run(folder: Path, records: list[dict[str, Any]], key: Any, extra: dict[str, Any]) -> dict[str, Any]:
+    from datasets import Dataset
+
+    with atomic_dir(folder) as tmp:
+        Dataset.from_list(records).save_to_disk(str(tmp / "records"))
+        summary = {**extra, **summarize(records)}
+        if "scenario_set" in records[0]:
+            for s in sorted({r["scenario_set"] for r in records}):
+                summary[f"set:{s}"] = summarize([r for r in records if r["scenario_set"] == s])
+        write_json_atomic(tmp / "summary.json", summary)
+        write_manifest(tmp, key, "evaluate", {"run": extra.get("run")})
+    return summary
+
+
+def _hrbc_reference(scn: Scenarios, names: list[str], cfg: EvalConfig) -> dict[str, Any]:
+    r = rollout_hrbc(scn, cfg.band, cfg.safety_margin, PlantParams())
+    names_arr = np.array(names)
+    out = {}
+    for s in sorted(set(names)):
+        m = names_arr == s
+        irr, irr_after = in_range_of_rollout(r.T[m], r.thresholds["T_low"][m], r.thresholds["T_high"][m])
+        out[s] = {"in_range_rate": irr, "in_range_rate_after": irr_after}
+    return out
+
+
+def run_evaluate(cfg: EvalConfig) -> Path:
+    out = Path(cfg.out)
+    out.mkdir(parents=True, exist_ok=True)
+    controllers = list(cfg.controllers)
+    if "hrbc" not in controllers:  # HRBC on the same scenarios is the reference of every IRR (cheap)
+        controllers.insert(0, "hrbc")
+    for spec in controllers:
+        name = controller_name(spec)
+        agent = None
+        runs: list[tuple[str, dict[str, Any]]] = []
+        if "closed_loop" in cfg.protocols:
+            runs.append(("closed_loop", {"validator": "rules", "fallback": "expert", "unit": "Q",
+                                         "reprompt": cfg.reprompt}))
+            if cfg.starts_steps:
+                runs.append(("starts", {"validator": "rules", "fallback": "expert", "unit": "Q",
+                                        "reprompt": cfg.reprompt}))
+        if "benchmark" in cfg.protocols:
+            runs.append(("benchmark", {"validator": "rules", "fallback": "expert", "unit": "Q",
+                                       "reprompt": cfg.reprompt}))
+        if "remap" in cfg.protocols:
+            for v in cfg.remap_validators:
+                runs.append((f"remap_{v}", {"validator": v, "fallback": "agent", "unit": cfg.remap_unit,
+                                            "reprompt": cfg.reprompt if v != "none" else "none"}))
+        for run, opts in runs:
+            folder = out / name / run
+            key = {"controller": spec, "run": run, "opts": opts, "cfg": {
+                k: getattr(cfg, k) for k in ("episodes", "steps", "feasible", "remap_episodes", "remap_steps",
+                                             "benchmark_states", "seed", "n_max", "starts_steps", "retry_temperature",
+                                             "prompt_style", "max_new_tokens", "band", "safety_margin")}}
+            if not cfg.overwrite and is_fresh(folder, key):
+                logger.info("evaluate: %s/%s is up to date, skipping", name, run)
+                continue
+            if agent is None:
+                agent = make_agent(spec, cfg)
+            loop_cfg = LoopConfig(n_max=cfg.n_max, validator=opts["validator"], fallback=opts["fallback"],
+                                  retry_temperature=cfg.retry_temperature)
+            reprompt = make_reprompt(opts["reprompt"], cfg)
+            t0 = time.perf_counter()
+            if run == "benchmark":
+                from .states import sample_states, states_to_columns
+
+                arr = sample_states(cfg.benchmark_states, cfg.seed, "benchmark", band=cfg.band,
+                                    safety_margin=cfg.safety_margin)
+                cols = states_to_columns(arr, ["Q"], cfg.prompt_style, cfg.seed)
+                keys = ("T", "T_set", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev", "unit")
+                rows = [{k: cols[k][i] for k in keys} for i in range(cfg.benchmark_states)]
+                rows = [{**r, "a_prev": int(r["a_prev"])} for r in rows]
+                records = run_static(rows, agent, loop_cfg, reprompt, protocol=run, seed=cfg.seed)
+                hrbc = None
+            elif run == "starts":
+                scn = start_scenarios(cfg.starts_steps, cfg.seed)
+                names = ["cold" if a == 22.0 else "hot" for a in scn.T_out[:, 0]]
+                records = run_closed_loop(scn, agent, loop_cfg, reprompt, cfg.band, cfg.safety_margin,
+                                          unit="Q", protocol=run, seed=cfg.seed)
+                for r in records:
+                    r["scenario_set"] = names[r["episode"]]
+                hrbc = _hrbc_reference(scn, names, cfg)
+            else:
+                eps = cfg.episodes if run == "closed_loop" else (cfg.remap_episodes or cfg.episodes)
+                steps = cfg.steps if run == "closed_loop" else (cfg.remap_steps or cfg.steps)
+                scn, names = scenario_sets(cfg, eps, steps)
+                records = run_closed_loop(scn, agent, loop_cfg, reprompt, cfg.band, cfg.safety_margin,
+                                          unit=opts["unit"], protocol=run, seed=cfg.seed)
+                for r in records:
+                    r["scenario_set"] = names[r["episode"]]
+                hrbc = _hrbc_reference(scn, names, cfg)
+            wall = time.perf_counter() - t0
+            summary = _save_run(folder, records, key, {"controller": spec, "name": name, "run": run, **opts,
+                                                       "wall_seconds": round(wall, 1), "hrbc": hrbc})
+            msg = (f"evaluate: {name}/{run}: Acc {summary['accuracy']:.4f} (first attempt "
+                   f"{summary['first_attempt_accuracy']:.4f}), reprompts/step {summary['avg_reprompts']:.3f}, "
+                   f"format {summary['format_consistency']:.4f}")
+            if "set:paper" in summary and "in_range_rate" in summary["set:paper"]:
+                msg += (f", IRR paper {summary['set:paper']['in_range_rate']:.3f} "
+                        f"(HRBC {hrbc['paper']['in_range_rate']:.3f})")
+            print(msg + f" [{wall:.0f} s]")
+    return out

@@ -1,0 +1,18 @@
+"""Distillation of the Reprompt Agent (SPEC §6.7): SFT on (state, wrong completion) -> Wait... hint.
+
+    accelerate launch recipes/reprompt.py --config recipes/tiny-cpu/reprompt.yaml
+"""
+
+from trl import ModelConfig, SFTConfig, TrlParser
+
+from pipeline.stages.reprompt import RepromptScriptArguments, run_reprompt
+
+
+def main() -> None:
+    parser = TrlParser((RepromptScriptArguments, SFTConfig, ModelConfig))
+    script_args, training_args, model_args = parser.parse_args_and_config()
+    run_reprompt(script_args, training_args, model_args)
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,98 @@
+"""End to end: the tiny recipe at micro size (a few steps per stage) through `rulealign run`."""
+
+import json
+import shutil
+from pathlib import Path
+
+import pytest
+import yaml
+from datasets import load_from_disk
+
+from pipeline.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+MICRO = {
+    "states.yaml": {"n": 3000, "n_test": 40},
+    "traces.yaml": {"n": 3000},
+    "sft.yaml": {"max_steps": 60, "tiny_hidden_size": 32, "tiny_layers": 2, "eval_n": 40, "curve_every": 30,
+                 "curve_n": 20, "save_steps": 30, "per_device_train_batch_size": 32, "warmup_steps": 5,
+                 "learning_rate": 3.0e-3, "logging_steps": 10},
+    "grpo.yaml": {"max_steps": 2, "prompt_pool": 32, "min_prompts": 16, "pass_rate_samples": 1, "eval_n": 40,
+                  "per_device_train_batch_size": 16, "generation_batch_size": 16, "max_completion_length": 96,
+                  "save_steps": 1, "logging_steps": 1, "max_new_tokens": 96},
+    "profile.yaml": {"episodes": 2, "steps": 10, "threshold_states": 100, "heldout_states": 100,
+                     "sample_passes": 1, "target_failures": 200, "max_new_tokens": 96},
+    "hints.yaml": {"star_filter": False, "max_new_tokens": 96},
+    "reprompt.yaml": {"max_steps": 4, "save_steps": 2, "logging_steps": 2, "compare_n": 8},
+    "eval.yaml": {"episodes": 2, "steps": 8, "starts_steps": 4, "benchmark_states": 12, "max_new_tokens": 96,
+                  "n_max": 2},
+    "report.yaml": {},
+}
+
+
+def micro_recipe(tmp: Path) -> Path:
+    rec = tmp / "recipe"
+    rec.mkdir()
+    runs = str(tmp / "runs")
+    for f in (REPO / "recipes" / "tiny-cpu").glob("*.yaml"):
+        text = f.read_text().replace("runs/tiny-cpu", runs)
+        cfg = yaml.safe_load(text)
+        if f.name != "pipeline.yaml":
+            cfg.update(MICRO[f.name])
+        (rec / f.name).write_text(yaml.safe_dump(cfg))
+    return rec
+
+
+@pytest.mark.slow
+def test_micro_recipe_end_to_end(tmp_path, capsys):
+    rec = micro_recipe(tmp_path)
+    runs = tmp_path / "runs"
+    assert main(["run", str(rec)]) == 0
+    out = capsys.readouterr().out
+    for stage in ("states", "traces", "sft", "grpo", "profile", "hints", "reprompt", "eval", "report"):
+        assert f"] {stage}: done in" in out, stage
+        assert (runs / stage).exists(), stage
+        if stage not in ("eval", "report"):
+            m = json.loads((runs / stage / "manifest.json").read_text())
+            assert m["complete"] and "versions" in m
+    # consistency between stages
+    states = load_from_disk(str(runs / "states"))
+    traces = load_from_disk(str(runs / "traces"))["train"]
+    assert len(traces) == 3000 and set(traces["rule"]) <= set(states["train"]["rule"])
+    sft_eval = json.loads((runs / "sft" / "heldout_eval.json").read_text())
+    grpo_eval = json.loads((runs / "grpo" / "heldout_eval.json").read_text())
+    assert sft_eval["n"] == grpo_eval["n"] == 40
+    assert grpo_eval["accuracy_before"] == pytest.approx(sft_eval["accuracy"])  # same states, same checkpoint
+    assert len((runs / "sft" / "learning_curve.jsonl").read_text().splitlines()) == 2
+    # the action agent never trains on hints: neither SFT traces nor GRPO prompts carry one
+    assert not any(traces["hinted"])
+    for split in (traces, states["train"]):
+        assert not any("Hint:" in m["content"] or "Wait..." in m["content"] for p in split["prompt"] for m in p)
+    hints = load_from_disk(str(runs / "hints"))["train"]
+    assert all(h.startswith("Wait...") for h in hints["hint"])
+    # evaluation records and the report agree (independent recomputation)
+    rep = json.loads((runs / "report" / "report.json").read_text())
+    assert rep["hrbc"]["closed_loop"]["accuracy"] == 1.0
+    assert {"closed_loop", "benchmark", "remap_none", "remap_twin", "starts"} <= set(rep["grpo"])
+    md = (runs / "report" / "report.md").read_text()
+    assert "Protocol (i)" in md and "Protocol (ii)" in md and "Protocol (iii)" in md
+    html = (runs / "report" / "report.html").read_text()
+    assert html.count("data:image/png;base64") >= 4
+    import subprocess
+    import sys
+
+    v = subprocess.run([sys.executable, str(REPO / "eval" / "verify_report.py"), "--eval_dir", str(runs / "eval"),
+                        "--report", str(runs / "report")], capture_output=True, text=True)
+    assert v.returncode == 0, v.stdout
+    # a second run skips every finished stage
+    assert main(["run", str(rec)]) == 0
+    again = capsys.readouterr().out
+    assert again.count("up to date, skipped") == 9
+    # a changed config reruns that stage and what follows, nothing before
+    cfg = yaml.safe_load((rec / "hints.yaml").read_text())
+    cfg["seed"] = 8
+    (rec / "hints.yaml").write_text(yaml.safe_dump(cfg))
+    assert main(["run", str(rec), "--only", "states", "traces", "sft", "grpo", "profile", "hints"]) == 0
+    third = capsys.readouterr().out
+    assert third.count("up to date, skipped") == 5 and "] hints: done in" in third
+    shutil.rmtree(runs / "report")

@@ -1,0 +1,85 @@
+import json
+
+import pytest
+import torch
+from transformers import AutoModelForCausalLM
+from trl import GRPOConfig, ModelConfig, SFTConfig
+
+from pipeline.cli import main
+from pipeline.models import TinyModelConfig, build_tiny_model
+from pipeline.rewards import CASES
+from pipeline.stages.grpo import GRPOScriptArguments, run_grpo
+from pipeline.stages.sft import ActionScriptArguments, run_sft
+
+
+@pytest.fixture(scope="module")
+def sft_model(tmp_path_factory):
+    d = tmp_path_factory.mktemp("g")
+    tiny = d / "tiny"
+    build_tiny_model(TinyModelConfig(out=str(tiny), hidden_size=48, num_hidden_layers=2, num_attention_heads=2,
+                                     num_key_value_heads=2, intermediate_size=96, corpus_states=500))
+    main(["states", "--n", "2000", "--n_test", "16", "--seed", "2", "--out", str(d / "states")])
+    main(["traces", "--states", str(d / "states"), "--out", str(d / "traces"), "--n", "2000"])
+    args = SFTConfig(output_dir=str(d / "sft"), use_cpu=True, bf16=False, activation_checkpointing=False,
+                     max_steps=80, per_device_train_batch_size=32, learning_rate=3e-3, warmup_steps=5,
+                     logging_steps=20, report_to="none", save_strategy="no", max_length=256, disable_tqdm=True)
+    run_sft(ActionScriptArguments(train_data=str(d / "traces"), eval_states=str(d / "states"), eval_n=0), args,
+            ModelConfig(model_name_or_path=str(tiny), dtype="float32"))
+    return d
+
+
+def grpo_args(out, **kw):
+    base = dict(output_dir=str(out), use_cpu=True, bf16=False, activation_checkpointing=False, num_generations=8,
+                per_device_train_batch_size=16, max_completion_length=96, temperature=1.2, learning_rate=1e-3,
+                beta=0.0, max_steps=2, logging_steps=1, report_to="none", save_strategy="no", disable_tqdm=True)
+    base.update(kw)
+    return GRPOConfig(**base)
+
+
+def test_two_grpo_steps_change_parameters_and_log_case_shares(sft_model):
+    d = sft_model
+    before = {k: v.clone() for k, v in AutoModelForCausalLM.from_pretrained(d / "sft").state_dict().items()}
+    script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=16,
+                                 prompt_pool=64, pass_rate_samples=2, min_prompts=32,
+                                 reward_table={"latch_early_exit": -0.6})
+    run_grpo(script, grpo_args(d / "grpo"), ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
+    after = AutoModelForCausalLM.from_pretrained(d / "grpo").state_dict()
+    assert any(not torch.equal(before[k], after[k]) for k in before)
+    m = json.loads((d / "grpo" / "manifest.json").read_text())
+    logs = [h for h in m["log_history"] if "cases/correct" in h]
+    assert len(logs) == 2
+    for h in logs:
+        assert sum(h[f"cases/{c}"] for c in CASES) == pytest.approx(1.0)
+        assert "rewards/action_reward/mean" in h and "rewards/format_reward/mean" in h
+        assert any(k.startswith("rule_acc/") for k in h)
+    ev = json.loads((d / "grpo" / "heldout_eval.json").read_text())
+    assert {"accuracy_before", "error_rate_before", "error_rate_after", "relative_error_reduction"} <= set(ev)
+    assert m["prompts"]["pool"] == 64 and m["prompts"]["kept"] >= 32
+
+
+def test_grpo_resumes_from_checkpoint(sft_model, caplog):
+    d = sft_model
+    out = d / "grpo_resume"
+    model = ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32")
+    script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
+                                 pass_rate_filter=False, prompt_pool=64)
+    run_grpo(script, grpo_args(out, max_steps=2, save_strategy="steps", save_steps=2), model)
+    assert (out / "checkpoint-2").is_dir()
+    (out / "manifest.json").unlink()  # as if the run had been killed after its checkpoint
+    import logging
+    caplog.set_level(logging.INFO)
+    run_grpo(script, grpo_args(out, max_steps=3, save_strategy="steps", save_steps=2), model)
+    assert "resuming from" in caplog.text and "checkpoint-2" in caplog.text
+    assert json.loads((out / "manifest.json").read_text())["global_step"] == 3
+
+
+def test_grpo_wandb_offline(sft_model, monkeypatch, tmp_path):
+    d = sft_model
+    monkeypatch.setenv("WANDB_MODE", "offline")
+    monkeypatch.setenv("WANDB_DIR", str(tmp_path))
+    script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
+                                 pass_rate_filter=False, prompt_pool=32)
+    run_grpo(script, grpo_args(tmp_path / "out", max_steps=1, report_to="wandb", run_name="t"),
+             ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
+    runs = list((tmp_path / "wandb").glob("offline-run-*"))
+    assert runs and any(p.suffix == ".wandb" for p in runs[0].iterdir())

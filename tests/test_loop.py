@@ -1,0 +1,95 @@
+import numpy as np
+import pytest
+
+from pipeline.loop import (
+    EmptyRepromptAgent,
+    LoopConfig,
+    RuleActionAgent,
+    TeacherRepromptAgent,
+    TwinValidator,
+    run_closed_loop,
+    run_static,
+)
+from pipeline.metrics import summarize
+from pipeline.plant import in_range, rollout_hrbc, sample_scenarios
+from pipeline.teachers import RuleTeacher, expert_of, state_of
+from pipeline.text import action_text
+
+
+class Scripted:
+    """Right except on chosen (episode, step): wrong for the first `k` attempts there."""
+
+    def __init__(self, wrong: dict, invalid_at=()):
+        self.wrong, self.invalid_at, self.seen_hints = wrong, set(invalid_at), {}
+        self.attempt = {}
+
+    def act(self, rows, hints=None, do_sample=None, seed=None):
+        from pipeline.loop import _Decision
+
+        out = []
+        for r, h in zip(rows, hints or [None] * len(rows)):
+            key = (r["episode"], r["step"])
+            k = self.attempt.get(key, 0)
+            self.attempt[key] = k + 1
+            self.seen_hints.setdefault(key, []).append(h)
+            a = expert_of(state_of(r))[0]
+            if k < self.wrong.get(key, 0):
+                a = -a if a != 0 else 1
+            good = f"<think>x</think><answer>{action_text(a)}</answer>"
+            text = "garbage" if key in self.invalid_at and k == 0 else good
+            out.append(_Decision(text, None if text == "garbage" else a, 3, 0.0))
+        return out
+
+
+def test_scripted_outcomes_hints_and_fallback():
+    scn = sample_scenarios(3, 12, seed=1, kind="feasible")
+    agent = Scripted({(0, 3): 1, (1, 5): 2, (2, 7): 5}, invalid_at={(0, 9)})
+    recs = run_closed_loop(scn, agent, LoopConfig(n_max=3), TeacherRepromptAgent(RuleTeacher()), progress=False)
+    by = {(r["episode"], r["step"]): r for r in recs}
+    assert by[(0, 0)]["outcome"] == "pass" and by[(0, 0)]["n_attempts"] == 1
+    assert by[(0, 3)]["outcome"] == "reprompt_success" and by[(0, 3)]["n_attempts"] == 2
+    assert by[(1, 5)]["outcome"] == "reprompt_success" and by[(1, 5)]["n_attempts"] == 3
+    r = by[(2, 7)]
+    assert r["outcome"] == "failure" and r["n_attempts"] == 3 and r["fallback"]
+    assert r["executed_action"] == r["expert_action"] != r["final_action"]
+    assert by[(0, 9)]["outcome"] == "reprompt_success" and by[(0, 9)]["attempts"][0]["action"] is None
+    # each retry saw the hint the reprompt agent wrote after the previous attempt
+    hints = agent.seen_hints[(1, 5)]
+    assert hints[0] is None and hints[1].startswith("Wait...") and hints[2].startswith("Wait...")
+    assert [a["hint"] for a in by[(1, 5)]["attempts"]] == hints
+    assert agent.seen_hints[(0, 0)] == [None]
+    s = summarize(recs)
+    assert s["outcomes"] == {"pass": 36 - 4, "reprompt_success": 3, "failure": 1}
+    assert s["accuracy"] == pytest.approx(35 / 36) and s["first_attempt_accuracy"] == pytest.approx(32 / 36)
+    assert s["avg_reprompts"] == pytest.approx((1 + 2 + 2 + 1) / 36)
+
+
+def test_empty_reprompt_passes_no_hint():
+    scn = sample_scenarios(1, 5, seed=1)
+    agent = Scripted({(0, 2): 1})
+    run_closed_loop(scn, agent, LoopConfig(), EmptyRepromptAgent(), progress=False)
+    assert agent.seen_hints[(0, 2)] == [None, None]
+
+
+def test_hrbc_through_the_loop_matches_simulate():
+    scn = sample_scenarios(6, 300, seed=7)
+    recs = run_closed_loop(scn, RuleActionAgent(), LoopConfig(), None, progress=False)
+    s = summarize(recs)
+    assert s["accuracy"] == 1.0 and s["avg_reprompts"] == 0.0 and s["format_consistency"] == 1.0
+    r = rollout_hrbc(scn)
+    ir = in_range(r.T, r.thresholds["T_low"], r.thresholds["T_high"])
+    assert s["in_range_rate"] == pytest.approx(ir.mean(), abs=1e-12)
+    T = np.array([x["T_exact"] for x in recs]).reshape(300, 6).T  # records are step-major
+    assert np.allclose(T, r.T)
+
+
+def test_static_and_twin():
+    rows = [dict(T=31.0, T_low=23.0, T_high=27.0, T_safe_low=20.0, T_safe_high=30.0, T_out=40.0, a_prev=0, unit="Q",
+                 episode=0, step=i) for i in range(3)]
+    recs = run_static(rows, RuleActionAgent(), LoopConfig())
+    assert all(r["final_correct"] for r in recs)
+    tw = TwinValidator()
+    # at 31 degC with 40 degC outside: heating leaves the envelope further, full cooling brings it back
+    assert list(tw.check(rows[:2], [2, -2])) == [False, True]
+    with pytest.raises(ValueError, match="allowed"):
+        LoopConfig(validator="oracle")
