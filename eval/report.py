@@ -3,12 +3,15 @@
     python eval/report.py --eval_dir runs/tiny-cpu/eval --out runs/tiny-cpu/report
 """
 
+import logging
+
 from trl import TrlParser
 
 from pipeline.report import ReportConfig, build_report
 
 
 def main() -> None:
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     (cfg,) = TrlParser((ReportConfig,)).parse_args_and_config()
     build_report(cfg)
 

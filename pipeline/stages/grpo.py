@@ -37,6 +37,9 @@ class GRPOScriptArguments(ActionScriptArguments):
         default=None, metadata={"help": "Scores of the SPEC §4 cases (correct, latch_early_exit, polarity_inversion, "
                                         "invalid, other); unset keys keep SPEC values."})
     prompt_pool: int = field(default=4000, metadata={"help": "Training states considered for GRPO prompts."})
+    prompt_source: str = field(default="train_data", metadata={
+        "help": "'train_data' (rows of train_data's train split) or 'near_threshold' (fresh states from the train "
+                "seed stream, 90 % on or near a threshold, where the remaining errors live)."})
     pass_rate_filter: bool = field(default=True, metadata={"help": "Keep only prompts the model is unsure of."})
     pass_rate_samples: int = field(default=4, metadata={"help": "Sampled completions per prompt for the filter."})
     pass_rate_temperature: float = field(default=1.0, metadata={"help": "Sampling temperature for the filter."})
@@ -59,10 +62,20 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
 
     from ..agents import ActionAgent, TransformersBackend
 
-    src = load_from_disk(script_args.train_data)["train"]
     rng = np.random.default_rng(seed)
-    idx = rng.permutation(len(src))[: min(script_args.prompt_pool, len(src))]
-    pool = src.select(idx.tolist())
+    if script_args.prompt_source == "near_threshold":
+        from datasets import Dataset
+
+        from .states import sample_states, states_to_columns
+
+        arr = sample_states(script_args.prompt_pool, seed + 101, "train", threshold_fraction=0.9)
+        pool = Dataset.from_dict(states_to_columns(arr, ["Q"], "compact", seed))
+    elif script_args.prompt_source == "train_data":
+        src = load_from_disk(script_args.train_data)["train"]
+        idx = rng.permutation(len(src))[: min(script_args.prompt_pool, len(src))]
+        pool = src.select(idx.tolist())
+    else:
+        raise ValueError(f"prompt_source={script_args.prompt_source!r}; allowed: ['train_data', 'near_threshold']")
     stats: dict[str, Any] = {"pool": len(pool)}
     if script_args.pass_rate_filter and len(pool):
         rows = pool.select_columns(["T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev", "unit",
@@ -82,14 +95,15 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
             model.train()
         rate = hits / script_args.pass_rate_samples
         keep = np.flatnonzero(rate <= script_args.pass_rate_max)
+        stats["unsure"] = int(len(keep))
         if len(keep) < script_args.min_prompts:
             rest = np.setdiff1d(np.arange(len(rows)), keep)
             keep = np.concatenate([keep, rng.permutation(rest)[: script_args.min_prompts - len(keep)]])
         stats.update(kept=int(len(keep)), mean_pass_rate=float(rate.mean()), filter_seconds=round(
             time.perf_counter() - t0, 1))
         pool = pool.select(sorted(keep.tolist()))
-        logger.info("grpo: pass-rate filter kept %d of %d prompts (mean sampled pass rate %.3f)", len(keep),
-                    len(rows), rate.mean())
+        logger.info("grpo: pass-rate filter: %d of %d prompts unsure (mean sampled pass rate %.3f); training on %d",
+                    stats["unsure"], len(rows), rate.mean(), len(keep))
     cols = ["prompt", "action", "rule", "unit"]
     return pool.select_columns(cols), stats
 

@@ -6,12 +6,13 @@ dtype: float32
 train_data: runs/tiny-cpu/states
 eval_states: runs/tiny-cpu/states
 eval_n: 2000
-prompt_pool: 3000
+prompt_pool: 8000
+prompt_source: near_threshold
 pass_rate_filter: true
-pass_rate_samples: 4
+pass_rate_samples: 2
 pass_rate_temperature: 1.0
 pass_rate_max: 0.99
-min_prompts: 256
+min_prompts: 128
 # Rewards (names from pipeline.rewards.REWARD_REGISTRY; scores are data)
 reward_funcs: [action, format]
 reward_weights: [1.0, 0.1]
@@ -35,7 +36,7 @@ learning_rate: 2.0e-5
 lr_scheduler_type: constant_with_warmup
 warmup_steps: 10
 beta: 0.0
-max_steps: 200
+max_steps: 300
 logging_steps: 10
 log_completions: false
 save_strategy: steps
