@@ -36,7 +36,7 @@ class EvalConfig:
     out: str = field(default="runs/eval", metadata={"help": "Output folder."})
     controllers: list[str] = field(default_factory=lambda: ["hrbc"], metadata={
         "help": "Each: 'hrbc', a local checkpoint path, 'vllm:<path>' (vLLM in-process) or 'openai:<model>' "
-                "(OpenAI-compatible endpoint)."})
+                "(OpenAI-compatible endpoint); '@closed_loop,benchmark' after it limits its protocols."})
     protocols: list[str] = field(default_factory=lambda: list(PROTOCOLS), metadata={"help": f"Of {list(PROTOCOLS)}."})
     episodes: int = field(default=30, metadata={"help": "Experiments per scenario set."})
     steps: int = field(default=500, metadata={"help": "Steps per experiment."})
@@ -171,22 +171,27 @@ def run_evaluate(cfg: EvalConfig) -> Path:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     controllers = list(cfg.controllers)
-    if "hrbc" not in controllers:  # HRBC on the same scenarios is the reference of every IRR (cheap)
+    if not any(c.partition("@")[0] == "hrbc" for c in controllers):  # HRBC on the same scenarios is the reference of every IRR (cheap)
         controllers.insert(0, "hrbc")
-    for spec in controllers:
+    for entry in controllers:
+        spec, _, only = entry.partition("@")  # "PATH@benchmark,closed_loop" limits a controller's protocols
+        protocols = only.split(",") if only else cfg.protocols
+        bad = [p for p in protocols if p not in PROTOCOLS]
+        if bad:
+            raise ValueError(f"controllers entry {entry!r}: protocol {bad[0]!r}; allowed: {list(PROTOCOLS)}")
         name = controller_name(spec)
         agent = None
         runs: list[tuple[str, dict[str, Any]]] = []
-        if "closed_loop" in cfg.protocols:
+        if "closed_loop" in protocols:
             runs.append(("closed_loop", {"validator": "rules", "fallback": "expert", "unit": "Q",
                                          "reprompt": cfg.reprompt}))
             if cfg.starts_steps:
                 runs.append(("starts", {"validator": "rules", "fallback": "expert", "unit": "Q",
                                         "reprompt": cfg.reprompt}))
-        if "benchmark" in cfg.protocols:
+        if "benchmark" in protocols:
             runs.append(("benchmark", {"validator": "rules", "fallback": "expert", "unit": "Q",
                                        "reprompt": cfg.reprompt}))
-        if "remap" in cfg.protocols:
+        if "remap" in protocols:
             for v in cfg.remap_validators:
                 runs.append((f"remap_{v}", {"validator": v, "fallback": "agent", "unit": cfg.remap_unit,
                                             "reprompt": cfg.reprompt if v != "none" else "none"}))

@@ -149,7 +149,8 @@ def run_profile(cfg: ProfileConfig) -> Path:
 @dataclass
 class HintsConfig:
     profile: str = field(default="runs/tiny-cpu/profile", metadata={"help": "Error profile dataset."})
-    model: str = field(default="runs/tiny-cpu/grpo", metadata={"help": "Action agent re-asked by the STaR filter."})
+    action_model: str = field(default="runs/tiny-cpu/grpo", metadata={"help": "Action agent the STaR filter "
+                                                                                "re-asks."})
     out: str = field(default="runs/tiny-cpu/hints", metadata={"help": "Output folder."})
     teacher: str = field(default="rule", metadata={"help": "'rule' or 'api'."})
     star_filter: bool = field(default=True, metadata={"help": "Keep a hint only if it makes the agent answer right."})
@@ -180,8 +181,8 @@ def run_hints(cfg: HintsConfig, api: APITeacherConfig | None = None) -> Path:
     cand = [(f, h) for f, h, lk in zip(fails, hints, leaked) if not lk]
     kept_mask = [True] * len(cand)
     if cfg.star_filter and cand:
-        agent = ActionAgent(TransformersBackend.from_path(cfg.model, cfg.device, max_new_tokens=cfg.max_new_tokens,
-                                                          batch_size=cfg.batch_size))
+        agent = ActionAgent(TransformersBackend.from_path(cfg.action_model, cfg.device,
+                                                          max_new_tokens=cfg.max_new_tokens, batch_size=cfg.batch_size))
         dec = agent.act([f for f, _ in cand], [h for _, h in cand], do_sample=False)
         kept_mask = [d.action == f["expert_action"] for d, (f, _) in zip(dec, cand)]
     rows = [{**f, "hint": h, "prompt": reprompt_prompt(f), "completion": [{"role": "assistant", "content": h}]}

@@ -1,15 +1,18 @@
-# Stage 8: the three protocols for the SFT and GRPO action agents (HRBC runs beside as the reference).
+# Stage 8: the three protocols for the GRPO action agent; the SFT checkpoint on the benchmark
+# (base vs trained); HRBC beside as the reference of every in-range rate.
 out: runs/tiny-cpu/eval
-controllers: [hrbc, runs/tiny-cpu/grpo, runs/tiny-cpu/sft]
+controllers: [hrbc, runs/tiny-cpu/grpo, "runs/tiny-cpu/sft@benchmark"]
 protocols: [closed_loop, benchmark, remap]
 episodes: 30
 steps: 500
 feasible: true
 starts_steps: 150
+remap_steps: 200
 benchmark_states: 1500
 seed: 7
 n_max: 3
 reprompt: runs/tiny-cpu/reprompt
+retry_temperature: 1.0
 remap_unit: F
 remap_validators: [none, twin]
 batch_size: 512

@@ -1,6 +1,6 @@
 # Stage 6: rule-teacher Wait... hints, leak check, STaR filter (re-ask the action agent with the hint).
 profile: runs/tiny-cpu/profile
-model: runs/tiny-cpu/grpo
+action_model: runs/tiny-cpu/grpo
 out: runs/tiny-cpu/hints
 teacher: rule
 star_filter: true
