@@ -72,5 +72,7 @@ def main(argv: list[str] | None = None) -> Any:
     return 0
 
 
-if __name__ == "__main__":
-    sys.exit(main())
+if __name__ == "__main__":  # `python -m pipeline.cli`: use the imported module, where commands register
+    from pipeline.cli import main as _main
+
+    sys.exit(_main())

@@ -54,27 +54,40 @@ class NoValidator:
 
 @dataclass
 class TwinValidator:
-    """Predictive digital twin: roll the candidate action forward `horizon` steps on the nominal plant
-    (ambient held at its current value) and reject it when the predicted temperature leaves the safety
-    envelope, unless the action brings a temperature already outside the envelope closer to it."""
+    """Predictive digital twin: roll each candidate action forward `horizon` steps on the nominal plant
+    (ambient held at its current value). An action is accepted when the predicted temperature stays
+    inside the safety envelope, or, when no action can keep it inside (an infeasible moment), when it
+    does as well as the best action does (smallest predicted distance to the envelope)."""
 
     plant: PlantParams = field(default_factory=PlantParams)
     horizon: int = 5
     name: str = "twin"
 
-    def check(self, rows, actions) -> np.ndarray:
+    def predicted_distance(self, rows) -> np.ndarray:
+        """(len(rows), 5): distance outside the envelope after `horizon` steps, per action -2..2."""
         pl = ThermalPlant(self.plant)
-        ok = np.zeros(len(rows), bool)
-        for i, (r, a) in enumerate(zip(rows, actions)):
-            if a is None:
-                continue
-            lo, hi = r["T_safe_low"], r["T_safe_high"]
-            T = np.array([float(r["T_exact"] if "T_exact" in r else r["T"])])
-            dist0 = max(lo - T[0], T[0] - hi, 0.0)
+        T0 = np.array([float(r.get("T_exact", r["T"])) for r in rows])
+        T_out = np.array([float(r.get("T_out", r.get("T_exact", r["T"]))) for r in rows])
+        lo = np.array([r["T_safe_low"] for r in rows])
+        hi = np.array([r["T_safe_high"] for r in rows])
+        out = np.empty((len(rows), 5))
+        for j, a in enumerate(range(-2, 3)):
+            T = T0.copy()
             for _ in range(self.horizon):
-                T = pl.nominal_step(T, np.array([r.get("T_out", T[0])]), np.array([a]))
-            dist = max(lo - T[0], T[0] - hi, 0.0)
-            ok[i] = dist == 0.0 or dist < dist0
+                T = pl.nominal_step(T, T_out, np.full(len(rows), a))
+            out[:, j] = np.maximum(np.maximum(lo - T, T - hi), 0.0)
+        return out
+
+    def check(self, rows, actions) -> np.ndarray:
+        if not len(rows):
+            return np.zeros(0, bool)
+        dist = self.predicted_distance(rows)
+        best = dist.min(axis=1)
+        ok = np.zeros(len(rows), bool)
+        for i, a in enumerate(actions):
+            if a is not None:
+                d = dist[i, int(a) + 2]
+                ok[i] = d == 0.0 or d <= best[i] + 1e-9
         return ok
 
 

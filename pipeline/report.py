@@ -39,6 +39,8 @@ class ReportConfig:
     base: str | None = field(default=None, metadata={"help": "Controller shown as the base-model ablation."})
     trace_episode: int = field(default=-1, metadata={"help": "Episode of the execution-trace figure "
                                                              "(-1: the one with the most reprompts)."})
+    training_dirs: list[str] = field(default_factory=list, metadata={
+        "help": "Checkpoint folders whose learning_curve.jsonl / heldout_eval.json go into the report."})
 
 
 def load_runs(eval_dir: str | Path) -> dict[str, dict[str, list[dict[str, Any]]]]:
@@ -147,6 +149,29 @@ def plot_starts(recs, path: Path, title: str) -> None:
     plt.close(fig)
 
 
+def plot_learning_curves(dirs: list[str], path: Path) -> list[list[str]]:
+    """Held-out accuracy against training wall time (from each stage's learning_curve.jsonl)."""
+    import matplotlib.pyplot as plt
+
+    fig, ax = plt.subplots(figsize=(6, 3.4))
+    rows = []
+    for d in dirs:
+        f = Path(d) / "learning_curve.jsonl"
+        if not f.is_file():
+            continue
+        pts = [json.loads(x) for x in f.read_text().splitlines() if x.strip()]
+        ax.plot([p["train_seconds"] / 60 for p in pts], [100 * p["accuracy"] for p in pts], "o-", label=Path(d).name)
+        rows += [[Path(d).name, str(p["step"]), f"{p['train_seconds']:.0f}", _pct(p["accuracy"])] for p in pts]
+    ax.set_xlabel("training wall time (min)")
+    ax.set_ylabel("held-out greedy accuracy (%)")
+    ax.grid(alpha=0.3)
+    ax.legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+    return rows
+
+
 def plot_latency(recs, path: Path, title: str) -> None:
     import matplotlib.pyplot as plt
 
@@ -211,7 +236,7 @@ def _irr(s: dict[str, Any], h: dict[str, Any] | None, st: str) -> str:
 
 
 def build_markdown(numbers: dict[str, Any], main: str | None, base: str | None, figures: list[tuple[str, str]]) -> str:
-    ctrls = list(numbers)
+    ctrls = [c for c in numbers if not c.startswith("_")]
     hrbc = numbers.get("hrbc", {})
     md = ["# rulealign report", "",
           "Every number below is recomputed from the per-step records saved under the evaluation folder "
@@ -358,7 +383,34 @@ def build_report(cfg: ReportConfig) -> Path:
         if "starts" in runs[main]:
             plot_starts(runs[main]["starts"], tmp / "starts.png", f"{main}: cold and hot starts, T0 in 12..42")
             figures.append(("starts.png", "Cold-start (T_out = 22) and hot-start (T_out = 28) trajectories"))
+        training_md = []
+        if cfg.training_dirs:
+            curve_rows = plot_learning_curves(cfg.training_dirs, tmp / "learning_curve.png")
+            if curve_rows:
+                figures.append(("learning_curve.png", "SFT: held-out greedy accuracy against training wall time"))
+            rows = []
+            for d in cfg.training_dirs:
+                acc = {}
+                for tag in ("heldout_before", "heldout"):  # recomputed from the saved per-state decisions
+                    f = Path(d) / f"{tag}_decisions.jsonl"
+                    if f.is_file():
+                        recs = [json.loads(x) for x in f.read_text().splitlines() if x.strip()]
+                        ok = [r["predicted"] == r["action"] for r in recs]
+                        acc[tag] = (float(np.mean(ok)), len(ok), len(ok) - int(sum(ok)))
+                if "heldout" in acc:
+                    a, n, err = acc["heldout"]
+                    before = _pct(acc["heldout_before"][0]) if "heldout_before" in acc else "–"
+                    rows.append([Path(d).name, str(n), before, _pct(a), str(err)])
+                    numbers.setdefault("_training", {})[Path(d).name] = {
+                        "n": n, "accuracy": a, "errors": err,
+                        "accuracy_before": acc["heldout_before"][0] if "heldout_before" in acc else None}
+            if rows:
+                training_md = ["## Training: held-out greedy accuracy", "",
+                               _table(["stage", "held-out states", "before the stage", "after", "errors after"],
+                                      rows), ""]
         md = build_markdown(numbers, main, base, figures)
+        if training_md:
+            md = md.replace("\n## Figures", "\n" + "\n".join(training_md) + "\n## Figures", 1)
         (tmp / "report.md").write_text(md)
         (tmp / "report.html").write_text(_html(md, figures, tmp))
         write_json_atomic(tmp / "report.json", numbers)

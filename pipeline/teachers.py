@@ -8,9 +8,9 @@ Two kinds behind one interface:
 
 Reasoning styles:
 - `digits` (for tiny models trained from scratch): each comparison is written as aligned digit
-  pairs, sign first, up to the first pair that differs, e.g. T=+25.3 against shi=+30.0 ->
-  `shi ++ 23 < no`. The relation is then decided by two adjacent digits, not by a long-range
-  subtraction (see the README for the measurements behind this choice).
+  pairs (T's digit, the threshold's digit), sign first, up to the first pair that differs, e.g.
+  T=+25.3 against shi=+30.0 -> `shi ++ 23 < no`. The relation is then decided by the two digits just
+  written, not by a long-range comparison (see the README for the measurements behind this choice).
 - `words` (for pretrained models): the same checks in plain language, in a few phrasings chosen by
   seed so the student does not learn one string.
 """
@@ -59,11 +59,11 @@ def _holds(rel: str, op: str) -> bool:
 def digit_pairs(a: int, b: int) -> tuple[str, str]:
     """(pairs, relation) of two tenths values, compared as a person does it, left to right.
 
-    The sign pair comes first, then aligned digit pairs up to the first pair that differs; that last
-    pair alone decides, so the relation is always a local comparison of two adjacent digits:
-    (253, 300) -> ('++ 23', '<'), (253, 230) -> ('++ 22 53', '>'), (300, 300) -> ('++ 33 00 00', '=').
-    When both are negative the pairs are written b-digit first, so that at the deciding pair
-    left > right means a > b for every sign pair: (-63, -50) -> ('-- 00 56', '<').
+    The sign pair comes first, then aligned digit pairs (a's digit, b's digit) up to the first pair
+    that differs; that pair alone decides, so the relation is a local comparison of two adjacent
+    digits, reversed when both numbers are negative (the sign pair starts the line):
+    (253, 300) -> ('++ 23', '<'), (253, 230) -> ('++ 22 53', '>'), (300, 300) -> ('++ 33 00 00', '='),
+    (-63, -50) -> ('-- 00 65', '<').
     """
     sa, sb = ("-" if a < 0 else "+"), ("-" if b < 0 else "+")
     if sa != sb:
@@ -71,13 +71,12 @@ def digit_pairs(a: int, b: int) -> tuple[str, str]:
     da, db = f"{abs(a):03d}", f"{abs(b):03d}"
     w = max(len(da), len(db))
     da, db = da.zfill(w), db.zfill(w)
-    if a < 0 and b < 0:
-        da, db = db, da
     pairs = [sa + sb]
     for x, y in zip(da, db):
         pairs.append(x + y)
         if x != y:
-            return " ".join(pairs), (">" if x > y else "<")
+            bigger = x > y if sa == "+" else x < y
+            return " ".join(pairs), (">" if bigger else "<")
     return " ".join(pairs), "="
 
 
@@ -345,11 +344,16 @@ class APITeacher:
         return None
 
     def _map(self, requests: list[dict[str, Any]]) -> list[dict[str, str] | None]:
+        """Each distinct request is sent at most once (identical states share one answer)."""
         from tqdm.auto import tqdm
 
+        keys = [RequestCache.key(r) for r in requests]
+        unique = dict(zip(keys, requests))
         with ThreadPoolExecutor(self.cfg.max_concurrency) as pool:
-            return list(tqdm(pool.map(self._call, requests), total=len(requests), desc=f"teacher {self.cfg.model}",
-                             disable=len(requests) < 50))
+            answers = list(tqdm(pool.map(self._call, unique.values()), total=len(unique),
+                                desc=f"teacher {self.cfg.model}", disable=len(unique) < 50))
+        by_key = dict(zip(unique, answers))
+        return [by_key[k] for k in keys]
 
     def traces(self, rows: Sequence[dict[str, Any]], seed: int = 0) -> list[str | None]:
         reqs = []

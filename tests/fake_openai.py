@@ -86,6 +86,9 @@ def make_handler(st: State):
                                              "reasoning_content": reasoning}}],
                     "usage": {"prompt_tokens": 1, "completion_tokens": 1, "total_tokens": 2}}
             out = json.dumps(resp).encode()
+            with st.lock:
+                if st.killed:
+                    return  # the client is being killed: this answer is never delivered
             self.send_response(200)
             self.send_header("Content-Type", "application/json")
             self.send_header("Content-Length", str(len(out)))

@@ -93,3 +93,9 @@ def test_static_and_twin():
     assert list(tw.check(rows[:2], [2, -2])) == [False, True]
     with pytest.raises(ValueError, match="allowed"):
         LoopConfig(validator="oracle")
+
+
+def test_twin_accepts_the_best_action_when_none_is_safe():
+    row = dict(T=10.0, T_low=23.0, T_high=27.0, T_safe_low=20.0, T_safe_high=30.0, T_out=-20.0, a_prev=2, unit="Q")
+    assert list(TwinValidator().check([row] * 3, [2, 1, -2])) == [True, False, False]
+    assert list(TwinValidator().check([row], [None])) == [False]

@@ -97,17 +97,21 @@ def test_api_traces_survive_kill_and_resume(tmp_path):
         assert proc["p"].returncode == -9  # killed midway by the server
         assert not (tmp_path / "traces").exists()  # nothing half-written under the final name
         first = st.answered
-        assert first == 60
+        assert 60 <= first < 150
         st.kill_after, st.killed = None, False
         done = subprocess.run(cmd, env=env, capture_output=True, text=True, timeout=120)
         assert done.returncode == 0, done.stdout + done.stderr
     finally:
         srv.shutdown()
     served = (tmp_path / "served.log").read_text().split()
-    assert len(served) == len(set(served)) == 150  # no request asked twice, none skipped
+    train = load_from_disk(str(states))["train"]
+    idx = np.random.default_rng(7).permutation(len(train))[:150]  # the rows the traces stage asks about
+    distinct = {(r["T"], r["T_low"], r["a_prev"], r["unit"]) for r in train.select(idx.tolist())}
+    assert len(served) == len(set(served)) == len(distinct)  # no request asked twice, none skipped
     ds = load_from_disk(str(tmp_path / "traces"))["train"]
     # rejection filter: every kept trace agrees with the rules, and about 1 in 5 was dropped
     assert 0.65 < len(ds) / 150 < 0.95
+    assert len(ds) + sum(1 for line in done.stdout.splitlines() if "dropped" in line) <= 150
     for r in ds:
         ref = reference_rule(r["T"], r["T_low"], r["T_high"], r["T_safe_low"], r["T_safe_high"], r["a_prev"])[0]
         assert parse_completion(r["completion"], r["unit"]).action == ref == r["action"]

@@ -171,7 +171,8 @@ def run_evaluate(cfg: EvalConfig) -> Path:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     controllers = list(cfg.controllers)
-    if not any(c.partition("@")[0] == "hrbc" for c in controllers):  # HRBC on the same scenarios is the reference of every IRR (cheap)
+    # HRBC on the same scenarios is the reference of every IRR (and cheap)
+    if not any(c.partition("@")[0] == "hrbc" for c in controllers):
         controllers.insert(0, "hrbc")
     for entry in controllers:
         spec, _, only = entry.partition("@")  # "PATH@benchmark,closed_loop" limits a controller's protocols
@@ -193,8 +194,10 @@ def run_evaluate(cfg: EvalConfig) -> Path:
                                        "reprompt": cfg.reprompt}))
         if "remap" in protocols:
             for v in cfg.remap_validators:
+                # no validator: nobody rejects, so the agent's first answer is executed (invalid: hold a_prev)
                 runs.append((f"remap_{v}", {"validator": v, "fallback": "agent", "unit": cfg.remap_unit,
-                                            "reprompt": cfg.reprompt if v != "none" else "none"}))
+                                            "reprompt": cfg.reprompt if v != "none" else "none",
+                                            "n_max": cfg.n_max if v != "none" else 1}))
         for run, opts in runs:
             folder = out / name / run
             key = {"controller": spec, "run": run, "opts": opts, "cfg": {
@@ -206,8 +209,8 @@ def run_evaluate(cfg: EvalConfig) -> Path:
                 continue
             if agent is None:
                 agent = make_agent(spec, cfg)
-            loop_cfg = LoopConfig(n_max=cfg.n_max, validator=opts["validator"], fallback=opts["fallback"],
-                                  retry_temperature=cfg.retry_temperature)
+            loop_cfg = LoopConfig(n_max=opts.get("n_max", cfg.n_max), validator=opts["validator"],
+                                  fallback=opts["fallback"], retry_temperature=cfg.retry_temperature)
             reprompt = make_reprompt(opts["reprompt"], cfg)
             t0 = time.perf_counter()
             if run == "benchmark":

@@ -154,6 +154,7 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
                    "error_rate_before": err_b, "error_rate_after": err_a, "relative_error_reduction": rel,
                    "per_rule_before": before["per_rule"]}
         write_heldout(out, res, rows, summary)
+        write_heldout(out, before, rows, {}, name="heldout_before")
         extra.update(heldout_accuracy=res["accuracy"], heldout_accuracy_before=before["accuracy"])
         print(f"grpo: held-out greedy accuracy {before['accuracy']:.4f} -> {res['accuracy']:.4f} "
               f"(error {err_b:.4f} -> {err_a:.4f}, {100 * rel:+.1f} % relative reduction)")

@@ -59,15 +59,17 @@ def evaluate_heldout(model: Any, tok: Any, rows: list[dict[str, Any]], batch_siz
     return res
 
 
-def write_heldout(out_dir: str | Path, res: dict[str, Any], rows: list[dict[str, Any]], extra: dict) -> None:
+def write_heldout(out_dir: str | Path, res: dict[str, Any], rows: list[dict[str, Any]], extra: dict,
+                  name: str = "heldout") -> None:
     from ..artifacts import write_json_atomic
 
     out_dir = Path(out_dir)
     summary = {k: v for k, v in res.items() if k != "decisions"} | extra
-    with open(out_dir / "heldout_decisions.jsonl", "w") as f:
+    with open(out_dir / f"{name}_decisions.jsonl", "w") as f:
         for r, d in zip(rows, res["decisions"]):
             f.write(json.dumps({**r, "completion": d.completion, "predicted": d.action, "tokens": d.tokens}) + "\n")
-    write_json_atomic(out_dir / "heldout_eval.json", summary)
+    if name == "heldout":
+        write_json_atomic(out_dir / "heldout_eval.json", summary)
 
 
 def learning_curve_callback(tok: Any, rows: list[dict[str, Any]], every: int, out_file: Path, batch_size: int,

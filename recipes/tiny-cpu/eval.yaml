@@ -7,7 +7,7 @@ episodes: 30
 steps: 500
 feasible: true
 starts_steps: 150
-remap_steps: 200
+remap_steps: 150
 benchmark_states: 1500
 seed: 7
 n_max: 3

@@ -2,9 +2,9 @@
 model: runs/tiny-cpu/grpo
 out: runs/tiny-cpu/profile
 seed: 7
-episodes: 30
-steps: 200
-threshold_states: 6000
+episodes: 20
+steps: 150
+threshold_states: 4000
 sample_passes: 2
 temperature: 1.0
 heldout_states: 4000

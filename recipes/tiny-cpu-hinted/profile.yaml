@@ -1,0 +1,12 @@
+# Stage 5: failures of the GRPO action agent (hard closed loop + near-threshold states, greedy and sampled).
+model: runs/tiny-cpu-hinted/sft
+out: runs/tiny-cpu-hinted/profile
+seed: 7
+episodes: 20
+steps: 150
+threshold_states: 4000
+sample_passes: 2
+temperature: 1.0
+heldout_states: 4000
+target_failures: 5000
+batch_size: 500

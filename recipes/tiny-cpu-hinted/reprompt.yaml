@@ -1,0 +1,25 @@
+# Stage 7: distil the Reprompt Agent (a separate tiny model, initialised from the SFT action agent).
+model_name_or_path: runs/tiny-cpu-hinted/sft
+dtype: float32
+hints: runs/tiny-cpu-hinted/hints
+profile: runs/tiny-cpu-hinted/profile
+action_model: runs/tiny-cpu-hinted/sft
+compare_n: 400
+n_max: 3
+retry_temperature: 1.0
+output_dir: runs/tiny-cpu-hinted/reprompt
+use_cpu: true
+bf16: false
+activation_checkpointing: false
+max_length: 384
+per_device_train_batch_size: 32
+learning_rate: 1.0e-3
+lr_scheduler_type: cosine
+warmup_steps: 20
+max_steps: 200
+logging_steps: 20
+save_strategy: steps
+save_steps: 100
+save_total_limit: 1
+report_to: none
+seed: 42
