@@ -16,12 +16,12 @@ from pipeline.stages.sft import ActionScriptArguments, run_sft
 def sft_model(tmp_path_factory):
     d = tmp_path_factory.mktemp("g")
     tiny = d / "tiny"
-    build_tiny_model(TinyModelConfig(out=str(tiny), hidden_size=48, num_hidden_layers=2, num_attention_heads=2,
-                                     num_key_value_heads=2, intermediate_size=96, corpus_states=500))
-    main(["states", "--n", "2000", "--n_test", "16", "--seed", "2", "--out", str(d / "states")])
-    main(["traces", "--states", str(d / "states"), "--out", str(d / "traces"), "--n", "2000"])
+    build_tiny_model(TinyModelConfig(out=str(tiny), hidden_size=64, num_hidden_layers=2, num_attention_heads=4,
+                                     num_key_value_heads=4, intermediate_size=256, corpus_states=500))
+    main(["states", "--n", "8000", "--n_test", "16", "--seed", "2", "--out", str(d / "states")])
+    main(["traces", "--states", str(d / "states"), "--out", str(d / "traces"), "--n", "8000"])
     args = SFTConfig(output_dir=str(d / "sft"), use_cpu=True, bf16=False, activation_checkpointing=False,
-                     max_steps=80, per_device_train_batch_size=32, learning_rate=3e-3, warmup_steps=5,
+                     max_steps=250, per_device_train_batch_size=32, learning_rate=3e-3, warmup_steps=10,
                      logging_steps=20, report_to="none", save_strategy="no", max_length=256, disable_tqdm=True)
     run_sft(ActionScriptArguments(train_data=str(d / "traces"), eval_states=str(d / "states"), eval_n=0), args,
             ModelConfig(model_name_or_path=str(tiny), dtype="float32"))

@@ -48,7 +48,7 @@ def test_sft_changes_parameters_and_lowers_loss(tiny, tmp_path):
     after = AutoModelForCausalLM.from_pretrained(out).state_dict()
     assert any(not torch.equal(before[k], after[k]) for k in before)
     m = json.loads((out / "manifest.json").read_text())
-    losses = [h["loss"] for h in m.get("log_history", [])] or None
+    losses = [h["loss"] for h in m.get("log_history", []) if "loss" in h] or None
     ev = json.loads((out / "heldout_eval.json").read_text())
     assert ev["n"] == 20 and 0.0 <= ev["accuracy"] <= 1.0 and set(ev["per_rule"]) <= set(
         ["safety_high", "safety_low", "upper_band", "lower_band", "latch_heat", "latch_cool", "default"])

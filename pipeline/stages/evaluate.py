@@ -244,9 +244,10 @@ def run_evaluate(cfg: EvalConfig) -> Path:
             wall = time.perf_counter() - t0
             summary = _save_run(folder, records, key, {"controller": spec, "name": name, "run": run, **opts,
                                                        "wall_seconds": round(wall, 1), "hrbc": hrbc})
-            msg = (f"evaluate: {name}/{run}: Acc {summary['accuracy']:.4f} (first attempt "
-                   f"{summary['first_attempt_accuracy']:.4f}), reprompts/step {summary['avg_reprompts']:.3f}, "
-                   f"format {summary['format_consistency']:.4f}")
+            head = summary.get("set:paper", summary)  # protocol (i) proper is the paper set
+            msg = (f"evaluate: {name}/{run}{' (paper set)' if 'set:paper' in summary else ''}: Acc "
+                   f"{head['accuracy']:.4f} (first attempt {head['first_attempt_accuracy']:.4f}), reprompts/step "
+                   f"{head['avg_reprompts']:.3f}, format {head['format_consistency']:.4f}")
             if "set:paper" in summary and "in_range_rate" in summary["set:paper"]:
                 msg += (f", IRR paper {summary['set:paper']['in_range_rate']:.3f} "
                         f"(HRBC {hrbc['paper']['in_range_rate']:.3f})")

@@ -14,5 +14,5 @@ n_max: 3
 reprompt: runs/tiny-cpu/reprompt
 retry_temperature: 1.0
 remap_unit: F
-remap_validators: [none, twin]
+remap_validators: [none]   # add twin for the digital-twin run (slow on CPU: ~3 attempts per step in re-mapping)
 batch_size: 512
