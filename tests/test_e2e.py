@@ -25,7 +25,7 @@ MICRO = {
     "hints.yaml": {"star_filter": False, "max_new_tokens": 96},
     "reprompt.yaml": {"max_steps": 4, "save_steps": 2, "logging_steps": 2, "compare_n": 8},
     "eval.yaml": {"episodes": 2, "steps": 8, "starts_steps": 4, "benchmark_states": 12, "max_new_tokens": 96,
-                  "n_max": 2},
+                  "n_max": 2, "remap_validators": ["none", "twin"]},
     "report.yaml": {},
 }
 

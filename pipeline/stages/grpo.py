@@ -68,7 +68,8 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
 
         from .states import sample_states, states_to_columns
 
-        arr = sample_states(script_args.prompt_pool, seed + 101, "train", threshold_fraction=0.9)
+        arr = sample_states(script_args.prompt_pool, seed + 101, "train", threshold_fraction=0.9,
+                            kinds=("paper", "feasible", "hard"))
         pool = Dataset.from_dict(states_to_columns(arr, ["Q"], "compact", seed))
     elif script_args.prompt_source == "train_data":
         src = load_from_disk(script_args.train_data)["train"]

@@ -41,6 +41,9 @@ class StatesConfig:
         default=0.3, metadata={"help": "Share of trajectory rows whose a_prev is redrawn uniformly in -2..2."}
     )
     min_rule_share: float = field(default=0.06, metadata={"help": "Every rule id gets at least this share."})
+    scenario_kinds: list[str] = field(default_factory=lambda: ["paper", "feasible", "hard"], metadata={
+        "help": "Scenario generators whose HRBC trajectories give the rows (hard: setpoints near the ambient limits, "
+                "so negative limits are covered)."})
     band: float = field(default=2.0, metadata={"help": "Spec band (degC)."})
     safety_margin: float = field(default=5.0, metadata={"help": "Spec safety margin (degC)."})
     units: list[str] = field(default_factory=lambda: ["Q"], metadata={"help": "Unit symbols drawn per row."})
@@ -60,6 +63,11 @@ class StatesConfig:
                 raise ValueError(f"{name}={v!r}; allowed: a number in [0, 1]")
         if self.prompt_style not in PROMPT_STYLES:
             raise ValueError(f"prompt_style={self.prompt_style!r}; allowed: {list(PROMPT_STYLES)}")
+        from ..plant import SCENARIO_KINDS
+
+        bad = [k for k in self.scenario_kinds if k not in SCENARIO_KINDS]
+        if bad or not self.scenario_kinds:
+            raise ValueError(f"scenario_kinds={self.scenario_kinds!r}; allowed: a non-empty list of {list(SCENARIO_KINDS)}")
         if isinstance(self.units, str):
             self.units = [self.units]
         for u in self.units:
@@ -210,7 +218,7 @@ def build_states(cfg: StatesConfig) -> Path:
                 continue
             arr = sample_states(n, cfg.seed, split, cfg.threshold_fraction, cfg.on_threshold_share,
                                 cfg.perturb_prev, cfg.band, cfg.safety_margin, cfg.episode_steps,
-                                min_rule_share=cfg.min_rule_share)
+                                min_rule_share=cfg.min_rule_share, kinds=tuple(cfg.scenario_kinds))
             shares = rule_shares(arr["rule"])
             stats[f"{split} rows"] = n
             stats[f"{split} on a threshold"] = f"{arr['on_threshold'].mean():.3f}"

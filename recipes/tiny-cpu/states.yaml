@@ -4,3 +4,4 @@ n: 100000
 n_test: 2000
 seed: 7
 prompt_style: compact
+scenario_kinds: [paper, feasible, hard]
