@@ -66,6 +66,7 @@ class ProfileConfig:
     batch_size: int = field(default=512, metadata={"help": "Generate batch size."})
     max_new_tokens: int = field(default=160, metadata={"help": "Completion budget."})
     device: str | None = field(default=None, metadata={"help": "cpu / cuda."})
+    prompt_style: str = field(default="compact", metadata={"help": "Action agent prompt style (compact | full)."})
     overwrite: bool = field(default=False, metadata={"help": "Rebuild even if fresh."})
 
 
@@ -101,7 +102,7 @@ def run_profile(cfg: ProfileConfig) -> Path:
         return out
     backend = TransformersBackend.from_path(cfg.model, cfg.device, max_new_tokens=cfg.max_new_tokens,
                                             batch_size=cfg.batch_size, temperature=cfg.temperature)
-    agent = ActionAgent(backend)
+    agent = ActionAgent(backend, cfg.prompt_style)
     t0 = time.perf_counter()
     fails: list[dict[str, Any]] = []
     # 1) closed loop on hard scenarios (the agent's own actions; expert fallback keeps it on track)
@@ -159,6 +160,7 @@ class HintsConfig:
     batch_size: int = field(default=512, metadata={"help": "Generate batch size."})
     max_new_tokens: int = field(default=160, metadata={"help": "Completion budget."})
     device: str | None = field(default=None, metadata={"help": "cpu / cuda."})
+    prompt_style: str = field(default="compact", metadata={"help": "Action agent prompt style (compact | full)."})
     overwrite: bool = field(default=False, metadata={"help": "Rebuild even if fresh."})
 
 
@@ -182,7 +184,8 @@ def run_hints(cfg: HintsConfig, api: APITeacherConfig | None = None) -> Path:
     kept_mask = [True] * len(cand)
     if cfg.star_filter and cand:
         agent = ActionAgent(TransformersBackend.from_path(cfg.action_model, cfg.device,
-                                                          max_new_tokens=cfg.max_new_tokens, batch_size=cfg.batch_size))
+                                                          max_new_tokens=cfg.max_new_tokens, batch_size=cfg.batch_size),
+                            cfg.prompt_style)
         dec = agent.act([f for f, _ in cand], [h for _, h in cand], do_sample=False)
         kept_mask = [d.action == f["expert_action"] for d, (f, _) in zip(dec, cand)]
     rows = [{**f, "hint": h, "prompt": reprompt_prompt(f), "completion": [{"role": "assistant", "content": h}]}
@@ -251,22 +254,39 @@ class RepromptScriptArguments:
 def compare_reprompters(action_model: str, reprompters: dict[str, Any], failures: list[dict[str, Any]],
                         n_max: int = 3, retry_temperature: float = 0.0, batch_size: int = 256,
                         device: str | None = None) -> dict[str, Any]:
-    """Reprompt success rate (a wrong first answer made right within n_max) per reprompt agent, one run."""
+    """Reprompt success rate per reprompt agent, in one run: each recorded failure (its wrong completion is
+    attempt 1) gets up to n_max - 1 retries, each after a hint written for the latest wrong answer."""
     from ..agents import ActionAgent, TransformersBackend
-    from ..loop import RuleValidator, decide
+    from ..loop import _failure_row
 
-    agent = ActionAgent(TransformersBackend.from_path(action_model, device, batch_size=batch_size, temperature=1.0))
-    cfg = LoopConfig(n_max=n_max, retry_temperature=retry_temperature)
-    rows = [{k: f[k] for k in ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev", "unit")}
-            for f in failures]
+    agent = ActionAgent(TransformersBackend.from_path(action_model, device, batch_size=batch_size,
+                                                      temperature=max(retry_temperature, 1e-6)))
+    keys = ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev", "unit")
+    rows = [{k: f[k] for k in keys} for f in failures]
     out: dict[str, Any] = {"n_failures": len(rows), "n_max": n_max, "retry_temperature": retry_temperature}
     for name, rp in reprompters.items():
-        res = decide(rows, agent, RuleValidator(), rp, cfg, seed=11)
-        wrong_first = [r for r in res if not r["attempts"][0]["valid"]]
-        fixed = sum(r["outcome"] == "reprompt_success" for r in wrong_first)
-        out[name] = {"wrong_first": len(wrong_first), "fixed": fixed,
-                     "reprompt_success_rate": fixed / max(len(wrong_first), 1),
-                     "leaked_hints": int(sum(r["leaked_hints"] for r in res))}
+        last = [(f["completion"], f["wrong_action"]) for f in failures]
+        fixed = np.zeros(len(rows), bool)
+        leaked = 0
+        for k in range(n_max - 1):
+            todo = [i for i in range(len(rows)) if not fixed[i]]
+            if not todo:
+                break
+            fails = [_failure_row(rows[i], last[i][0], last[i][1]) for i in todo]
+            hints = rp.hints(fails, seed=11 + k) if rp is not None else [None] * len(todo)
+            clean = []
+            for h, i in zip(hints, todo):
+                ok = h is None or hint_ok(h, failures[i]["expert_action"], rows[i]["unit"])
+                leaked += not ok
+                clean.append(h if ok else None)
+            sample = retry_temperature > 0
+            dec = agent.act([rows[i] for i in todo], clean, do_sample=sample, seed=101 + k if sample else None)
+            for d, i in zip(dec, todo):
+                last[i] = (d.completion, d.action)
+                fixed[i] = d.action == failures[i]["expert_action"]
+        out[name] = {"wrong_first": len(rows), "fixed": int(fixed.sum()),
+                     "reprompt_success_rate": float(fixed.mean()) if len(rows) else float("nan"),
+                     "leaked_hints": int(leaked)}
     return out
 
 

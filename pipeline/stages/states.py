@@ -67,7 +67,8 @@ class StatesConfig:
 
         bad = [k for k in self.scenario_kinds if k not in SCENARIO_KINDS]
         if bad or not self.scenario_kinds:
-            raise ValueError(f"scenario_kinds={self.scenario_kinds!r}; allowed: a non-empty list of {list(SCENARIO_KINDS)}")
+            raise ValueError(f"scenario_kinds={self.scenario_kinds!r}; allowed: a non-empty list of "
+                             f"{list(SCENARIO_KINDS)}")
         if isinstance(self.units, str):
             self.units = [self.units]
         for u in self.units:
