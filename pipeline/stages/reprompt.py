@@ -79,16 +79,19 @@ def _threshold_rows(n: int, seed: int, stream: str) -> list[dict[str, Any]]:
     return [{**{k: cols[k][i] for k in keys}, "a_prev": int(cols["a_prev"][i])} for i in range(n)]
 
 
+def _failure(row: dict[str, Any], completion: str, action: int | None, source: str) -> dict[str, Any] | None:
+    """The failure record of one wrong answer (None when the answer is right)."""
+    a_star, rule = expert_of(state_of(row))
+    if action == a_star:
+        return None
+    return {**{k: row[k] for k in ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev", "unit")},
+            "completion": completion, "wrong_action": action, "expert_action": a_star, "rule": rule,
+            "wrong_rule": _wrong_rule(action), "source": source}
+
+
 def _failures(rows, decisions, source: str) -> list[dict[str, Any]]:
-    out = []
-    for r, d in zip(rows, decisions):
-        a_star, rule = expert_of(state_of(r))
-        if d.action != a_star:
-            out.append({**{k: r[k] for k in ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out",
-                                             "a_prev", "unit")},
-                        "completion": d.completion, "wrong_action": d.action, "expert_action": a_star,
-                        "rule": rule, "wrong_rule": _wrong_rule(d.action), "source": source})
-    return out
+    found = (_failure(r, d.completion, d.action, source) for r, d in zip(rows, decisions))
+    return [f for f in found if f is not None]
 
 
 def run_profile(cfg: ProfileConfig) -> Path:
@@ -109,13 +112,9 @@ def run_profile(cfg: ProfileConfig) -> Path:
     scn = sample_scenarios(cfg.episodes, cfg.steps, cfg.seed, "profile", "hard")
     recs = run_closed_loop(scn, agent, LoopConfig(n_max=1), None, unit="Q", protocol="profile", seed=cfg.seed)
     for r in recs:
-        a = r["attempts"][0]
-        if a["action"] != r["expert_action"]:
-            fails.append({**{k: r[k] for k in ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out",
-                                               "a_prev", "unit")},
-                          "completion": a["completion"], "wrong_action": a["action"],
-                          "expert_action": r["expert_action"], "rule": r["rule"],
-                          "wrong_rule": _wrong_rule(a["action"]), "source": "closed_loop_hard"})
+        f = _failure(r, r["attempts"][0]["completion"], r["attempts"][0]["action"], "closed_loop_hard")
+        if f is not None:
+            fails.append(f)
     # 2) states packed near thresholds, greedy then sampled
     rows = _threshold_rows(cfg.threshold_states, cfg.seed, "profile")
     fails += _failures(rows, agent.act(rows, do_sample=False), "threshold_greedy")
