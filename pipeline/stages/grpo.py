@@ -22,7 +22,7 @@ from .sft import (
     _train_key,
     evaluate_heldout,
     heldout_rows,
-    last_checkpoint,
+    train_resumable,
     write_heldout,
 )
 
@@ -136,15 +136,7 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
     train, prompt_stats = build_grpo_prompts(script_args, model, tok, training_args.seed)
     trainer = GRPOTrainer(model=model, reward_funcs=reward_funcs, args=training_args, train_dataset=train,
                           processing_class=tok)
-    resume = last_checkpoint(str(out)) if training_args.resume_from_checkpoint is None else \
-        training_args.resume_from_checkpoint
-    if resume:
-        logger.info("grpo: resuming from %s", resume)
-    t0 = time.perf_counter()
-    trainer.train(resume_from_checkpoint=resume)
-    train_seconds = time.perf_counter() - t0
-    trainer.save_model(str(out))
-    tok.save_pretrained(str(out))
+    _, train_seconds = train_resumable(trainer, tok, training_args, "grpo")
     extra: dict[str, Any] = {"train_seconds": round(train_seconds, 1), "global_step": trainer.state.global_step,
                              "prompts": prompt_stats, "log_history": trainer.state.log_history}
     if rows and trainer.is_world_process_zero():

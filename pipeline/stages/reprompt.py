@@ -298,7 +298,7 @@ def run_reprompt(script_args: RepromptScriptArguments, training_args: Any, model
     from ..loop import EmptyRepromptAgent, TeacherRepromptAgent
     from ..models import load_model
     from ..teachers import RuleTeacher
-    from .sft import _train_key, last_checkpoint
+    from .sft import _train_key, train_resumable
 
     out = Path(training_args.output_dir)
     key = {"script": script_args, "model": model_args, "train": _train_key(training_args)}
@@ -314,13 +314,7 @@ def run_reprompt(script_args: RepromptScriptArguments, training_args: Any, model
     train = train.select_columns(["prompt", "completion"])
     model, tok = load_model(model_args)
     trainer = SFTTrainer(model=model, args=training_args, train_dataset=train, processing_class=tok)
-    resume = last_checkpoint(str(out)) if training_args.resume_from_checkpoint is None else \
-        training_args.resume_from_checkpoint
-    t0 = time.perf_counter()
-    trainer.train(resume_from_checkpoint=resume)
-    seconds = time.perf_counter() - t0
-    trainer.save_model(str(out))
-    tok.save_pretrained(str(out))
+    _, seconds = train_resumable(trainer, tok, training_args, "reprompt")
     extra: dict[str, Any] = {"train_seconds": round(seconds, 1), "train_rows": len(train),
                              "log_history": trainer.state.log_history}
     if trainer.is_world_process_zero():

@@ -108,6 +108,22 @@ def last_checkpoint(output_dir: str) -> str | None:
     return get_last_checkpoint(output_dir) if Path(output_dir).is_dir() else None
 
 
+def train_resumable(trainer: Any, tok: Any, training_args: Any, stage: str) -> tuple[Any, float]:
+    """Train from the last checkpoint in output_dir (if any), save model + tokenizer there.
+    Returns trl's TrainOutput and the training wall time in seconds."""
+    out = str(training_args.output_dir)
+    resume = last_checkpoint(out) if training_args.resume_from_checkpoint is None else \
+        training_args.resume_from_checkpoint
+    if resume:
+        logger.info("%s: resuming from %s", stage, resume)
+    t0 = time.perf_counter()
+    result = trainer.train(resume_from_checkpoint=resume)
+    seconds = time.perf_counter() - t0
+    trainer.save_model(out)
+    tok.save_pretrained(out)
+    return result, seconds
+
+
 def ensure_tiny_model(script_args: ActionScriptArguments, model_args: Any) -> None:
     if script_args.build_tiny_model and not Path(model_args.model_name_or_path).exists():
         from ..models import TinyModelConfig, build_tiny_model
@@ -148,15 +164,7 @@ def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: 
                                                  script_args.eval_batch_size, script_args.max_new_tokens))
     trainer = SFTTrainer(model=model, args=training_args, train_dataset=train, processing_class=tok,
                          callbacks=callbacks)
-    resume = last_checkpoint(str(out)) if training_args.resume_from_checkpoint is None else \
-        training_args.resume_from_checkpoint
-    if resume:
-        logger.info("sft: resuming from %s", resume)
-    t0 = time.perf_counter()
-    result = trainer.train(resume_from_checkpoint=resume)
-    train_seconds = time.perf_counter() - t0
-    trainer.save_model(str(out))
-    tok.save_pretrained(str(out))
+    result, train_seconds = train_resumable(trainer, tok, training_args, "sft")
     extra: dict[str, Any] = {"train_seconds": round(train_seconds, 1), "train_loss": result.training_loss,
                              "train_rows": len(train), "global_step": trainer.state.global_step,
                              "log_history": trainer.state.log_history}
