@@ -17,6 +17,8 @@ test: $(STAMP)
 
 demo: $(STAMP)
 	$(VENV)/bin/rulealign run recipes/tiny-cpu
+	$(PY) eval/verify_report.py --eval_dir runs/tiny-cpu/eval --report runs/tiny-cpu/report \
+	  --reprompt_dir runs/tiny-cpu/reprompt
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check pipeline recipes eval tests benchmarks

@@ -61,8 +61,19 @@ def bench_lockstep(model: str = "runs/tiny-cpu/grpo", episodes: int = 30, steps:
     for e in range(episodes):
         run_closed_loop(scn.subset([e]), agent, LoopConfig(), rp, progress=False)
     seq = time.perf_counter() - t
+    # The ceiling of any lockstep speed-up with this model on this machine: one batched generate of
+    # `episodes` prompts against `episodes` generates of one prompt (no loop, no plant, no reprompts).
+    recs = run_closed_loop(scn.subset(list(range(episodes))), agent, LoopConfig(n_max=1), None, progress=False,
+                           protocol="probe")[:episodes]
+    rows = [{k: r[k] for k in ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev", "unit")} for r in recs]
+    g1 = timed(lambda: [agent.act([r]) for r in rows], repeat=2)
+    gb = timed(lambda: agent.act(rows), repeat=2)
+    n_att = sum(len(r["attempts"]) for r in recs) / max(len(recs), 1)
     return [(f"lockstep: {episodes} episodes x {steps} steps", lock, f"{model}"),
-            (f"sequential: same {episodes} episodes one by one", seq, f"ratio {seq / lock:.1f}x (target >= 10x)")]
+            (f"sequential: same {episodes} episodes one by one", seq, f"ratio {seq / lock:.1f}x (target >= 10x)"),
+            (f"generate {episodes} prompts one at a time", g1, f"{1000 * g1 / episodes:.1f} ms per prompt"),
+            (f"generate {episodes} prompts as one batch", gb,
+             f"ceiling of the lockstep ratio here: {g1 / gb:.1f}x ({n_att:.2f} attempts/step in the probe)")]
 
 
 def bench_latency(model: str = "runs/tiny-cpu/grpo", n: int = 200):
@@ -93,6 +104,8 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--only", default=",".join(SECTIONS), help=f"comma list of {list(SECTIONS)}")
     ap.add_argument("--model", default="runs/tiny-cpu/grpo", help="checkpoint for the model sections")
+    ap.add_argument("--episodes", type=int, default=30, help="lockstep: episodes advanced together")
+    ap.add_argument("--steps", type=int, default=40, help="lockstep: steps per episode")
     args = ap.parse_args()
     import os
 
@@ -101,7 +114,12 @@ def main() -> None:
     print(f"{'benchmark':<48} {'seconds':>10}  note")
     for name in args.only.split(","):
         fn = SECTIONS[name]
-        rows = fn() if name == "states" else fn(args.model)
+        if name == "states":
+            rows = fn()
+        elif name == "lockstep":
+            rows = fn(args.model, args.episodes, args.steps)
+        else:
+            rows = fn(args.model)
         for label, secs, note in rows:
             print(f"{label:<48} {secs:>10.3f}  {note}")
 

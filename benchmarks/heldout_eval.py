@@ -22,8 +22,10 @@ def main() -> None:
     ap.add_argument("--n", type=int, default=10000)
     ap.add_argument("--seed", type=int, default=7)
     ap.add_argument("--out", default="runs/heldout_compare")
+    ap.add_argument("--kinds", nargs="+", default=["paper", "feasible", "hard"],
+                    help="scenario generators of the states (the tiny recipe's states.scenario_kinds)")
     args = ap.parse_args()
-    arr = sample_states(args.n, args.seed, "test")
+    arr = sample_states(args.n, args.seed, "test", kinds=tuple(args.kinds))
     cols = states_to_columns(arr, ["Q"], "compact", args.seed + 1)
     keys = ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev", "action", "rule", "unit")
     rows = [{k: cols[k][i] for k in keys} for i in range(args.n)]
@@ -34,7 +36,8 @@ def main() -> None:
         res = greedy_accuracy(ActionAgent(TransformersBackend.from_path(m, "cpu", batch_size=512)), rows)
         with open(out / f"{Path(m).name}.jsonl", "w") as f:
             for r, d in zip(rows, res["decisions"]):
-                f.write(json.dumps({**r, "predicted": d.action, "completion": d.completion}) + "\n")
+                f.write(json.dumps({**r, "predicted": d.action, "completion": d.completion},
+                                   default=lambda o: o.item()) + "\n")
         err = 1 - res["accuracy"]
         rel = "" if base_err is None else f", {100 * (base_err - err) / base_err:+.1f} % relative error reduction"
         base_err = err if base_err is None else base_err

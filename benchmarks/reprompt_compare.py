@@ -1,7 +1,7 @@
 """Reprompt success on held-out failures for the distilled Reprompt Agent, the rule teacher and an empty
 hint, in one run (the same comparison the reprompt stage writes to reprompt_eval.json).
 
-    python benchmarks/reprompt_compare.py --recipe_dir runs/tiny-cpu --retry_temperature 1.0
+    python benchmarks/reprompt_compare.py --recipe_dir runs/tiny-cpu --retry_temperatures 0 1
 """
 
 from __future__ import annotations
@@ -22,14 +22,14 @@ def main() -> None:
     ap.add_argument("--recipe_dir", default="runs/tiny-cpu")
     ap.add_argument("--n", type=int, default=1000)
     ap.add_argument("--n_max", type=int, default=3)
-    ap.add_argument("--retry_temperature", type=float, default=1.0)
+    ap.add_argument("--retry_temperatures", type=float, nargs="+", default=[0.0, 1.0])
     args = ap.parse_args()
     d = Path(args.recipe_dir)
     held = load_from_disk(str(d / "profile"))["heldout"].to_list()[: args.n]
-    res = compare_reprompters(str(d / "grpo"), {"distilled": ModelRepromptAgent.from_path(str(d / "reprompt")),
+    res, _ = compare_reprompters(str(d / "grpo"), {"distilled": ModelRepromptAgent.from_path(str(d / "reprompt")),
                                                "rule_teacher": TeacherRepromptAgent(RuleTeacher()),
                                                "empty": EmptyRepromptAgent()},
-                              held, args.n_max, args.retry_temperature)
+                              held, args.n_max, args.retry_temperatures)
     print(json.dumps(res, indent=2))
 
 

@@ -37,6 +37,7 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--eval_dir", required=True)
     ap.add_argument("--report", required=True)
+    ap.add_argument("--reprompt_dir", default=None, help="reprompt-stage folder (its comparison_heldout)")
     args = ap.parse_args()
     from datasets import load_from_disk
 
@@ -56,6 +57,27 @@ def main() -> int:
                 checked += 1
                 if not math.isclose(v, rep_flat[k], rel_tol=1e-9, abs_tol=1e-12):
                     bad.append(f"{ctrl}/{run}/{g or 'all'} {k}: report {rep_flat[k]} != records {v}")
+    # reprompt comparisons: success rate per (failures, controller, arm, retry temperature)
+    comp_dirs = sorted(Path(args.eval_dir).glob("*/reprompt_compare/comparison"))
+    if args.reprompt_dir and (Path(args.reprompt_dir) / "comparison_heldout" / "comparison").is_dir():
+        comp_dirs.append(Path(args.reprompt_dir) / "comparison_heldout" / "comparison")
+    reported = {(r["source"], r["controller"], r["arm"], r["retry_temperature"]): r
+                for r in numbers.get("_reprompt_compare", [])}
+    for d in comp_dirs:
+        ctrl = d.parent.parent.name if d.parent.name == "reprompt_compare" else None
+        groups: dict[tuple, list[dict]] = {}
+        for r in load_from_disk(str(d)).to_list():
+            groups.setdefault((r["source"], ctrl, r["arm"], r["retry_temperature"]), []).append(r)
+        for k, rs in groups.items():
+            rep = reported.get(k)
+            mine = {"wrong_first": len(rs), "fixed": sum(r["fixed"] for r in rs),
+                    "reprompt_success_rate": sum(r["fixed"] for r in rs) / len(rs),
+                    "leaked_hints": sum(r["leaked_hints"] for r in rs)}
+            for name, v in mine.items():
+                checked += 1
+                if rep is None or not math.isclose(v, rep[name], rel_tol=1e-9, abs_tol=1e-12):
+                    bad.append(f"reprompt_compare {k} {name}: report {None if rep is None else rep[name]} "
+                               f"!= records {v}")
     print(f"verify_report: {checked} numbers checked, {len(bad)} differences")
     for b in bad:
         print("  " + b)

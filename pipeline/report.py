@@ -41,6 +41,8 @@ class ReportConfig:
                                                              "(-1: the one with the most reprompts)."})
     training_dirs: list[str] = field(default_factory=list, metadata={
         "help": "Checkpoint folders whose learning_curve.jsonl / heldout_eval.json go into the report."})
+    reprompt_dir: str | None = field(default=None, metadata={
+        "help": "Reprompt-stage folder whose comparison_heldout (held-out failures) goes into the report."})
 
 
 def load_runs(eval_dir: str | Path) -> dict[str, dict[str, list[dict[str, Any]]]]:
@@ -51,6 +53,44 @@ def load_runs(eval_dir: str | Path) -> dict[str, dict[str, list[dict[str, Any]]]
         ctrl, run = rec_dir.parent.parent.name, rec_dir.parent.name
         runs.setdefault(ctrl, {})[run] = load_from_disk(str(rec_dir)).to_list()
     return runs
+
+
+def load_comparisons(eval_dir: str | Path, reprompt_dir: str | Path | None = None) -> list[dict[str, Any]]:
+    """Per-failure records of every reprompt comparison: protocol (i) replays and the held-out failures."""
+    from datasets import load_from_disk
+
+    dirs = sorted(Path(eval_dir).glob("*/reprompt_compare/comparison"))
+    if reprompt_dir and (Path(reprompt_dir) / "comparison_heldout" / "comparison").is_dir():
+        dirs.append(Path(reprompt_dir) / "comparison_heldout" / "comparison")
+    out = []
+    for d in dirs:
+        ctrl = d.parent.parent.name if d.parent.name == "reprompt_compare" else None
+        for r in load_from_disk(str(d)).to_list():
+            out.append({**r, "controller": ctrl})
+    return out
+
+
+def reprompt_table(records: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], str]:
+    from .stages.reprompt import summarize_comparison
+
+    results = []
+    for ctrl in sorted({str(r["controller"]) for r in records}):
+        sub = [r for r in records if str(r["controller"]) == ctrl]
+        for res in summarize_comparison(sub)["results"]:
+            results.append({**res, "controller": None if ctrl == "None" else ctrl})
+    rows = []
+    for r in results:
+        where = (f"protocol (i), {r['controller']}'s wrong first answers" if r["source"] == "closed_loop"
+                 else "held-out failures (profile stage)")
+        rows.append([where, r["arm"], "greedy" if r["retry_temperature"] == 0 else f"T = {r['retry_temperature']:g}",
+                     str(r["wrong_first"]), str(r["fixed"]), _pct(r["reprompt_success_rate"]),
+                     f"{r['leaked_hints']} of {r['hints_written'] + r['leaked_hints']}"])
+    md = ("## Reprompt agents on the same wrong first answers\n\nEach recorded wrong first answer is attempt 1; "
+          "each arm then writes a hint for the latest wrong answer and re-asks the action agent, up to N_max "
+          "attempts in all (empty = plain retry, no hint). Every arm sees the same failures and seeds.\n\n"
+          + _table(["failures", "reprompt agent", "retry decoding", "wrong first answers", "made right",
+                    "reprompt success rate", "hints rejected as leaks"], rows) + "\n") if rows else ""
+    return results, md
 
 
 def _pct(x: float) -> str:
@@ -409,6 +449,11 @@ def build_report(cfg: ReportConfig) -> Path:
                                _table(["stage", "held-out states", "before the stage", "after", "errors after"],
                                       rows), ""]
         md = build_markdown(numbers, main, base, figures)
+        comp = load_comparisons(cfg.eval_dir, cfg.reprompt_dir)
+        if comp:
+            numbers["_reprompt_compare"], comp_md = reprompt_table(comp)
+            md = md.replace("\n## Figures", "\n" + comp_md + "\n## Figures", 1) if "\n## Figures" in md \
+                else md + "\n" + comp_md
         if training_md:
             md = md.replace("\n## Figures", "\n" + "\n".join(training_md) + "\n## Figures", 1)
         (tmp / "report.md").write_text(md)

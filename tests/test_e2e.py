@@ -81,9 +81,20 @@ def test_micro_recipe_end_to_end(tmp_path, capsys):
     import subprocess
     import sys
 
+    # reprompt comparison: protocol (i)'s wrong first answers and the held-out failures, every arm, both decodings
+    comp = rep["_reprompt_compare"]
+    assert {(r["source"], r["arm"], r["retry_temperature"]) for r in comp} >= {
+        (src, arm, t) for src in ("heldout", "closed_loop") for arm in ("distilled", "rule_teacher", "empty")
+        for t in (0.0, 1.0)}
+    n_wrong = sum(r["attempts"][0]["action"] != r["expert_action"]
+                  for r in load_from_disk(str(runs / "eval" / "grpo" / "closed_loop" / "records")))
+    assert all(r["wrong_first"] == n_wrong for r in comp if r["source"] == "closed_loop")
+    assert "Reprompt agents on the same wrong first answers" in md
     v = subprocess.run([sys.executable, str(REPO / "eval" / "verify_report.py"), "--eval_dir", str(runs / "eval"),
-                        "--report", str(runs / "report")], capture_output=True, text=True)
+                        "--report", str(runs / "report"), "--reprompt_dir", str(runs / "reprompt")],
+                       capture_output=True, text=True)
     assert v.returncode == 0, v.stdout
+    assert "0 differences" in v.stdout
     # a second run skips every finished stage
     assert main(["run", str(rec)]) == 0
     again = capsys.readouterr().out

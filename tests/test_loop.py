@@ -99,3 +99,52 @@ def test_twin_accepts_the_best_action_when_none_is_safe():
     row = dict(T=10.0, T_low=23.0, T_high=27.0, T_safe_low=20.0, T_safe_high=30.0, T_out=-20.0, a_prev=2, unit="Q")
     assert list(TwinValidator().check([row] * 3, [2, 1, -2])) == [True, False, False]
     assert list(TwinValidator().check([row], [None])) == [False]
+
+
+class HintUser:
+    """Wrong without a hint, right with one: what a hint-following action agent would do."""
+
+    def __init__(self):
+        self.calls = []
+
+    def act(self, rows, hints=None, do_sample=None, seed=None):
+        from pipeline.loop import _Decision
+
+        self.calls.append((len(rows), do_sample))
+        out = []
+        for r, h in zip(rows, hints or [None] * len(rows)):
+            a = expert_of(state_of(r))[0]
+            a = a if h else (-a if a != 0 else 1)
+            out.append(_Decision(f"<think>x</think><answer>{action_text(a)}</answer>", a, 3, 0.0))
+        return out
+
+
+class Leaker:
+    def hints(self, failures, seed=0):
+        return [f"Wait... the answer is {action_text(expert_of(state_of(f))[0])}" for f in failures]
+
+
+def test_compare_reprompters_same_failures_every_arm():
+    from pipeline.stages.reprompt import compare_reprompters, summarize_comparison
+
+    scn = sample_scenarios(2, 6, seed=3, kind="feasible")
+    recs = run_closed_loop(scn, RuleActionAgent(), LoopConfig(n_max=1), None, progress=False)
+    keys = ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev", "unit")
+    failures = [{**{k: r[k] for k in keys}, "rule": r["rule"], "expert_action": r["expert_action"],
+                 "completion": "<answer>?</answer>", "wrong_action": None} for r in recs]
+    agent = HintUser()
+    arms = {"rule_teacher": TeacherRepromptAgent(RuleTeacher()), "empty": EmptyRepromptAgent(), "leaker": Leaker()}
+    summary, records = compare_reprompters(agent, arms, failures, n_max=3, retry_temperatures=[0.0, 1.0])
+    res = {(r["arm"], r["retry_temperature"]): r for r in summary["results"]}
+    assert set(res) == {(a, t) for a in arms for t in (0.0, 1.0)}
+    for t in (0.0, 1.0):
+        assert res[("rule_teacher", t)]["reprompt_success_rate"] == 1.0
+        assert res[("empty", t)]["reprompt_success_rate"] == 0.0
+        # every leaked hint is dropped (the retry then sees no hint) and counted
+        assert res[("leaker", t)]["reprompt_success_rate"] == 0.0
+        assert res[("leaker", t)]["leaked_hints"] == 2 * len(failures)
+    assert len(records) == 3 * 2 * len(failures)
+    assert all(r["attempts"] == 2 for r in records if r["arm"] == "rule_teacher")
+    assert all(r["attempts"] == 3 and r["hints"] == [None, None] for r in records if r["arm"] == "empty")
+    assert summarize_comparison(records, 3) == summary
+    assert {s for _, s in agent.calls} == {False, True}

@@ -50,6 +50,11 @@ class EvalConfig:
     reprompt: str = field(default="rule", metadata={"help": "'rule', 'empty' (plain retry), 'none' (no retry), "
                                                             "'api', or a reprompt-agent checkpoint path."})
     retry_temperature: float = field(default=0.0, metadata={"help": "Sampling temperature of retries (0: greedy)."})
+    reprompt_compare: list[str] = field(default_factory=list, metadata={
+        "help": "Reprompt agents replayed on protocol (i)'s wrong first answers of every model controller, in one "
+                "run (each: 'rule', 'empty', 'api' or a reprompt-agent checkpoint path); [] skips it."})
+    reprompt_compare_temperatures: list[float] = field(default_factory=lambda: [0.0, 1.0], metadata={
+        "help": "Retry decodings of the reprompt comparison (0: greedy), each run for every reprompt agent."})
     remap_unit: str = field(default="F", metadata={"help": "Unit symbol of protocol (iii)."})
     remap_validators: list[str] = field(default_factory=lambda: ["none", "twin"],
                                         metadata={"help": "Validators of protocol (iii) runs."})
@@ -72,6 +77,11 @@ class EvalConfig:
             if v not in ("none", "twin", "rules"):
                 raise ValueError(f"remap_validators entry {v!r}; allowed: ['none', 'twin', 'rules']")
         validate_unit(self.remap_unit)
+        for v in self.reprompt_compare:
+            if v == "none" or not v.strip():
+                raise ValueError(f"reprompt_compare entry {v!r}; allowed: 'rule', 'empty', 'api' or a checkpoint path")
+        if any(t < 0 for t in self.reprompt_compare_temperatures):
+            raise ValueError(f"reprompt_compare_temperatures {self.reprompt_compare_temperatures}; allowed: >= 0")
         if self.episodes < 1 or self.steps < 1 or self.benchmark_states < 1:
             raise ValueError("episodes, steps and benchmark_states must be integers >= 1")
 
@@ -252,4 +262,50 @@ def run_evaluate(cfg: EvalConfig) -> Path:
                 msg += (f", IRR paper {summary['set:paper']['in_range_rate']:.3f} "
                         f"(HRBC {hrbc['paper']['in_range_rate']:.3f})")
             print(msg + f" [{wall:.0f} s]")
+        if cfg.reprompt_compare and "closed_loop" in protocols and spec != "hrbc":
+            agent = _reprompt_compare(cfg, spec, name, out, agent)
     return out
+
+
+def arm_name(spec: str, specs: list[str]) -> str:
+    fixed = {"rule": "rule_teacher", "empty": "empty", "api": "api_teacher"}
+    if spec in fixed:
+        return fixed[spec]
+    paths = [s for s in specs if s not in fixed]
+    return "distilled" if len(paths) == 1 else f"distilled:{Path(spec).name}"
+
+
+def _reprompt_compare(cfg: EvalConfig, spec: str, name: str, out: Path, agent: Any) -> Any:
+    """Replay protocol (i)'s wrong first answers with every reprompt agent of cfg.reprompt_compare."""
+    from datasets import load_from_disk
+
+    from .reprompt import compare_reprompters, format_comparison, save_comparison
+
+    folder = out / name / "reprompt_compare"
+    cl = out / name / "closed_loop" / "records"
+    key = {"controller": spec, "arms": cfg.reprompt_compare, "temperatures": cfg.reprompt_compare_temperatures,
+           "n_max": cfg.n_max, "closed_loop": (out / name / "closed_loop" / "manifest.json").read_text()
+           if (out / name / "closed_loop" / "manifest.json").is_file() else None}
+    if not cfg.overwrite and is_fresh(folder, key):
+        logger.info("evaluate: %s/reprompt_compare is up to date, skipping", name)
+        return agent
+    recs = load_from_disk(str(cl)).to_list()
+    state_keys = ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev", "unit")
+    failures = [{**{k: r[k] for k in state_keys}, "episode": r["episode"], "step": r["step"],
+                 "scenario_set": r.get("scenario_set"), "rule": r["rule"], "expert_action": r["expert_action"],
+                 "completion": r["attempts"][0]["completion"], "wrong_action": r["attempts"][0]["action"]}
+                for r in recs if r["attempts"][0]["action"] != r["expert_action"]]
+    if agent is None:
+        agent = make_agent(spec, cfg)
+    arms = {arm_name(s, cfg.reprompt_compare): make_reprompt(s, cfg) for s in cfg.reprompt_compare}
+    t0 = time.perf_counter()
+    summary, records = compare_reprompters(agent, arms, failures, cfg.n_max, cfg.reprompt_compare_temperatures,
+                                           source="closed_loop")
+    for r in records:
+        f = failures[r["index"]]
+        r.update(episode=f["episode"], step=f["step"], scenario_set=f["scenario_set"])
+    summary.update(controller=spec, wall_seconds=round(time.perf_counter() - t0, 1), n_failures=len(failures))
+    save_comparison(folder, summary, records, key)
+    print(f"evaluate: {name}/reprompt_compare on {len(failures)} wrong first answers of protocol (i): "
+          + (format_comparison(summary) if failures else "none to replay"))
+    return agent

@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import logging
 import time
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -246,47 +247,107 @@ class RepromptScriptArguments:
     action_model: str = field(default="runs/tiny-cpu/grpo", metadata={"help": "Action agent for the comparison."})
     compare_n: int = field(default=500, metadata={"help": "Held-out failures for the reprompt comparison (0: off)."})
     n_max: int = field(default=3, metadata={"help": "Attempts in the comparison."})
-    retry_temperature: float = field(default=0.0, metadata={"help": "Retry sampling temperature in the comparison."})
+    retry_temperatures: list[float] = field(default_factory=lambda: [0.0, 1.0], metadata={
+        "help": "Retry decodings of the comparison, each run for every arm (0: greedy)."})
     eval_batch_size: int = field(default=256, metadata={"help": "Generate batch size."})
 
 
-def compare_reprompters(action_model: str, reprompters: dict[str, Any], failures: list[dict[str, Any]],
-                        n_max: int = 3, retry_temperature: float = 0.0, batch_size: int = 256,
-                        device: str | None = None) -> dict[str, Any]:
-    """Reprompt success rate per reprompt agent, in one run: each recorded failure (its wrong completion is
-    attempt 1) gets up to n_max - 1 retries, each after a hint written for the latest wrong answer."""
+def compare_reprompters(action_model: str | Any, reprompters: dict[str, Any], failures: list[dict[str, Any]],
+                        n_max: int = 3, retry_temperatures: Sequence[float] = (0.0,), batch_size: int = 256,
+                        device: str | None = None, source: str = "heldout",
+                        ) -> tuple[dict[str, Any], list[dict[str, Any]]]:
+    """Reprompt success rate per reprompt agent and retry temperature, in one run.
+
+    Each recorded failure (its wrong completion is attempt 1) gets up to n_max - 1 retries, each after a
+    hint written for the latest wrong answer. Every arm sees the same failures and, when sampled, the same
+    seeds. Returns (summary, per-failure records); the summary is recomputable from the records
+    (`summarize_comparison`)."""
     from ..agents import ActionAgent, TransformersBackend
     from ..loop import _failure_row
 
-    agent = ActionAgent(TransformersBackend.from_path(action_model, device, batch_size=batch_size,
-                                                      temperature=max(retry_temperature, 1e-6)))
+    if hasattr(action_model, "act"):  # an action agent already built (the evaluation's own)
+        agent = action_model
+    else:
+        agent = ActionAgent(TransformersBackend.from_path(action_model, device, batch_size=batch_size))
     keys = ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev", "unit")
-    rows = [{k: f[k] for k in keys} for f in failures]
-    out: dict[str, Any] = {"n_failures": len(rows), "n_max": n_max, "retry_temperature": retry_temperature}
-    for name, rp in reprompters.items():
-        last = [(f["completion"], f["wrong_action"]) for f in failures]
-        fixed = np.zeros(len(rows), bool)
-        leaked = 0
-        for k in range(n_max - 1):
-            todo = [i for i in range(len(rows)) if not fixed[i]]
-            if not todo:
-                break
-            fails = [_failure_row(rows[i], last[i][0], last[i][1]) for i in todo]
-            hints = rp.hints(fails, seed=11 + k) if rp is not None else [None] * len(todo)
-            clean = []
-            for h, i in zip(hints, todo):
-                ok = h is None or hint_ok(h, failures[i]["expert_action"], rows[i]["unit"])
-                leaked += not ok
-                clean.append(h if ok else None)
-            sample = retry_temperature > 0
-            dec = agent.act([rows[i] for i in todo], clean, do_sample=sample, seed=101 + k if sample else None)
-            for d, i in zip(dec, todo):
-                last[i] = (d.completion, d.action)
-                fixed[i] = d.action == failures[i]["expert_action"]
-        out[name] = {"wrong_first": len(rows), "fixed": int(fixed.sum()),
-                     "reprompt_success_rate": float(fixed.mean()) if len(rows) else float("nan"),
-                     "leaked_hints": int(leaked)}
-    return out
+    rows = [{k: f[k] for k in keys if k in f} for f in failures]
+    records: list[dict[str, Any]] = []
+    backend = getattr(agent, "backend", None)
+    old_temp = getattr(backend, "temperature", None)
+    try:
+        for temp in retry_temperatures:
+            if temp < 0:
+                raise ValueError(f"retry_temperatures entry {temp}; allowed: >= 0 (0: greedy)")
+            sample = temp > 0
+            if sample and old_temp is not None:
+                backend.temperature = float(temp)
+            for name, rp in reprompters.items():
+                last = [(f["completion"], f["wrong_action"]) for f in failures]
+                fixed = np.zeros(len(rows), bool)
+                used = np.ones(len(rows), int)
+                leaked = np.zeros(len(rows), int)
+                hints_seen: list[list[str | None]] = [[] for _ in rows]
+                actions: list[list[int | None]] = [[f["wrong_action"]] for f in failures]
+                for k in range(n_max - 1):
+                    todo = [i for i in range(len(rows)) if not fixed[i]]
+                    if not todo:
+                        break
+                    fails = [_failure_row(rows[i], last[i][0], last[i][1]) for i in todo]
+                    hints = rp.hints(fails, seed=11 + k) if rp is not None else [None] * len(todo)
+                    clean = []
+                    for h, i in zip(hints, todo):
+                        ok = h is None or hint_ok(h, failures[i]["expert_action"], rows[i]["unit"])
+                        leaked[i] += not ok
+                        clean.append(h if ok else None)
+                        hints_seen[i].append(h if ok else None)
+                    dec = agent.act([rows[i] for i in todo], clean, do_sample=sample, seed=101 + k if sample else None)
+                    for d, i in zip(dec, todo):
+                        last[i] = (d.completion, d.action)
+                        actions[i].append(d.action)
+                        used[i] += 1
+                        fixed[i] = d.action == failures[i]["expert_action"]
+                for i, f in enumerate(failures):
+                    records.append({"source": source, "arm": name, "retry_temperature": float(temp), "index": i,
+                                    "rule": f.get("rule"), "expert_action": int(f["expert_action"]),
+                                    "actions": actions[i], "hints": hints_seen[i], "attempts": int(used[i]),
+                                    "fixed": bool(fixed[i]), "leaked_hints": int(leaked[i])})
+    finally:
+        if old_temp is not None:
+            backend.temperature = old_temp
+    return summarize_comparison(records, n_max), records
+
+
+def summarize_comparison(records: list[dict[str, Any]], n_max: int | None = None) -> dict[str, Any]:
+    """Per (source, arm, retry temperature): failures, fixed, reprompt success rate, leaked hints."""
+    groups: dict[tuple[str, str, float], list[dict[str, Any]]] = {}
+    for r in records:
+        groups.setdefault((r["source"], r["arm"], r["retry_temperature"]), []).append(r)
+    results = [{"source": s, "arm": a, "retry_temperature": t, "wrong_first": len(g),
+                "fixed": int(sum(r["fixed"] for r in g)),
+                "reprompt_success_rate": float(np.mean([r["fixed"] for r in g])) if g else float("nan"),
+                "leaked_hints": int(sum(r["leaked_hints"] for r in g)),
+                "hints_written": int(sum(sum(h is not None for h in r["hints"]) for r in g))}
+               for (s, a, t), g in groups.items()]
+    return {"n_max": n_max, "results": results}
+
+
+def save_comparison(folder: Path, summary: dict[str, Any], records: list[dict[str, Any]], key: Any) -> None:
+    """The comparison as a dataset (per-failure records) with its summary and manifest, written atomically."""
+    from datasets import Dataset
+
+    from ..artifacts import atomic_dir, write_json_atomic, write_manifest
+
+    with atomic_dir(folder) as tmp:
+        rows = [{**r, "hints": [h or "" for h in r["hints"]],
+                 "actions": [-99 if a is None else int(a) for a in r["actions"]]} for r in records]
+        Dataset.from_list(rows).save_to_disk(str(tmp / "comparison"))
+        write_json_atomic(tmp / "summary.json", summary)
+        write_manifest(tmp, key, "reprompt_compare", {"n": len(records)})
+
+
+def format_comparison(summary: dict[str, Any]) -> str:
+    return "; ".join(f"{r['arm']} @T={r['retry_temperature']:g} {r['reprompt_success_rate']:.3f} "
+                     f"({r['fixed']}/{r['wrong_first']})" for r in summary["results"])
 
 
 def run_reprompt(script_args: RepromptScriptArguments, training_args: Any, model_args: Any) -> Path:
@@ -326,20 +387,19 @@ def run_reprompt(script_args: RepromptScriptArguments, training_args: Any, model
         quality = hint_quality(distilled, held[:2000]) if held else {}
         summary: dict[str, Any] = {"hint_quality_heldout": quality}
         if script_args.compare_n and held:
-            summary["comparison_heldout"] = compare_reprompters(
+            comp, comp_records = compare_reprompters(
                 script_args.action_model,
                 {"distilled": distilled, "rule_teacher": TeacherRepromptAgent(RuleTeacher()),
                  "empty": EmptyRepromptAgent()},
-                held[: script_args.compare_n], script_args.n_max, script_args.retry_temperature,
+                held[: script_args.compare_n], script_args.n_max, script_args.retry_temperatures,
                 script_args.eval_batch_size)
+            summary["comparison_heldout"] = comp
+            save_comparison(out / "comparison_heldout", comp, comp_records, key)
         write_json_atomic(out / "reprompt_eval.json", summary)
         extra.update(summary)
         print(f"reprompt: held-out hints start with Wait... {quality.get('starts_with_wait', float('nan')):.4f}, "
               f"leak rate {quality.get('leak_rate', float('nan')):.4f}")
         if "comparison_heldout" in summary:
-            c = summary["comparison_heldout"]
-            print("reprompt: success rate on held-out failures: " + ", ".join(
-                f"{k} {c[k]['reprompt_success_rate']:.3f} ({c[k]['fixed']}/{c[k]['wrong_first']})"
-                for k in ("distilled", "rule_teacher", "empty")))
+            print("reprompt: success rate on held-out failures: " + format_comparison(summary["comparison_heldout"]))
         write_manifest(out, key, "reprompt", extra)
     return out

@@ -13,6 +13,9 @@ seed: 7
 n_max: 3
 reprompt: runs/qwen2.5-1.5b/reprompt
 retry_temperature: 1.0
+# protocol (i)'s wrong first answers replayed with each reprompt agent, greedy and sampled retries
+reprompt_compare: [runs/qwen2.5-1.5b/reprompt, rule, empty]
+reprompt_compare_temperatures: [0.0, 1.0]
 remap_unit: F
 remap_validators: [none]   # add twin for the digital-twin run (slow on CPU: ~3 attempts per step in re-mapping)
 batch_size: 128

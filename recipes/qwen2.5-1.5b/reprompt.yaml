@@ -9,7 +9,7 @@ profile: runs/qwen2.5-1.5b/profile
 action_model: runs/qwen2.5-1.5b/grpo
 compare_n: 400
 n_max: 3
-retry_temperature: 1.0
+retry_temperatures: [0.0, 1.0]   # every arm once greedy, once sampled
 output_dir: runs/qwen2.5-1.5b/reprompt
 bf16: true
 max_length: 2048

@@ -1,8 +1,8 @@
-# Stage 8: the three protocols for the GRPO action agent; the SFT checkpoint on the benchmark
-# (base vs trained); HRBC beside as the reference of every in-range rate.
+# Stage 8 (hinted variant): protocol (i) for the hint-trained SFT action agent, HRBC beside, and the
+# reprompt comparison on its wrong first answers.
 out: runs/tiny-cpu-hinted/eval
-controllers: [hrbc, runs/tiny-cpu-hinted/grpo]
-protocols: [closed_loop, benchmark]
+controllers: [hrbc, runs/tiny-cpu-hinted/sft]
+protocols: [closed_loop]
 episodes: 30
 steps: 500
 feasible: true
@@ -13,6 +13,9 @@ seed: 7
 n_max: 3
 reprompt: runs/tiny-cpu-hinted/reprompt
 retry_temperature: 1.0
+# protocol (i)'s wrong first answers replayed with each reprompt agent, greedy and sampled retries
+reprompt_compare: [runs/tiny-cpu-hinted/reprompt, rule, empty]
+reprompt_compare_temperatures: [0.0, 1.0]
 remap_unit: F
 remap_validators: [none, twin]
 batch_size: 512

@@ -1,5 +1,6 @@
 eval_dir: runs/tiny-cpu-hinted/eval
 out: runs/tiny-cpu-hinted/report
-main: grpo
+main: sft
 base: null
-training_dirs: [runs/tiny-cpu-hinted/sft, runs/tiny-cpu-hinted/grpo]
+training_dirs: [runs/tiny-cpu-hinted/sft]
+reprompt_dir: runs/tiny-cpu-hinted/reprompt

@@ -18,9 +18,9 @@ max_length: 256
 per_device_train_batch_size: 64
 learning_rate: 2.0e-3
 lr_scheduler_type: cosine
-warmup_steps: 100
+warmup_steps: 60
 weight_decay: 0.01
-max_steps: 700
+max_steps: 260
 curve_every: 200
 curve_n: 300
 logging_steps: 25

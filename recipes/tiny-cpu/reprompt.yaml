@@ -6,7 +6,7 @@ profile: runs/tiny-cpu/profile
 action_model: runs/tiny-cpu/grpo
 compare_n: 400
 n_max: 3
-retry_temperature: 1.0
+retry_temperatures: [0.0, 1.0]   # every arm once greedy, once sampled
 output_dir: runs/tiny-cpu/reprompt
 use_cpu: true
 bf16: false
