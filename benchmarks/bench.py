@@ -61,8 +61,8 @@ def bench_lockstep(model: str = "runs/tiny-cpu/grpo", episodes: int = 30, steps:
     for e in range(episodes):
         run_closed_loop(scn.subset([e]), agent, LoopConfig(), rp, progress=False)
     seq = time.perf_counter() - t
-    # The ceiling of any lockstep speed-up with this model on this machine: one batched generate of
-    # `episodes` prompts against `episodes` generates of one prompt (no loop, no plant, no reprompts).
+    # What batching alone buys with this model on this machine: one batched generate of `episodes`
+    # prompts against `episodes` generates of one prompt (no loop, no plant, no reprompts).
     recs = run_closed_loop(scn.subset(list(range(episodes))), agent, LoopConfig(n_max=1), None, progress=False,
                            protocol="probe")[:episodes]
     rows = [{k: r[k] for k in ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev", "unit")} for r in recs]
@@ -73,7 +73,7 @@ def bench_lockstep(model: str = "runs/tiny-cpu/grpo", episodes: int = 30, steps:
             (f"sequential: same {episodes} episodes one by one", seq, f"ratio {seq / lock:.1f}x (target >= 10x)"),
             (f"generate {episodes} prompts one at a time", g1, f"{1000 * g1 / episodes:.1f} ms per prompt"),
             (f"generate {episodes} prompts as one batch", gb,
-             f"ceiling of the lockstep ratio here: {g1 / gb:.1f}x ({n_att:.2f} attempts/step in the probe)")]
+             f"batching alone gives {g1 / gb:.1f}x on these states ({n_att:.2f} attempts/step)")]
 
 
 def bench_latency(model: str = "runs/tiny-cpu/grpo", n: int = 200):

@@ -65,12 +65,24 @@ def load_comparisons(eval_dir: str | Path, reprompt_dir: str | Path | None = Non
     out = []
     for d in dirs:
         ctrl = d.parent.parent.name if d.parent.name == "reprompt_compare" else None
+        summ = d.parent / "summary.json"
+        if summ.is_file() and json.loads(summ.read_text()).get("n_failures") == 0:
+            continue  # nothing was replayed (older runs saved an empty dataset)
         for r in load_from_disk(str(d)).to_list():
             out.append({**r, "controller": ctrl})
     return out
 
 
-def reprompt_table(records: list[dict[str, Any]]) -> tuple[list[dict[str, Any]], str]:
+def empty_comparisons(eval_dir: str | Path) -> list[str]:
+    """Controllers whose protocol (i) run had no wrong first answer to replay."""
+    out = []
+    for f in sorted(Path(eval_dir).glob("*/reprompt_compare/summary.json")):
+        if json.loads(f.read_text()).get("n_failures") == 0:
+            out.append(f.parent.parent.name)
+    return out
+
+
+def reprompt_table(records: list[dict[str, Any]], empty: list[str] = ()) -> tuple[list[dict[str, Any]], str]:
     from .stages.reprompt import summarize_comparison
 
     results = []
@@ -78,13 +90,21 @@ def reprompt_table(records: list[dict[str, Any]]) -> tuple[list[dict[str, Any]],
         sub = [r for r in records if str(r["controller"]) == ctrl]
         for res in summarize_comparison(sub)["results"]:
             results.append({**res, "controller": None if ctrl == "None" else ctrl})
+    order = {"closed_loop": 0, "heldout_greedy": 1, "heldout_sampled": 2}
+    arms = {"distilled": 0, "rule_teacher": 1, "api_teacher": 2, "empty": 9}
+    results.sort(key=lambda r: (str(r["controller"]), order.get(r["source"], 5), r["retry_temperature"],
+                                arms.get(r["arm"], 5), r["arm"]))
     rows = []
     for r in results:
-        where = (f"protocol (i), {r['controller']}'s wrong first answers" if r["source"] == "closed_loop"
-                 else "held-out failures (profile stage)")
+        where = {"closed_loop": f"protocol (i), {r['controller']}'s wrong first answers",
+                 "heldout_greedy": "held-out failures, greedy first answer",
+                 "heldout_sampled": "held-out failures, sampled first answer (T = 1)"}.get(
+            r["source"], f"held-out failures ({r['source']})")
         rows.append([where, r["arm"], "greedy" if r["retry_temperature"] == 0 else f"T = {r['retry_temperature']:g}",
                      str(r["wrong_first"]), str(r["fixed"]), _pct(r["reprompt_success_rate"]),
                      f"{r['leaked_hints']} of {r['hints_written'] + r['leaked_hints']}"])
+    for ctrl in empty:
+        rows.insert(0, [f"protocol (i), {ctrl}'s wrong first answers", "all", "–", "0", "–", "– (none to replay)", "–"])
     md = ("## Reprompt agents on the same wrong first answers\n\nEach recorded wrong first answer is attempt 1; "
           "each arm then writes a hint for the latest wrong answer and re-asks the action agent, up to N_max "
           "attempts in all (empty = plain retry, no hint). Every arm sees the same failures and seeds.\n\n"
@@ -450,8 +470,9 @@ def build_report(cfg: ReportConfig) -> Path:
                                       rows), ""]
         md = build_markdown(numbers, main, base, figures)
         comp = load_comparisons(cfg.eval_dir, cfg.reprompt_dir)
-        if comp:
-            numbers["_reprompt_compare"], comp_md = reprompt_table(comp)
+        empty = empty_comparisons(cfg.eval_dir)
+        if comp or empty:
+            numbers["_reprompt_compare"], comp_md = reprompt_table(comp, empty)
             md = md.replace("\n## Figures", "\n" + comp_md + "\n## Figures", 1) if "\n## Figures" in md \
                 else md + "\n" + comp_md
         if training_md:

@@ -83,9 +83,11 @@ def test_micro_recipe_end_to_end(tmp_path, capsys):
 
     # reprompt comparison: protocol (i)'s wrong first answers and the held-out failures, every arm, both decodings
     comp = rep["_reprompt_compare"]
-    assert {(r["source"], r["arm"], r["retry_temperature"]) for r in comp} >= {
-        (src, arm, t) for src in ("heldout", "closed_loop") for arm in ("distilled", "rule_teacher", "empty")
-        for t in (0.0, 1.0)}
+    sources = {r["source"] for r in comp}
+    assert "closed_loop" in sources and sources - {"closed_loop"} <= {"heldout_greedy", "heldout_sampled"}
+    for src in sources:
+        assert {(r["arm"], r["retry_temperature"]) for r in comp if r["source"] == src} == {
+            (arm, t) for arm in ("distilled", "rule_teacher", "empty") for t in (0.0, 1.0)}
     n_wrong = sum(r["attempts"][0]["action"] != r["expert_action"]
                   for r in load_from_disk(str(runs / "eval" / "grpo" / "closed_loop" / "records")))
     assert all(r["wrong_first"] == n_wrong for r in comp if r["source"] == "closed_loop")

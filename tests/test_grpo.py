@@ -83,3 +83,10 @@ def test_grpo_wandb_offline(sft_model, monkeypatch, tmp_path):
              ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
     runs = list((tmp_path / "wandb").glob("offline-run-*"))
     assert runs and any(p.suffix == ".wandb" for p in runs[0].iterdir())
+
+
+def test_grpo_missing_sft_checkpoint_names_the_field_and_the_fix(tmp_path):
+    script = GRPOScriptArguments(train_data=str(tmp_path / "states"), eval_states=str(tmp_path / "states"))
+    missing = str(tmp_path / "runs" / "tiny-cpu" / "sft")
+    with pytest.raises(FileNotFoundError, match=r"model_name_or_path=.*does not exist; train it first.*rulealign run"):
+        run_grpo(script, grpo_args(tmp_path / "grpo"), ModelConfig(model_name_or_path=missing))

@@ -121,11 +121,14 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
     if is_fresh(out, key):
         logger.info("grpo: %s is up to date, skipping", out)
         return out
-    if not Path(model_args.model_name_or_path).exists() and "/" not in model_args.model_name_or_path:
-        raise FileNotFoundError(f"grpo: model_name_or_path={model_args.model_name_or_path!r} does not exist; "
-                                "run the SFT stage first")
+    name = model_args.model_name_or_path
+    local = name.startswith((".", "/", "runs/")) or name.count("/") != 1  # hub ids are exactly "org/name"
+    if local and not Path(name).exists():
+        raise FileNotFoundError(f"grpo: model_name_or_path={name!r} does not exist; train it first, e.g. "
+                                "`rulealign run recipes/tiny-cpu --only states traces sft` (about 6 minutes on CPU)")
     if not Path(script_args.train_data).exists():
-        raise FileNotFoundError(f"grpo: train_data={script_args.train_data!r} does not exist; run `rulealign states`")
+        raise FileNotFoundError(f"grpo: train_data={script_args.train_data!r} does not exist; run "
+                                "`rulealign run recipes/tiny-cpu --only states` (or `rulealign states`)")
     reward_funcs = get_reward_funcs(script_args.reward_funcs, _table(script_args))
     model, tok = load_model(model_args)
     rows = heldout_rows(script_args.eval_states, script_args.eval_n) if script_args.eval_n else []

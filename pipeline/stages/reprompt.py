@@ -125,10 +125,13 @@ def run_profile(cfg: ProfileConfig) -> Path:
         fails += _failures(rows, agent.act(rows, do_sample=True, seed=cfg.seed + k), f"threshold_sampled_{k}")
     fails = fails[: cfg.target_failures]
     held_rows = _threshold_rows(cfg.heldout_states, cfg.seed, "heldout_failures")
-    held = _failures(held_rows, agent.act(held_rows, do_sample=True, seed=cfg.seed + 1000), "heldout_sampled")
+    # held-out failures: the greedy agent's own (what a deployed agent gets wrong), then sampled slips
+    held = _failures(held_rows, agent.act(held_rows, do_sample=False), "heldout_greedy")
+    held += _failures(held_rows, agent.act(held_rows, do_sample=True, seed=cfg.seed + 1000), "heldout_sampled")
     seconds = time.perf_counter() - t0
     by_rule = {r: sum(f["rule"] == r for f in fails) for r in RULES}
-    stats = {"failures": len(fails), "heldout_failures": len(held), "seconds": round(seconds, 1),
+    stats = {"failures": len(fails), "heldout_failures": len(held),
+             "heldout_greedy": sum(f["source"] == "heldout_greedy" for f in held), "seconds": round(seconds, 1),
              **{f"share {r}": round(c / max(len(fails), 1), 3) for r, c in by_rule.items()},
              **{f"source {s}": sum(f["source"] == s for f in fails) for s in sorted({f["source"] for f in fails})}}
     cols = list(FAILURE_COLUMNS)
@@ -307,7 +310,8 @@ def compare_reprompters(action_model: str | Any, reprompters: dict[str, Any], fa
                         used[i] += 1
                         fixed[i] = d.action == failures[i]["expert_action"]
                 for i, f in enumerate(failures):
-                    records.append({"source": source, "arm": name, "retry_temperature": float(temp), "index": i,
+                    records.append({"source": f.get("source") or source, "arm": name,
+                                    "retry_temperature": float(temp), "index": i,
                                     "rule": f.get("rule"), "expert_action": int(f["expert_action"]),
                                     "actions": actions[i], "hints": hints_seen[i], "attempts": int(used[i]),
                                     "fixed": bool(fixed[i]), "leaked_hints": int(leaked[i])})
@@ -326,7 +330,7 @@ def summarize_comparison(records: list[dict[str, Any]], n_max: int | None = None
                 "fixed": int(sum(r["fixed"] for r in g)),
                 "reprompt_success_rate": float(np.mean([r["fixed"] for r in g])) if g else float("nan"),
                 "leaked_hints": int(sum(r["leaked_hints"] for r in g)),
-                "hints_written": int(sum(sum(h is not None for h in r["hints"]) for r in g))}
+                "hints_written": int(sum(sum(bool(h) for h in r["hints"]) for r in g))}
                for (s, a, t), g in groups.items()]
     return {"n_max": n_max, "results": results}
 
@@ -340,14 +344,16 @@ def save_comparison(folder: Path, summary: dict[str, Any], records: list[dict[st
     with atomic_dir(folder) as tmp:
         rows = [{**r, "hints": [h or "" for h in r["hints"]],
                  "actions": [-99 if a is None else int(a) for a in r["actions"]]} for r in records]
-        Dataset.from_list(rows).save_to_disk(str(tmp / "comparison"))
+        if rows:  # no failure to replay: summary and manifest only
+            Dataset.from_list(rows).save_to_disk(str(tmp / "comparison"))
         write_json_atomic(tmp / "summary.json", summary)
         write_manifest(tmp, key, "reprompt_compare", {"n": len(records)})
 
 
 def format_comparison(summary: dict[str, Any]) -> str:
-    return "; ".join(f"{r['arm']} @T={r['retry_temperature']:g} {r['reprompt_success_rate']:.3f} "
-                     f"({r['fixed']}/{r['wrong_first']})" for r in summary["results"])
+    many = len({r["source"] for r in summary["results"]}) > 1
+    return "; ".join(f"{r['source'] + ' ' if many else ''}{r['arm']} @T={r['retry_temperature']:g} "
+                     f"{r['reprompt_success_rate']:.3f} ({r['fixed']}/{r['wrong_first']})" for r in summary["results"])
 
 
 def run_reprompt(script_args: RepromptScriptArguments, training_args: Any, model_args: Any) -> Path:

@@ -12,7 +12,7 @@ benchmark_states: 1500
 seed: 7
 n_max: 3
 reprompt: runs/tiny-cpu-hinted/reprompt
-retry_temperature: 1.0
+retry_temperature: 0.0   # greedy retries: with hints they fix the most (README: hint-trained variant)
 # protocol (i)'s wrong first answers replayed with each reprompt agent, greedy and sampled retries
 reprompt_compare: [runs/tiny-cpu-hinted/reprompt, rule, empty]
 reprompt_compare_temperatures: [0.0, 1.0]
