@@ -145,7 +145,7 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
     if rows and trainer.is_world_process_zero():
         res = evaluate_heldout(trainer.model, tok, rows, script_args.eval_batch_size, script_args.max_new_tokens)
         err_b, err_a = 1 - before["accuracy"], 1 - res["accuracy"]
-        rel = (err_b - err_a) / err_b if err_b > 0 else 0.0
+        rel = (err_b - err_a) / err_b if err_b > 0 else None  # undefined: no error to reduce
         summary = {"stage": "grpo", "checkpoint": str(out), "accuracy_before": before["accuracy"],
                    "error_rate_before": err_b, "error_rate_after": err_a, "relative_error_reduction": rel,
                    "per_rule_before": before["per_rule"]}
@@ -153,7 +153,8 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
         write_heldout(out, before, rows, {}, name="heldout_before")
         extra.update(heldout_accuracy=res["accuracy"], heldout_accuracy_before=before["accuracy"])
         print(f"grpo: held-out greedy accuracy {before['accuracy']:.4f} -> {res['accuracy']:.4f} "
-              f"(error {err_b:.4f} -> {err_a:.4f}, {100 * rel:+.1f} % relative reduction)")
+              f"(error {err_b:.4f} -> {err_a:.4f}, " + (f"{100 * rel:+.1f} % relative reduction)" if rel is not None
+                                                        else "no held-out error before GRPO to reduce)"))
     if trainer.is_world_process_zero():
         write_manifest(out, key, "grpo", extra)
     return out
