@@ -55,31 +55,23 @@ def load_runs(eval_dir: str | Path) -> dict[str, dict[str, list[dict[str, Any]]]
     return runs
 
 
-def load_comparisons(eval_dir: str | Path, reprompt_dir: str | Path | None = None) -> list[dict[str, Any]]:
-    """Per-failure records of every reprompt comparison: protocol (i) replays and the held-out failures."""
+def load_comparisons(eval_dir: str | Path, reprompt_dir: str | Path | None = None,
+                     ) -> tuple[list[dict[str, Any]], list[str]]:
+    """Per-failure records of every reprompt comparison (protocol (i) replays and the held-out failures),
+    and the controllers whose protocol (i) run had no wrong first answer to replay."""
     from datasets import load_from_disk
 
-    dirs = sorted(Path(eval_dir).glob("*/reprompt_compare/comparison"))
-    if reprompt_dir and (Path(reprompt_dir) / "comparison_heldout" / "comparison").is_dir():
-        dirs.append(Path(reprompt_dir) / "comparison_heldout" / "comparison")
-    out = []
-    for d in dirs:
-        ctrl = d.parent.parent.name if d.parent.name == "reprompt_compare" else None
-        summ = d.parent / "summary.json"
-        if summ.is_file() and json.loads(summ.read_text()).get("n_failures") == 0:
-            continue  # nothing was replayed (older runs saved an empty dataset)
-        for r in load_from_disk(str(d)).to_list():
-            out.append({**r, "controller": ctrl})
-    return out
-
-
-def empty_comparisons(eval_dir: str | Path) -> list[str]:
-    """Controllers whose protocol (i) run had no wrong first answer to replay."""
-    out = []
-    for f in sorted(Path(eval_dir).glob("*/reprompt_compare/summary.json")):
-        if json.loads(f.read_text()).get("n_failures") == 0:
-            out.append(f.parent.parent.name)
-    return out
+    folders = [(f, f.parent.name) for f in sorted(Path(eval_dir).glob("*/reprompt_compare"))]
+    if reprompt_dir:
+        folders.append((Path(reprompt_dir) / "comparison_heldout", None))
+    records, empty = [], []
+    for folder, ctrl in folders:
+        summ = folder / "summary.json"
+        if ctrl is not None and summ.is_file() and json.loads(summ.read_text()).get("n_failures") == 0:
+            empty.append(ctrl)
+        elif (folder / "comparison").is_dir():
+            records += [{**r, "controller": ctrl} for r in load_from_disk(str(folder / "comparison")).to_list()]
+    return records, empty
 
 
 def reprompt_table(records: list[dict[str, Any]], empty: list[str] = ()) -> tuple[list[dict[str, Any]], str]:
@@ -469,8 +461,7 @@ def build_report(cfg: ReportConfig) -> Path:
                                _table(["stage", "held-out states", "before the stage", "after", "errors after"],
                                       rows), ""]
         md = build_markdown(numbers, main, base, figures)
-        comp = load_comparisons(cfg.eval_dir, cfg.reprompt_dir)
-        empty = empty_comparisons(cfg.eval_dir)
+        comp, empty = load_comparisons(cfg.eval_dir, cfg.reprompt_dir)
         if comp or empty:
             numbers["_reprompt_compare"], comp_md = reprompt_table(comp, empty)
             md = md.replace("\n## Figures", "\n" + comp_md + "\n## Figures", 1) if "\n## Figures" in md \

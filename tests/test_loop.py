@@ -151,13 +151,13 @@ def test_compare_reprompters_same_failures_every_arm():
 
 
 def test_comparison_with_no_failures_saves_and_reports(tmp_path):
-    from pipeline.report import empty_comparisons, load_comparisons, reprompt_table
+    from pipeline.report import load_comparisons, reprompt_table
     from pipeline.stages.reprompt import compare_reprompters, save_comparison
 
     summary, records = compare_reprompters(HintUser(), {"empty": EmptyRepromptAgent()}, [], 3, [0.0])
     assert records == [] and summary["results"] == []
     summary["n_failures"] = 0
     save_comparison(tmp_path / "grpo" / "reprompt_compare", summary, records, {"k": 1})
-    assert load_comparisons(tmp_path) == [] and empty_comparisons(tmp_path) == ["grpo"]
+    assert load_comparisons(tmp_path) == ([], ["grpo"])
     results, md = reprompt_table([], ["grpo"])
     assert results == [] and "none to replay" in md

@@ -279,28 +279,26 @@ def _reprompt_compare(cfg: EvalConfig, spec: str, name: str, out: Path, agent: A
     """Replay protocol (i)'s wrong first answers with every reprompt agent of cfg.reprompt_compare."""
     from datasets import load_from_disk
 
-    from .reprompt import compare_reprompters, format_comparison, save_comparison
+    from .reprompt import _failure, compare_reprompters, format_comparison, save_comparison
 
     folder = out / name / "reprompt_compare"
-    cl = out / name / "closed_loop" / "records"
+    cl = out / name / "closed_loop"
+    manifest = cl / "manifest.json"
     key = {"controller": spec, "arms": cfg.reprompt_compare, "temperatures": cfg.reprompt_compare_temperatures,
-           "n_max": cfg.n_max, "closed_loop": (out / name / "closed_loop" / "manifest.json").read_text()
-           if (out / name / "closed_loop" / "manifest.json").is_file() else None}
+           "n_max": cfg.n_max, "closed_loop": manifest.read_text() if manifest.is_file() else None}
     if not cfg.overwrite and is_fresh(folder, key):
         logger.info("evaluate: %s/reprompt_compare is up to date, skipping", name)
         return agent
-    recs = load_from_disk(str(cl)).to_list()
-    state_keys = ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev", "unit")
-    failures = [{**{k: r[k] for k in state_keys}, "episode": r["episode"], "step": r["step"],
-                 "scenario_set": r.get("scenario_set"), "rule": r["rule"], "expert_action": r["expert_action"],
-                 "completion": r["attempts"][0]["completion"], "wrong_action": r["attempts"][0]["action"]}
-                for r in recs if r["attempts"][0]["action"] != r["expert_action"]]
+    failures = []
+    for r in load_from_disk(str(cl / "records")).to_list():
+        f = _failure(r, r["attempts"][0]["completion"], r["attempts"][0]["action"], "closed_loop")
+        if f is not None:
+            failures.append({**f, "episode": r["episode"], "step": r["step"], "scenario_set": r.get("scenario_set")})
     if agent is None:
         agent = make_agent(spec, cfg)
     arms = {arm_name(s, cfg.reprompt_compare): make_reprompt(s, cfg) for s in cfg.reprompt_compare}
     t0 = time.perf_counter()
-    summary, records = compare_reprompters(agent, arms, failures, cfg.n_max, cfg.reprompt_compare_temperatures,
-                                           source="closed_loop")
+    summary, records = compare_reprompters(agent, arms, failures, cfg.n_max, cfg.reprompt_compare_temperatures)
     for r in records:
         f = failures[r["index"]]
         r.update(episode=f["episode"], step=f["step"], scenario_set=f["scenario_set"])

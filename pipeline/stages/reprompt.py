@@ -28,8 +28,8 @@ from ..teachers import APITeacherConfig, expert_of, hint_ok, make_teacher, state
 from ..text import HINT_PREFIX, fmt_signed, parse_completion
 
 logger = logging.getLogger(__name__)
-FAILURE_COLUMNS = ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev", "unit", "completion",
-                   "wrong_action", "expert_action", "rule", "wrong_rule", "source")
+STATE_KEYS = ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev", "unit")
+FAILURE_COLUMNS = (*STATE_KEYS, "completion", "wrong_action", "expert_action", "rule", "wrong_rule", "source")
 AUDIT_HEADER = "audit"
 
 
@@ -85,7 +85,7 @@ def _failure(row: dict[str, Any], completion: str, action: int | None, source: s
     a_star, rule = expert_of(state_of(row))
     if action == a_star:
         return None
-    return {**{k: row[k] for k in ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev", "unit")},
+    return {**{k: row[k] for k in STATE_KEYS},
             "completion": completion, "wrong_action": action, "expert_action": a_star, "rule": rule,
             "wrong_rule": _wrong_rule(action), "source": source}
 
@@ -272,8 +272,7 @@ def compare_reprompters(action_model: str | Any, reprompters: dict[str, Any], fa
         agent = action_model
     else:
         agent = ActionAgent(TransformersBackend.from_path(action_model, device, batch_size=batch_size))
-    keys = ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev", "unit")
-    rows = [{k: f[k] for k in keys if k in f} for f in failures]
+    rows = [{k: f[k] for k in STATE_KEYS if k in f} for f in failures]
     records: list[dict[str, Any]] = []
     backend = getattr(agent, "backend", None)
     old_temp = getattr(backend, "temperature", None)
@@ -287,7 +286,6 @@ def compare_reprompters(action_model: str | Any, reprompters: dict[str, Any], fa
             for name, rp in reprompters.items():
                 last = [(f["completion"], f["wrong_action"]) for f in failures]
                 fixed = np.zeros(len(rows), bool)
-                used = np.ones(len(rows), int)
                 leaked = np.zeros(len(rows), int)
                 hints_seen: list[list[str | None]] = [[] for _ in rows]
                 actions: list[list[int | None]] = [[f["wrong_action"]] for f in failures]
@@ -302,18 +300,17 @@ def compare_reprompters(action_model: str | Any, reprompters: dict[str, Any], fa
                         ok = h is None or hint_ok(h, failures[i]["expert_action"], rows[i]["unit"])
                         leaked[i] += not ok
                         clean.append(h if ok else None)
-                        hints_seen[i].append(h if ok else None)
+                        hints_seen[i].append(clean[-1])
                     dec = agent.act([rows[i] for i in todo], clean, do_sample=sample, seed=101 + k if sample else None)
                     for d, i in zip(dec, todo):
                         last[i] = (d.completion, d.action)
                         actions[i].append(d.action)
-                        used[i] += 1
                         fixed[i] = d.action == failures[i]["expert_action"]
                 for i, f in enumerate(failures):
                     records.append({"source": f.get("source") or source, "arm": name,
                                     "retry_temperature": float(temp), "index": i,
                                     "rule": f.get("rule"), "expert_action": int(f["expert_action"]),
-                                    "actions": actions[i], "hints": hints_seen[i], "attempts": int(used[i]),
+                                    "actions": actions[i], "hints": hints_seen[i], "attempts": len(actions[i]),
                                     "fixed": bool(fixed[i]), "leaked_hints": int(leaked[i])})
     finally:
         if old_temp is not None:
