@@ -28,7 +28,7 @@ def write_states(path: Path, arr: dict, n: int) -> None:
 
 def main() -> None:
     from pipeline.cli import main as cli
-    from pipeline.stages.states import sample_states
+    from pipeline.states import sample_states
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", nargs="+", default=["runs/tiny-cpu/sft"])
@@ -53,7 +53,7 @@ def main() -> None:
             dec = out / f"{name}__{Path(model).name}.jsonl"
             cli(["act", "--model", model, "--input", str(out / f"{name}.jsonl"), "--output", str(dec)])
             recs = [json.loads(x) for x in dec.read_text().splitlines() if x.strip()]
-            acc = sum(r["action"] == r["expert_action"] for r in recs) / len(recs)
+            acc = sum(r["agent_action"] == r["expert_action"] for r in recs) / len(recs)
             rows.append((name, model, len(recs), acc))
     print(f"{'states':<14} {'model':<28} {'n':>6} {'accuracy':>9}")
     for name, model, n, acc in rows:

@@ -27,7 +27,7 @@ def timed(fn, repeat: int = 3) -> float:
 
 
 def bench_states() -> list[tuple[str, float, str]]:
-    from pipeline.stages.states import sample_states, states_to_columns
+    from pipeline.states import sample_states, states_to_columns
 
     arr = sample_states(100_000, 0)
     rows = [
@@ -47,8 +47,9 @@ def _agent(model: str):
 
 def bench_lockstep(model: str = "runs/tiny-cpu/grpo", episodes: int = 30, steps: int = 40):
     """Protocol (i) loop: all episodes in lockstep vs the same episodes one after another (same model)."""
-    from pipeline.loop import LoopConfig, TeacherRepromptAgent, run_closed_loop
+    from pipeline.loop import LoopConfig, run_closed_loop
     from pipeline.plant import sample_scenarios
+    from pipeline.reprompting import TeacherRepromptAgent
     from pipeline.teachers import RuleTeacher
 
     agent = _agent(model)
@@ -78,7 +79,7 @@ def bench_lockstep(model: str = "runs/tiny-cpu/grpo", episodes: int = 30, steps:
 
 def bench_latency(model: str = "runs/tiny-cpu/grpo", n: int = 200):
     """Per-decision latency at batch 1 (what one controller sees), greedy, p50/p95/p99."""
-    from pipeline.stages.states import sample_states, states_to_columns
+    from pipeline.states import sample_states, states_to_columns
 
     agent = _agent(model)
     arr = sample_states(n, 0, "benchmark")

@@ -13,7 +13,7 @@ import json
 from pathlib import Path
 
 from pipeline.agents import ActionAgent, TransformersBackend, greedy_accuracy
-from pipeline.stages.states import sample_states, states_to_columns
+from pipeline.states import sample_states, states_to_columns
 
 
 def main() -> None:
@@ -27,7 +27,7 @@ def main() -> None:
     args = ap.parse_args()
     arr = sample_states(args.n, args.seed, "test", kinds=tuple(args.kinds))
     cols = states_to_columns(arr, ["Q"], "compact", args.seed + 1)
-    keys = ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev", "action", "rule", "unit")
+    keys = ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev", "expert_action", "rule", "unit")
     rows = [{k: cols[k][i] for k in keys} for i in range(args.n)]
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -36,7 +36,7 @@ def main() -> None:
         res = greedy_accuracy(ActionAgent(TransformersBackend.from_path(m, "cpu", batch_size=512)), rows)
         with open(out / f"{Path(m).name}.jsonl", "w") as f:
             for r, d in zip(rows, res["decisions"]):
-                f.write(json.dumps({**r, "predicted": d.action, "completion": d.completion},
+                f.write(json.dumps({**r, "agent_action": d.action, "completion": d.completion},
                                    default=lambda o: o.item()) + "\n")
         err = 1 - res["accuracy"]
         rel = "" if base_err is None else f", {100 * (base_err - err) / base_err:+.1f} % relative error reduction"

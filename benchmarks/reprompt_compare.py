@@ -12,8 +12,7 @@ from pathlib import Path
 
 from datasets import load_from_disk
 
-from pipeline.loop import EmptyRepromptAgent, TeacherRepromptAgent
-from pipeline.stages.reprompt import ModelRepromptAgent, compare_reprompters
+from pipeline.reprompting import EmptyRepromptAgent, ModelRepromptAgent, TeacherRepromptAgent, compare_reprompters
 from pipeline.teachers import RuleTeacher
 
 

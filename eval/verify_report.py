@@ -20,14 +20,14 @@ def recompute(recs: list[dict]) -> dict[str, float]:
     out = {
         "n": n,
         "accuracy": sum(r["final_action"] == r["expert_action"] for r in recs) / n,
-        "first_attempt_accuracy": sum(r["attempts"][0]["action"] == r["expert_action"] for r in recs) / n,
+        "first_attempt_accuracy": sum(r["attempts"][0]["agent_action"] == r["expert_action"] for r in recs) / n,
         "avg_reprompts": sum(len(r["attempts"]) - 1 for r in recs) / n,
         "fallback_rate": sum(r["outcome"] == "failure" for r in recs) / n,
         "tokens_per_decision": sum(sum(a["tokens"] for a in r["attempts"]) for r in recs) / n,
         "latency_mean": statistics.fmean(r["latency_s"] for r in recs),
         "latency_max": max(r["latency_s"] for r in recs),
     }
-    if "in_range" in recs[0]:
+    if recs[0].get("in_range") is not None:  # trajectories (static protocols carry None)
         inr = [r["T_low"] - 1e-9 <= round(r["T_exact"], 1) <= r["T_high"] + 1e-9 for r in recs]
         out["in_range_rate"] = sum(inr) / n
     return out

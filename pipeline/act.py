@@ -5,7 +5,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -87,23 +86,22 @@ def read_states(path: str | Path, band: float = 2.0, safety_margin: float = 5.0)
 
 def run_act(cfg: ActConfig) -> Path:
     from .agents import ActionAgent, TransformersBackend
-    from .teachers import expert_of, state_of
+    from .states import expert_of, state_of
 
     rows = read_states(cfg.input, cfg.band, cfg.safety_margin)
     backend = TransformersBackend.from_path(cfg.model, cfg.device, max_new_tokens=cfg.max_new_tokens,
                                             batch_size=cfg.batch_size)
     decisions = ActionAgent(backend, cfg.prompt_style).act(rows, do_sample=False)
+    from .artifacts import write_jsonl_atomic
+
     out = Path(cfg.output)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
-    n_ok = 0
-    with open(tmp, "w") as f:
-        for r, d in zip(rows, decisions):
-            expert, rule = expert_of(state_of(r))
-            n_ok += d.action == expert
-            f.write(json.dumps({**r, "completion": d.completion, "action": d.action, "tokens": d.tokens,
-                                "latency_s": round(d.latency_s, 5), "batch_size": cfg.batch_size,
-                                "expert_action": expert, "rule": rule}) + "\n")
-    os.replace(tmp, out)
+    records = []
+    for r, d in zip(rows, decisions):
+        expert, rule = expert_of(state_of(r))
+        records.append({**r, "completion": d.completion, "agent_action": d.action, "tokens": d.tokens,
+                        "latency_s": round(d.latency_s, 5), "batch_size": cfg.batch_size,
+                        "expert_action": expert, "rule": rule})
+    n_ok = sum(rec["agent_action"] == rec["expert_action"] for rec in records)
+    write_jsonl_atomic(out, records)
     print(f"act: {len(rows)} states -> {out}; agreement with the expert rules {n_ok / max(len(rows), 1):.4f}")
     return out

@@ -15,8 +15,8 @@ from typing import Any
 
 import numpy as np
 
-from .teachers import state_of
-from .text import parse_completion, render_prompt
+from .states import state_of
+from .text import INVALID_ACTION, parse_completion, render_prompt
 
 logger = logging.getLogger(__name__)
 
@@ -118,12 +118,12 @@ def greedy_accuracy(agent: ActionAgent, rows: Sequence[dict[str, Any]]) -> dict[
     from .rules import RULES
 
     dec = agent.act(rows, do_sample=False)
-    pred = np.array([-99 if d.action is None else d.action for d in dec])
-    truth = np.array([r["action"] for r in rows])
+    pred = np.array([INVALID_ACTION if d.action is None else d.action for d in dec])
+    truth = np.array([r["expert_action"] for r in rows])
     rules = np.array([r["rule"] for r in rows])
     ok = pred == truth
     per_rule = {r: float(ok[rules == r].mean()) for r in RULES if (rules == r).any()}
-    return {"accuracy": float(ok.mean()), "n": len(rows), "format_rate": float((pred != -99).mean()),
+    return {"accuracy": float(ok.mean()), "n": len(rows), "format_rate": float((pred != INVALID_ACTION).mean()),
             "per_rule": per_rule, "errors": int((~ok).sum()),
             "mean_tokens": float(np.mean([d.tokens for d in dec])), "decisions": dec}
 

@@ -87,6 +87,20 @@ def write_json_atomic(path: str | Path, obj: Any) -> None:
     os.replace(tmp, path)
 
 
+def write_jsonl_atomic(path: str | Path, records: Any) -> int:
+    """One JSON object per line, written to a temporary file beside `path` and renamed when complete."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
+    n = 0
+    with open(tmp, "w") as f:
+        for rec in records:
+            f.write(json.dumps(jsonable(rec)) + "\n")
+            n += 1
+    os.replace(tmp, path)
+    return n
+
+
 @contextmanager
 def atomic_dir(out: str | Path) -> Iterator[Path]:
     """Yield a temporary folder beside `out`; on success it replaces `out`, on error it is removed."""

@@ -1,50 +1,27 @@
 """`rulealign <command> [--config file.yaml] [--field value ...]`: every stage from one entry point.
 
 Each command parses its dataclass config(s) with trl.TrlParser, so YAML configs and command-line
-overrides work the same way as in the recipes.
+overrides work the same way as in the recipes. The commands are `pipeline.commands.COMMANDS`.
 """
 
 from __future__ import annotations
 
 import logging
 import sys
-from collections.abc import Callable
 from typing import Any
 
-
-def _states() -> tuple[tuple[type, ...], Callable[..., Any]]:
-    from .stages.states import StatesConfig, build_states
-
-    return (StatesConfig,), build_states
-
-
-def _simulate():
-    from .simulate import SimulateConfig, run_simulate
-
-    return (SimulateConfig,), run_simulate
-
-
-COMMANDS: dict[str, tuple[str, Callable[[], tuple[tuple[type, ...], Callable[..., Any]]]]] = {
-    "states": ("rule-labelled state datasets (stage 1)", _states),
-    "simulate": ("closed-loop HRBC runs, one JSON record per step", _simulate),
-}
-
-
-def register(name: str, help_text: str, loader: Callable[[], tuple[tuple[type, ...], Callable[..., Any]]]) -> None:
-    COMMANDS[name] = (help_text, loader)
+from .commands import COMMANDS
 
 
 def _usage() -> str:
     lines = ["usage: rulealign <command> [--config FILE] [--field VALUE ...]", "", "commands:"]
-    lines += [f"  {name:<12} {help_text}" for name, (help_text, _) in COMMANDS.items()]
+    lines += [f"  {name:<12} {c.help}" for name, c in COMMANDS.items()]
     lines += [f"  {'run':<12} every stage of a recipe folder in order: rulealign run recipes/tiny-cpu"]
     lines += ["", "`rulealign <command> --help` lists a command's fields."]
     return "\n".join(lines)
 
 
 def main(argv: list[str] | None = None) -> Any:
-    from . import extra_commands  # noqa: F401  (registers the commands of later stages)
-
     argv = list(sys.argv[1:] if argv is None else argv)
     if not argv or argv[0] in ("-h", "--help"):
         print(_usage())
@@ -61,7 +38,7 @@ def main(argv: list[str] | None = None) -> Any:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
     from trl import TrlParser
 
-    types, fn = COMMANDS[name][1]()
+    types, fn = COMMANDS[name].load()
     parser = TrlParser(types, prog=f"rulealign {name}")
     try:
         configs = parser.parse_args_and_config(args=rest)
@@ -72,7 +49,5 @@ def main(argv: list[str] | None = None) -> Any:
     return 0
 
 
-if __name__ == "__main__":  # `python -m pipeline.cli`: use the imported module, where commands register
-    from pipeline.cli import main as _main
-
-    sys.exit(_main())
+if __name__ == "__main__":
+    sys.exit(main())

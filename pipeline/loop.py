@@ -15,13 +15,16 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from .plant import PlantParams, Scenarios, ThermalPlant, thresholds_tenths
+from .agents import Decision
+from .plant import PlantParams, Scenarios, ThermalPlant
+from .records import step_record
+from .reprompting import RepromptAgent, failure_record
 from .rules import RULES, expert_action_tenths
-from .spec import to_tenths
-from .teachers import expert_of, hint_ok, state_of
+from .spec import thresholds_tenths, to_tenths
+from .states import expert_of, state_of
+from .teachers import hint_ok
 
 logger = logging.getLogger(__name__)
-OUTCOMES = ("pass", "reprompt_success", "failure")
 FALLBACKS = ("expert", "agent")
 
 
@@ -102,45 +105,8 @@ def make_validator(name: str, plant: PlantParams | None = None, horizon: int = 5
 
 
 # --------------------------------------------------------------------------------------------
-# Reprompt agents
-# --------------------------------------------------------------------------------------------
-class RepromptAgent(Protocol):
-    name: str
-
-    def hints(self, failures: Sequence[dict[str, Any]], seed: int = 0) -> list[str | None]: ...
-
-
-class TeacherRepromptAgent:
-    """Hints from a teacher (the rule teacher by default: SPEC §5's Wait... hints, written by rule)."""
-
-    def __init__(self, teacher: Any) -> None:
-        self.teacher = teacher
-        self.name = f"teacher:{teacher.name}"
-
-    def hints(self, failures, seed: int = 0):
-        return self.teacher.hints(failures, seed)
-
-
-class EmptyRepromptAgent:
-    """Plain retry: no hint, the same prompt asked again."""
-
-    name = "empty"
-
-    def hints(self, failures, seed: int = 0):
-        return [None] * len(failures)
-
-
-# --------------------------------------------------------------------------------------------
 # Scripted / rule action agents (HRBC through the loop; tests)
 # --------------------------------------------------------------------------------------------
-@dataclass
-class _Decision:
-    completion: str
-    action: int | None
-    tokens: int = 0
-    latency_s: float = 0.0
-
-
 class RuleActionAgent:
     """HRBC as an action agent: the rule teacher's trace, always right."""
 
@@ -152,7 +118,7 @@ class RuleActionAgent:
         self.teacher = RuleTeacher()
 
     def act(self, rows, hints=None, do_sample=None, seed=None):
-        return [_Decision(self.teacher.trace(r), expert_of(state_of(r))[0]) for r in rows]
+        return [Decision(self.teacher.trace(r), expert_of(state_of(r))[0], 0, 0.0) for r in rows]
 
 
 # --------------------------------------------------------------------------------------------
@@ -174,16 +140,6 @@ class LoopConfig:
             raise ValueError(f"validator={self.validator!r}; allowed: ['rules', 'twin', 'none']")
         if self.fallback not in FALLBACKS:
             raise ValueError(f"fallback={self.fallback!r}; allowed: {list(FALLBACKS)}")
-
-
-def _failure_row(row: dict[str, Any], completion: str, action: int | None) -> dict[str, Any]:
-    wrong_rule = None
-    if action is not None:
-        # which rule would have produced the wrong action (for hints that say "it is not X")
-        cands = [r for r in RULES if {"safety_high": -2, "safety_low": 2, "upper_band": -1, "lower_band": 1,
-                                      "latch_heat": 1, "latch_cool": -1, "default": 0}[r] == action]
-        wrong_rule = cands[0] if len(cands) == 1 else None
-    return {**row, "completion": completion, "wrong_action": action, "wrong_rule": wrong_rule}
 
 
 def decide(
@@ -212,7 +168,7 @@ def decide(
         still = []
         for j, i in enumerate(active):
             d = dec[j]
-            res[i]["attempts"].append({"completion": d.completion, "action": d.action, "hint": hints[i],
+            res[i]["attempts"].append({"completion": d.completion, "agent_action": d.action, "hint": hints[i],
                                        "valid": bool(ok[j]), "tokens": int(d.tokens)})
             res[i]["latency_s"] += dt
             res[i]["tokens"] += int(d.tokens)
@@ -222,14 +178,13 @@ def decide(
                 still.append(j)
         active = [active[j] for j in still]
         if active and k + 1 < cfg.n_max and reprompt is not None:
-            fails = [_failure_row(rows[i], res[i]["attempts"][-1]["completion"], res[i]["attempts"][-1]["action"])
-                     for i in active]
+            fails = [failure_record(rows[i], res[i]["attempts"][-1]["completion"],
+                                    res[i]["attempts"][-1]["agent_action"]) for i in active]
             t0 = time.perf_counter()
             new = reprompt.hints(fails, seed + k)
             dt = time.perf_counter() - t0
             for i, h, f in zip(active, new, fails):
-                truth = expert_of(state_of(f))[0]
-                if h is not None and not hint_ok(h, truth, f.get("unit", "Q")):
+                if h is not None and not hint_ok(h, f["expert_action"], f.get("unit", "Q")):
                     res[i]["leaked_hints"] += 1
                     h = None
                 hints[i] = h
@@ -239,11 +194,16 @@ def decide(
 
 def executed_action(row: dict[str, Any], r: dict[str, Any], fallback: str) -> int:
     if r["outcome"] != "failure":
-        return int(r["attempts"][-1]["action"])
+        return int(r["attempts"][-1]["agent_action"])
     if fallback == "expert":
         return expert_of(state_of(row))[0]
-    valid = [a["action"] for a in r["attempts"] if a["action"] is not None]
+    valid = [a["agent_action"] for a in r["attempts"] if a["agent_action"] is not None]
     return int(valid[-1]) if valid else int(row["a_prev"])
+
+
+def step_seed(seed: int, t: int) -> int:
+    """Sampling seed of step t's retries (a fixed stride keeps every step's draws apart)."""
+    return seed + 7919 * t
 
 
 def run_closed_loop(
@@ -258,13 +218,16 @@ def run_closed_loop(
     protocol: str = "closed_loop",
     progress: bool = True,
     seed: int = 0,
+    scenario_sets: Sequence[str] | str | None = None,
 ) -> list[dict[str, Any]]:
-    """All episodes in lockstep. Returns one record per (episode, step)."""
+    """All episodes in lockstep. Returns one step record (`pipeline.records`) per (episode, step);
+    `scenario_sets` names each episode's scenario set (one name for all, or one per episode)."""
     from tqdm.auto import tqdm
 
     pl = ThermalPlant(plant)
     validator = make_validator(cfg.validator, pl.p, cfg.twin_horizon)
     B, S = len(scenarios), scenarios.steps
+    sets = [scenario_sets] * B if scenario_sets is None or isinstance(scenario_sets, str) else list(scenario_sets)
     th = thresholds_tenths(scenarios.T_set, band, safety_margin)
     T = scenarios.T0.astype(np.float64).copy()
     a_prev = np.zeros(B, dtype=np.int64)
@@ -280,23 +243,13 @@ def run_closed_loop(
              "a_prev": int(a_prev[b]), "unit": unit}
             for b in range(B)
         ]
-        results = decide(rows, agent, validator, reprompt, cfg, seed=seed + 7919 * t)
+        results = decide(rows, agent, validator, reprompt, cfg, seed=step_seed(seed, t))
         a_exec = np.array([executed_action(r, res, cfg.fallback) for r, res in zip(rows, results)])
         T_next = pl.step(T, scenarios.T_out[:, t], a_exec, scenarios.noise[:, t])
         for b in range(B):
-            res = results[b]
-            first = res["attempts"][0]["action"]
-            final = res["attempts"][-1]["action"]
-            records.append({
-                "protocol": protocol, **rows[b],
-                "expert_action": int(expert[b]), "rule": RULES[int(rule_idx[b])],
-                "attempts": res["attempts"], "n_attempts": len(res["attempts"]), "outcome": res["outcome"],
-                "first_action": first, "final_action": final, "executed_action": int(a_exec[b]),
-                "first_correct": first == int(expert[b]), "final_correct": final == int(expert[b]),
-                "fallback": res["outcome"] == "failure", "latency_s": res["latency_s"], "tokens": res["tokens"],
-                "leaked_hints": res["leaked_hints"], "T_next": float(T_next[b]),
-                "in_range": bool(th["T_low"][b] <= Tt[b] <= th["T_high"][b]),
-            })
+            records.append(step_record(protocol, sets[b], b, t, rows[b], int(expert[b]), RULES[int(rule_idx[b])],
+                                       results[b], int(a_exec[b]), float(T_next[b]),
+                                       bool(th["T_low"][b] <= Tt[b] <= th["T_high"][b])))
         T, a_prev = T_next, a_exec
     return records
 
@@ -311,12 +264,6 @@ def run_static(rows: Sequence[dict[str, Any]], agent: Any, cfg: LoopConfig, repr
         results = decide(chunk, agent, validator, reprompt, cfg, seed=seed + start)
         for i, (r, res) in enumerate(zip(chunk, results)):
             a_star, rule = expert_of(state_of(r))
-            first, final = res["attempts"][0]["action"], res["attempts"][-1]["action"]
-            out.append({"protocol": protocol, "episode": 0, "step": start + i, **r, "expert_action": a_star,
-                        "rule": rule, "attempts": res["attempts"], "n_attempts": len(res["attempts"]),
-                        "outcome": res["outcome"], "first_action": first, "final_action": final,
-                        "executed_action": executed_action(r, res, cfg.fallback), "first_correct": first == a_star,
-                        "final_correct": final == a_star, "fallback": res["outcome"] == "failure",
-                        "latency_s": res["latency_s"], "tokens": res["tokens"], "leaked_hints": res["leaked_hints"]})
+            out.append(step_record(protocol, None, 0, start + i, r, a_star, rule, res,
+                                   executed_action(r, res, cfg.fallback)))
     return out
-

@@ -7,6 +7,7 @@ from typing import Any
 
 import numpy as np
 
+from .records import OUTCOMES, is_static
 from .rules import ACTIONS, RULES
 from .text import parse_action
 
@@ -32,7 +33,7 @@ def summarize(records: Sequence[dict[str, Any]], after: int = 100) -> dict[str, 
         "n": n,
         "accuracy": float(final.mean()),
         "first_attempt_accuracy": float(first.mean()),
-        "outcomes": {o: outcomes.count(o) for o in ("pass", "reprompt_success", "failure")},
+        "outcomes": {o: outcomes.count(o) for o in OUTCOMES},
         "avg_reprompts": float((n_att - 1).mean()),
         "fallback_rate": float(np.mean([r["fallback"] for r in records])),
         "latency_s": {"mean": float(lat.mean()), "p50": _pct(lat, 50), "p95": _pct(lat, 95), "p99": _pct(lat, 99),
@@ -54,7 +55,7 @@ def summarize(records: Sequence[dict[str, Any]], after: int = 100) -> dict[str, 
     for r in records:
         conf[ACTIONS.index(r["expert_action"]), CONFUSION_COLS.index(r["final_action"])] += 1
     out["confusion"] = conf.tolist()
-    if "in_range" in records[0]:
+    if not is_static(records[0]["protocol"]):
         ep = np.array([r["episode"] for r in records])
         step = np.array([r["step"] for r in records])
         inr = np.array([bool(r["in_range"]) for r in records])

@@ -42,7 +42,7 @@ class TinyModelConfig:
 
 def task_corpus(n_states: int = 4000, seed: int = 0) -> list[str]:
     """Text the pipeline writes: prompts in both styles and units, digit and word reasoning, hints."""
-    from .stages.states import sample_states, states_to_columns
+    from .states import sample_states, states_to_columns
     from .teachers import _HINT_TEMPLATES, AUDITOR_SYSTEM, RuleTeacher
     from .text import FULL_SYSTEM, action_texts
 

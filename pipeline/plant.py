@@ -12,7 +12,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from .spec import to_tenths
+from .spec import THRESHOLD_KEYS, thresholds_tenths, to_tenths
 
 # Named, disjoint seed streams: a stage draws from np.random.SeedSequence([seed, STREAMS[name]]).
 STREAMS: dict[str, int] = {
@@ -22,8 +22,8 @@ STREAMS: dict[str, int] = {
     "benchmark": 3,  # protocol (ii) fixed state set
     "profile": 4,  # error profiling (hard scenarios)
     "heldout_failures": 5,  # failures the agents never trained on
-    "plant_noise": 6,  # process noise during evaluation
     "feasible": 7,  # the feasible scenario set
+    "starts": 99,  # process noise of the cold/hot-start runs
 }
 SCENARIO_KINDS = ("paper", "feasible", "hard")
 
@@ -155,14 +155,7 @@ class Rollout:
     a_prev: np.ndarray
     action: np.ndarray
     rule: np.ndarray  # rule index of the expert on that state
-    expert_action: np.ndarray
     thresholds: dict[str, np.ndarray]  # (B,) each, in tenths
-
-
-def thresholds_tenths(T_set: np.ndarray, band: float, safety_margin: float) -> dict[str, np.ndarray]:
-    s = to_tenths(T_set)
-    b, m = int(to_tenths(band)), int(to_tenths(safety_margin))
-    return {"T_low": s - b, "T_high": s + b, "T_safe_low": s - m, "T_safe_high": s + m}
 
 
 def rollout_hrbc(
@@ -185,7 +178,7 @@ def rollout_hrbc(
         ints["a_prev"][:, t], ints["action"][:, t], ints["rule"][:, t] = a_prev, a, idx
         T, a_prev = T_next, a
     return Rollout(out["T"], out["T_next"], scenarios.T_out.copy(), ints["a_prev"], ints["action"],
-                   ints["rule"], ints["action"].copy(), th)
+                   ints["rule"], th)
 
 
 def in_range(T: np.ndarray, T_low_tenths: np.ndarray, T_high_tenths: np.ndarray) -> np.ndarray:
@@ -240,9 +233,8 @@ class ThermalZoneEnv(gym.Env):
         self._scn: Scenarios | None = None
 
     def _thresholds(self) -> tuple[int, int, int, int]:
-        s = int(to_tenths(self._scn.T_set[0]))
-        b, m = int(to_tenths(self.band)), int(to_tenths(self.safety_margin))
-        return s - b, s + b, s - m, s + m
+        th = thresholds_tenths(self._scn.T_set[0], self.band, self.safety_margin)
+        return tuple(int(th[k]) for k in THRESHOLD_KEYS)
 
     def _obs(self) -> np.ndarray:
         lo, hi, slo, shi = self._thresholds()

@@ -13,10 +13,10 @@ from typing import Any
 import numpy as np
 
 from .rules import LATCH_RULES, RULES
+from .text import INVALID_ACTION as INVALID  # "no parsable action" in integer arrays
 from .text import parse_completion, unit_of_prompt
 
 CASES: tuple[str, ...] = ("correct", "latch_early_exit", "polarity_inversion", "invalid", "other")
-INVALID = -99  # sentinel for "no parsable action" in integer arrays
 
 
 @dataclass(frozen=True)
@@ -79,11 +79,11 @@ def make_action_reward(table: RewardTable | None = None) -> Callable[..., list[f
 
     def action_reward(prompts=None, completions=None, **kwargs) -> list[float]:
         completions = list(completions or [])
-        if "action" not in kwargs or "rule" not in kwargs:
+        if "expert_action" not in kwargs or "rule" not in kwargs:
             raise KeyError("action_reward needs dataset columns 'action' (ground truth) and 'rule' (rule id)")
         units = _units(prompts, len(completions), kwargs)
         pred = [parse_completion(c, u).action for c, u in zip(completions, units)]
-        cases = classify(pred, kwargs["action"], kwargs["rule"])
+        cases = classify(pred, kwargs["expert_action"], kwargs["rule"])
         log_metric = kwargs.get("log_metric")
         if callable(log_metric):
             for name, share in case_shares(cases).items():

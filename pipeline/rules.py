@@ -10,7 +10,7 @@ from typing import Any
 
 import numpy as np
 
-from .spec import RequirementSpec, to_tenths
+from .spec import THRESHOLD_KEYS, RequirementSpec, thresholds_tenths, to_tenths
 
 # Rule ids in priority order, with the action each one takes (None: the latch keeps sign(a_prev)).
 RULES: tuple[str, ...] = (
@@ -31,7 +31,6 @@ RULE_ACTION: dict[str, int] = {
     "latch_cool": -1,
     "default": 0,
 }
-RULE_INDEX: dict[str, int] = {r: i for i, r in enumerate(RULES)}
 LATCH_RULES = frozenset({"latch_heat", "latch_cool"})
 ACTIONS: tuple[int, ...] = (-2, -1, 0, 1, 2)
 _ACTION_OF_INDEX = np.array([RULE_ACTION[r] for r in RULES], dtype=np.int64)
@@ -70,9 +69,8 @@ def expert_action(
     safety_margin: float = 5.0,
 ) -> tuple[np.ndarray, np.ndarray]:
     """(action, rule index) for float states; T and T_set are rounded to tenths first, as shown."""
-    s = to_tenths(T_set)
-    b, m = int(to_tenths(band)), int(to_tenths(safety_margin))
-    return expert_action_tenths(to_tenths(T), s - b, s + b, s - m, s + m, a_prev)
+    th = thresholds_tenths(T_set, band, safety_margin)
+    return expert_action_tenths(to_tenths(T), *(th[k] for k in THRESHOLD_KEYS), a_prev)
 
 
 def expert_action_for_spec(spec: RequirementSpec, T: float, a_prev: int) -> tuple[int, str]:
@@ -84,22 +82,10 @@ def expert_action_for_spec(spec: RequirementSpec, T: float, a_prev: int) -> tupl
     return int(a), RULES[int(idx)]
 
 
-def rule_names(idx: np.ndarray) -> np.ndarray:
-    """Rule ids (strings) for an array of rule indices."""
-    return np.asarray(RULES, dtype=object)[np.asarray(idx, dtype=np.int64)]
-
-
-class HRBC:
-    """The expert controller as a policy: same call shape as the language-model agents' batch act."""
-
-    name = "hrbc"
-
-    def __call__(self, T_tenths: np.ndarray, thresholds: dict[str, np.ndarray], a_prev: np.ndarray):
-        return expert_action_tenths(
-            T_tenths,
-            thresholds["T_low"],
-            thresholds["T_high"],
-            thresholds["T_safe_low"],
-            thresholds["T_safe_high"],
-            a_prev,
-        )
+def rule_of_action(action: int | None) -> str | None:
+    """The rule an action could only have come from (a wrong answer's likely rule, for hints that say
+    "it is not X"); None when several rules take that action (+-1) or the answer is invalid."""
+    if action is None:
+        return None
+    cands = [r for r in RULES if RULE_ACTION[r] == action]
+    return cands[0] if len(cands) == 1 else None

@@ -21,39 +21,11 @@ from typing import Any
 
 logger = logging.getLogger(__name__)
 
-# stage kind -> (dataclass types, function); trainer stages parse trl configs too.
 def _stage_table() -> dict[str, Any]:
-    from trl import GRPOConfig, ModelConfig, SFTConfig
+    """stage kind -> (dataclass types, function), from the one command table."""
+    from .commands import COMMANDS, STAGE_KINDS
 
-    from .report import ReportConfig, build_report
-    from .simulate import SimulateConfig, run_simulate
-    from .stages.evaluate import EvalConfig, run_evaluate
-    from .stages.grpo import GRPOScriptArguments, run_grpo
-    from .stages.reprompt import (
-        HintsConfig,
-        ProfileConfig,
-        RepromptScriptArguments,
-        run_hints,
-        run_profile,
-        run_reprompt,
-    )
-    from .stages.sft import ActionScriptArguments, run_sft
-    from .stages.states import StatesConfig, build_states
-    from .stages.traces import TracesConfig, build_traces
-    from .teachers import APITeacherConfig
-
-    return {
-        "states": ((StatesConfig,), build_states),
-        "simulate": ((SimulateConfig,), run_simulate),
-        "traces": ((TracesConfig, APITeacherConfig), build_traces),
-        "sft": ((ActionScriptArguments, SFTConfig, ModelConfig), run_sft),
-        "grpo": ((GRPOScriptArguments, GRPOConfig, ModelConfig), run_grpo),
-        "profile": ((ProfileConfig,), run_profile),
-        "hints": ((HintsConfig, APITeacherConfig), run_hints),
-        "reprompt": ((RepromptScriptArguments, SFTConfig, ModelConfig), run_reprompt),
-        "eval": ((EvalConfig,), run_evaluate),
-        "report": ((ReportConfig,), build_report),
-    }
+    return {k: COMMANDS[k].load() for k in STAGE_KINDS}
 
 
 @dataclass
@@ -141,7 +113,7 @@ def run_pipeline(cfg: RunConfig) -> dict[str, Any]:
     if report and (Path(report) / "report.json").exists():
         from .report import headline
 
-        h = headline(report, spec.get("main_controller", ""))
+        h = headline(report)
         if h:
             print(f"run: report {Path(report) / 'report.md'}\n"
                   f"run: protocol (i) Acc {100 * h['accuracy']:.2f} % (first attempt "

@@ -2,17 +2,18 @@
 
 from __future__ import annotations
 
-import json
 import logging
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
 
-from .plant import SCENARIO_KINDS, PlantParams, Rollout, in_range, rollout_hrbc, sample_scenarios
+from .artifacts import write_jsonl_atomic
+from .metrics import in_range_of_rollout
+from .plant import SCENARIO_KINDS, PlantParams, Rollout, rollout_hrbc, sample_scenarios
+from .records import step_record
 from .rules import RULES
-from .spec import RequirementSpec
+from .spec import RequirementSpec, to_tenths
 
 logger = logging.getLogger(__name__)
 CONTROLLERS = ("hrbc",)
@@ -48,36 +49,30 @@ class SimulateConfig:
         return PlantParams(C=self.C, UA=self.UA, Q=self.Q, sigma_q=self.sigma_q)
 
 
-def in_range_rates(r: Rollout, after: int = 100) -> tuple[float, float]:
-    ir = in_range(r.T, r.thresholds["T_low"], r.thresholds["T_high"])
-    return float(ir.mean()), float(ir[:, after:].mean()) if ir.shape[1] > after else float("nan")
-
-
-def rollout_records(r: Rollout, T_set: np.ndarray) -> list[dict]:
+def rollout_records(r: Rollout, T_set: np.ndarray, scenario_set: str | None = None) -> list[dict]:
+    """Step records (`pipeline.records`) of an HRBC rollout: the rules are the agent, every step passes."""
     B, S = r.T.shape
-    th = {k: np.repeat(v / 10.0, S) for k, v in r.thresholds.items()}
-    cols = {
-        "episode": np.repeat(np.arange(B), S), "step": np.tile(np.arange(S), B),
-        "T": r.T.ravel(), "T_out": r.T_out.ravel(), "T_set": np.repeat(T_set, S), **th,
-        "a_prev": r.a_prev.ravel(), "action": r.action.ravel(), "rule": np.asarray(RULES)[r.rule.ravel()],
-        "T_next": r.T_next.ravel(),
-    }
-    keys = list(cols)
-    lists = [cols[k].tolist() for k in keys]
-    return [dict(zip(keys, vals)) for vals in zip(*lists)]
+    shown = to_tenths(r.T) / 10.0
+    th = {k: v / 10.0 for k, v in r.thresholds.items()}
+    out = []
+    for b in range(B):
+        for t in range(S):
+            a = int(r.action[b, t])
+            state = {"T": shown[b, t], "T_exact": r.T[b, t], "T_set": T_set[b], "T_out": r.T_out[b, t],
+                     "a_prev": int(r.a_prev[b, t]), "unit": "Q", **{k: v[b] for k, v in th.items()}}
+            result = {"attempts": [{"completion": "", "agent_action": a, "hint": None, "valid": True, "tokens": 0}],
+                      "outcome": "pass", "latency_s": 0.0, "tokens": 0, "leaked_hints": 0}
+            out.append(step_record("simulate", scenario_set, b, t, state, a, RULES[int(r.rule[b, t])], result, a,
+                                   float(r.T_next[b, t]), bool(th["T_low"][b] <= shown[b, t] <= th["T_high"][b])))
+    return out
 
 
 def run_simulate(cfg: SimulateConfig) -> dict[str, float]:
     scn = sample_scenarios(cfg.episodes, cfg.steps, seed=cfg.seed, stream="eval", kind=cfg.scenario_kind)
     r = rollout_hrbc(scn, cfg.band, cfg.safety_margin, cfg.plant)
     out = Path(cfg.out)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
-    with open(tmp, "w") as f:
-        for rec in rollout_records(r, scn.T_set):
-            f.write(json.dumps(rec) + "\n")
-    os.replace(tmp, out)
-    irr, irr_after = in_range_rates(r)
+    write_jsonl_atomic(out, rollout_records(r, scn.T_set, cfg.scenario_kind))
+    irr, irr_after = in_range_of_rollout(r.T, r.thresholds["T_low"], r.thresholds["T_high"])
     print(f"HRBC on {cfg.episodes} x {cfg.steps} '{cfg.scenario_kind}' scenarios (seed {cfg.seed}): "
           f"in-range rate {irr:.4f} (all steps), {irr_after:.4f} (after step 100); records: {out}")
     return {"in_range_rate": irr, "in_range_rate_after_100": irr_after}

@@ -35,6 +35,17 @@ def to_tenths(x: Any) -> np.ndarray:
     return np.rint(np.asarray(x, dtype=np.float64) * 10.0).astype(np.int64)
 
 
+THRESHOLD_KEYS = ("T_low", "T_high", "T_safe_low", "T_safe_high")
+
+
+def thresholds_tenths(T_set: Any, band: float, safety_margin: float) -> dict[str, Any]:
+    """The four thresholds in integer tenths from setpoint(s), band and margin (the one place they are derived).
+    Setpoint, band and margin are each rounded to tenths first, as shown."""
+    s = to_tenths(T_set)
+    b, m = int(to_tenths(band)), int(to_tenths(safety_margin))
+    return {"T_low": s - b, "T_high": s + b, "T_safe_low": s - m, "T_safe_high": s + m}
+
+
 @dataclass(frozen=True)
 class RequirementSpec:
     """What the expert asks for: keep T in [T_set - band, T_set + band], never outside the safety margin."""
@@ -77,8 +88,7 @@ class RequirementSpec:
 
     @property
     def thresholds_tenths(self) -> dict[str, int]:
-        s, b, m = self.set_tenths, int(to_tenths(self.band)), int(to_tenths(self.safety_margin))
-        return {"T_low": s - b, "T_high": s + b, "T_safe_low": s - m, "T_safe_high": s + m}
+        return {k: int(v) for k, v in thresholds_tenths(self.T_set, self.band, self.safety_margin).items()}
 
     @property
     def T_low(self) -> float:

@@ -32,8 +32,8 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from .rules import RULES, expert_action_tenths
-from .spec import to_tenths
+from .rules import RULES
+from .states import expert_of, state_of
 from .text import HINT_PREFIX, action_text, fmt_plain, render_prompt
 
 logger = logging.getLogger(__name__)
@@ -45,7 +45,6 @@ CHECKS = (
     ("T_high", "hi", ">", "upper_band"),
     ("T_low", "lo", "<", "lower_band"),
 )
-_WORD_NAME = {"T_safe_high": "T_safe_high", "T_safe_low": "T_safe_low", "T_high": "T_high", "T_low": "T_low"}
 
 
 def _relation(a: int, b: int) -> str:
@@ -80,18 +79,6 @@ def digit_pairs(a: int, b: int) -> tuple[str, str]:
     return " ".join(pairs), "="
 
 
-def state_of(row: dict[str, Any]) -> dict[str, int]:
-    """Integer-tenths view of a state row (dataset row or JSON record)."""
-    out = {k: int(to_tenths(row[k])) for k in ("T", "T_low", "T_high", "T_safe_low", "T_safe_high")}
-    out["a_prev"] = int(row["a_prev"])
-    return out
-
-
-def expert_of(s: dict[str, int]) -> tuple[int, str]:
-    a, idx = expert_action_tenths(s["T"], s["T_low"], s["T_high"], s["T_safe_low"], s["T_safe_high"], s["a_prev"])
-    return int(a), RULES[int(idx)]
-
-
 def _digits_reasoning(s: dict[str, int], unit: str) -> tuple[str, int]:
     lines = []
     for key, short, op, rule in CHECKS:
@@ -123,7 +110,7 @@ def _words_reasoning(s: dict[str, int], unit: str, variant: int) -> tuple[str, i
     lines = []
     for key, _, op, rule in CHECKS:
         fires = _holds(_relation(s["T"], s[key]), op)
-        lines.append(check_t.format(rule=rule, T=fmt_plain(s["T"]), op=op, name=_WORD_NAME[key],
+        lines.append(check_t.format(rule=rule, T=fmt_plain(s["T"]), op=op, name=key,
                                     thr=fmt_plain(s[key]), ans="Yes" if fires else "No",
                                     ans_l="true" if fires else "false"))
         if fires:

@@ -17,6 +17,7 @@ import numpy as np
 PROMPT_STYLES = ("compact", "full")
 THINK_OPEN, THINK_CLOSE, ANSWER_OPEN, ANSWER_CLOSE = "<think>", "</think>", "<answer>", "</answer>"
 HINT_PREFIX = "Wait..."
+INVALID_ACTION = -99  # "no parsable action" in integer arrays and saved records
 
 
 def action_text(a: int, unit: str = "Q") -> str:
@@ -158,6 +159,15 @@ def _full_user(T: int, lo: int, hi: int, slo: int, shi: int, a_prev: int, unit: 
     )
 
 
+def compact_state_text(row: dict[str, Any]) -> str:
+    """The compact state line of a row in one-decimal floats (what the Reprompt Agent is shown, too)."""
+    from .spec import to_tenths
+
+    t = {k: int(to_tenths(row[k])) for k in ("T", "T_low", "T_high", "T_safe_low", "T_safe_high")}
+    return _compact_user(t["T"], t["T_low"], t["T_high"], t["T_safe_low"], t["T_safe_high"], int(row["a_prev"]),
+                         row.get("unit", "Q"))
+
+
 def hint_suffix(hint: str | None) -> str:
     return f"\nHint: {hint}" if hint else ""
 
@@ -206,16 +216,6 @@ def render_prompts(
         render_prompt(t, lo, hi, slo, shi, ap, u, style, h)
         for t, lo, hi, slo, shi, ap, u, h in zip(*cols, units, hs)
     ]
-
-
-def prompt_user_text(messages: Any) -> str:
-    """The last user turn of a prompt (messages or plain string)."""
-    if isinstance(messages, str):
-        return messages
-    for m in reversed(list(messages)):
-        if m.get("role") == "user":
-            return m.get("content", "")
-    return ""
 
 
 _UNIT_IN_PROMPT = re.compile(r"unit=([A-Za-z_]+)|previous action = [+-]2?([A-Za-z_]+)|answer -2([A-Za-z_]+)")

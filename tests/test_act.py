@@ -45,7 +45,7 @@ def test_act_end_to_end(tmp_path, capsys):
     recs = [json.loads(x) for x in out.read_text().splitlines()]
     assert len(recs) == 3
     for r in recs:
-        assert {"completion", "action", "latency_s", "tokens", "expert_action", "rule"} <= set(r)
-        assert r["action"] is None or r["action"] in (-2, -1, 0, 1, 2)
+        assert {"completion", "agent_action", "latency_s", "tokens", "expert_action", "rule"} <= set(r)
+        assert r["agent_action"] is None or r["agent_action"] in (-2, -1, 0, 1, 2)
         assert r["latency_s"] > 0
     assert "agreement with the expert rules" in capsys.readouterr().out

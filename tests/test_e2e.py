@@ -88,7 +88,7 @@ def test_micro_recipe_end_to_end(tmp_path, capsys):
     for src in sources:
         assert {(r["arm"], r["retry_temperature"]) for r in comp if r["source"] == src} == {
             (arm, t) for arm in ("distilled", "rule_teacher", "empty") for t in (0.0, 1.0)}
-    n_wrong = sum(r["attempts"][0]["action"] != r["expert_action"]
+    n_wrong = sum(r["attempts"][0]["agent_action"] != r["expert_action"]
                   for r in load_from_disk(str(runs / "eval" / "grpo" / "closed_loop" / "records")))
     assert all(r["wrong_first"] == n_wrong for r in comp if r["source"] == "closed_loop")
     assert "Reprompt agents on the same wrong first answers" in md

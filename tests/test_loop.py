@@ -1,18 +1,13 @@
 import numpy as np
 import pytest
 
-from pipeline.loop import (
-    EmptyRepromptAgent,
-    LoopConfig,
-    RuleActionAgent,
-    TeacherRepromptAgent,
-    TwinValidator,
-    run_closed_loop,
-    run_static,
-)
+from pipeline.agents import Decision
+from pipeline.loop import LoopConfig, RuleActionAgent, TwinValidator, run_closed_loop, run_static
 from pipeline.metrics import summarize
 from pipeline.plant import in_range, rollout_hrbc, sample_scenarios
-from pipeline.teachers import RuleTeacher, expert_of, state_of
+from pipeline.reprompting import EmptyRepromptAgent, TeacherRepromptAgent
+from pipeline.states import expert_of, state_of
+from pipeline.teachers import RuleTeacher
 from pipeline.text import action_text
 
 
@@ -24,8 +19,6 @@ class Scripted:
         self.attempt = {}
 
     def act(self, rows, hints=None, do_sample=None, seed=None):
-        from pipeline.loop import _Decision
-
         out = []
         for r, h in zip(rows, hints or [None] * len(rows)):
             key = (r["episode"], r["step"])
@@ -37,7 +30,7 @@ class Scripted:
                 a = -a if a != 0 else 1
             good = f"<think>x</think><answer>{action_text(a)}</answer>"
             text = "garbage" if key in self.invalid_at and k == 0 else good
-            out.append(_Decision(text, None if text == "garbage" else a, 3, 0.0))
+            out.append(Decision(text, None if text == "garbage" else a, 3, 0.0))
         return out
 
 
@@ -52,7 +45,7 @@ def test_scripted_outcomes_hints_and_fallback():
     r = by[(2, 7)]
     assert r["outcome"] == "failure" and r["n_attempts"] == 3 and r["fallback"]
     assert r["executed_action"] == r["expert_action"] != r["final_action"]
-    assert by[(0, 9)]["outcome"] == "reprompt_success" and by[(0, 9)]["attempts"][0]["action"] is None
+    assert by[(0, 9)]["outcome"] == "reprompt_success" and by[(0, 9)]["attempts"][0]["agent_action"] is None
     # each retry saw the hint the reprompt agent wrote after the previous attempt
     hints = agent.seen_hints[(1, 5)]
     assert hints[0] is None and hints[1].startswith("Wait...") and hints[2].startswith("Wait...")
@@ -108,14 +101,12 @@ class HintUser:
         self.calls = []
 
     def act(self, rows, hints=None, do_sample=None, seed=None):
-        from pipeline.loop import _Decision
-
         self.calls.append((len(rows), do_sample))
         out = []
         for r, h in zip(rows, hints or [None] * len(rows)):
             a = expert_of(state_of(r))[0]
             a = a if h else (-a if a != 0 else 1)
-            out.append(_Decision(f"<think>x</think><answer>{action_text(a)}</answer>", a, 3, 0.0))
+            out.append(Decision(f"<think>x</think><answer>{action_text(a)}</answer>", a, 3, 0.0))
         return out
 
 
@@ -125,7 +116,7 @@ class Leaker:
 
 
 def test_compare_reprompters_same_failures_every_arm():
-    from pipeline.stages.reprompt import compare_reprompters, summarize_comparison
+    from pipeline.reprompting import compare_reprompters, summarize_comparison
 
     scn = sample_scenarios(2, 6, seed=3, kind="feasible")
     recs = run_closed_loop(scn, RuleActionAgent(), LoopConfig(n_max=1), None, progress=False)
@@ -152,7 +143,7 @@ def test_compare_reprompters_same_failures_every_arm():
 
 def test_comparison_with_no_failures_saves_and_reports(tmp_path):
     from pipeline.report import load_comparisons, reprompt_table
-    from pipeline.stages.reprompt import compare_reprompters, save_comparison
+    from pipeline.reprompting import compare_reprompters, save_comparison
 
     summary, records = compare_reprompters(HintUser(), {"empty": EmptyRepromptAgent()}, [], 3, [0.0])
     assert records == [] and summary["results"] == []

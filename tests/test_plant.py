@@ -40,9 +40,9 @@ def test_simulate_records_obey_the_energy_balance(tmp_path, capsys):
     recs = [json.loads(line) for line in out.read_text().splitlines()]
     assert len(recs) == 15_000
     need = {"episode", "step", "T", "T_out", "T_set", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev",
-            "action", "rule", "T_next"}
+            "expert_action", "rule", "T_next"}
     assert need <= set(recs[0])
-    T, Tn, To, a = (np.array([r[k] for r in recs]) for k in ("T", "T_next", "T_out", "action"))
+    T, Tn, To, a = (np.array([r[k] for r in recs]) for k in ("T_exact", "T_next", "T_out", "expert_action"))
     resid = (Tn - T) * 20.0 - (0.5 * (To - T) + 5.0 * a)
     assert abs(resid.mean()) < 0.02 and resid.std() == pytest.approx(0.5, rel=0.03)
     kurt = ((resid - resid.mean()) ** 4).mean() / resid.var() ** 2

@@ -27,7 +27,7 @@ def completion(ans, think=True):
 def test_reward_table_rows(answer, truth, rule, case, score):
     fn = make_action_reward()
     got = fn(prompts=[[{"role": "user", "content": "T=+25.0 ... unit=Q"}]], completions=[completion(answer)],
-             action=[truth], rule=[rule], unit=["Q"])
+             expert_action=[truth], rule=[rule], unit=["Q"])
     assert got == [score]
     from pipeline.text import parse_action
     assert CASES[classify([parse_action(completion(answer))], [truth], [rule])[0]] == case
@@ -35,7 +35,7 @@ def test_reward_table_rows(answer, truth, rule, case, score):
 
 def test_scores_are_data():
     fn = get_reward_funcs(["action"], {"latch_early_exit": -0.9, "invalid": -2.0})[0]
-    got = fn(prompts=None, completions=[completion("0"), completion("x")], action=[1, 1],
+    got = fn(prompts=None, completions=[completion("0"), completion("x")], expert_action=[1, 1],
              rule=["latch_heat", "latch_heat"], unit=["Q", "Q"])
     assert got == [-0.9, -2.0]
     with pytest.raises(ValueError, match="allowed"):
@@ -47,15 +47,15 @@ def test_scores_are_data():
 def test_unit_from_prompt_when_no_column():
     fn = make_action_reward()
     prompts = [[{"role": "user", "content": "T=+25.0 lo=+23.0 hi=+27.0 slo=+20.0 shi=+30.0 prev=0 unit=F"}]]
-    assert fn(prompts=prompts, completions=[completion("+F")], action=[1], rule=["lower_band"]) == [1.0]
-    assert fn(prompts=prompts, completions=[completion("+Q")], action=[1], rule=["lower_band"]) == [-1.0]
+    assert fn(prompts=prompts, completions=[completion("+F")], expert_action=[1], rule=["lower_band"]) == [1.0]
+    assert fn(prompts=prompts, completions=[completion("+Q")], expert_action=[1], rule=["lower_band"]) == [-1.0]
 
 
 def test_logged_case_shares_sum_to_one():
     logged = {}
     fn = make_action_reward()
     answers = ["+Q", "0", "-Q", "x", "+2Q", "+Q", "+Q", "+Q"]
-    fn(prompts=None, completions=[completion(a) for a in answers], action=[1] * 8, rule=["latch_heat"] * 8,
+    fn(prompts=None, completions=[completion(a) for a in answers], expert_action=[1] * 8, rule=["latch_heat"] * 8,
        unit=["Q"] * 8, log_metric=lambda k, v: logged.__setitem__(k, v))
     shares = {k: v for k, v in logged.items() if k.startswith("cases/")}
     assert set(shares) == {f"cases/{c}" for c in CASES}

@@ -8,7 +8,7 @@ from reference import reference_rule
 from pipeline.cli import main
 from pipeline.rules import RULES
 
-COLUMNS = {"T", "T_set", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev", "action", "rule",
+COLUMNS = {"T", "T_set", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev", "expert_action", "rule",
            "unit", "prompt"}
 
 
@@ -24,12 +24,12 @@ def test_columns_and_labels_recomputed(states_dir):
     assert set(dd) == {"train", "test"} and len(dd["train"]) == 20000 and len(dd["test"]) == 3000
     for split in dd.values():
         assert COLUMNS <= set(split.column_names)
-        cols = split.select_columns(["T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev", "action",
+        cols = split.select_columns(["T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev", "expert_action",
                                      "rule"]).to_dict()
         for i in range(len(split)):
             ref = reference_rule(cols["T"][i], cols["T_low"][i], cols["T_high"][i], cols["T_safe_low"][i],
                                  cols["T_safe_high"][i], cols["a_prev"][i])
-            assert ref == (cols["action"][i], cols["rule"][i]), i
+            assert ref == (cols["expert_action"][i], cols["rule"][i]), i
         assert set(cols["a_prev"]) <= {-2, -1, 0, 1, 2}
 
 

@@ -8,7 +8,7 @@ from fake_openai import State, serve
 from reference import reference_rule
 
 from pipeline.cli import main
-from pipeline.stages.states import sample_states, states_to_columns
+from pipeline.states import sample_states, states_to_columns
 from pipeline.teachers import APITeacher, APITeacherConfig, RuleTeacher, leaks_answer, rule_hint
 from pipeline.text import action_text, parse_completion
 
@@ -16,7 +16,7 @@ from pipeline.text import action_text, parse_completion
 def rows(n=400, seed=0):
     arr = sample_states(n, seed)
     cols = states_to_columns(arr, ["Q", "F"], "compact", seed)
-    keys = ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev", "unit", "action", "rule")
+    keys = ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev", "unit", "expert_action", "rule")
     return [{k: cols[k][i] for k in keys} for i in range(n)]
 
 
@@ -38,7 +38,7 @@ def test_rule_hints_never_leak():
     rs = rows(2000)
     t = RuleTeacher()
     for r, h in zip(rs, t.hints([{**r, "wrong_rule": "default"} for r in rs])):
-        assert h.startswith("Wait...") and not leaks_answer(h, r["action"], r["unit"]), (h, r)
+        assert h.startswith("Wait...") and not leaks_answer(h, r["expert_action"], r["unit"]), (h, r)
 
 
 def test_leak_check():
@@ -62,7 +62,7 @@ def test_api_teacher_in_process(tmp_path):
         rs = rows(40)
         t = APITeacher(cfg)
         out = t.traces(rs)
-        assert all(parse_completion(c, r["unit"]).action == r["action"] for c, r in zip(out, rs))
+        assert all(parse_completion(c, r["unit"]).action == r["expert_action"] for c, r in zip(out, rs))
         assert all(c.startswith("<think>") for c in out)
         assert "sk-secret-123" not in (tmp_path / "c.jsonl").read_text()
         sent = t.requests_sent
@@ -114,6 +114,6 @@ def test_api_traces_survive_kill_and_resume(tmp_path):
     assert len(ds) + sum(1 for line in done.stdout.splitlines() if "dropped" in line) <= 150
     for r in ds:
         ref = reference_rule(r["T"], r["T_low"], r["T_high"], r["T_safe_low"], r["T_safe_high"], r["a_prev"])[0]
-        assert parse_completion(r["completion"], r["unit"]).action == ref == r["action"]
+        assert parse_completion(r["completion"], r["unit"]).action == ref == r["expert_action"]
     assert "kept" in done.stdout
     assert np.isclose(len(ds), sum(1 for _ in ds))

@@ -18,10 +18,10 @@ def test_traces_agree_with_rules_and_carry_no_hint(states, tmp_path, capsys):
     assert main(["traces", "--states", str(states), "--out", str(out), "--n", "500"]) == 0
     assert "kept 500 of 500" in capsys.readouterr().out
     ds = load_from_disk(str(out))["train"]
-    assert set(ds.column_names) >= {"prompt", "completion", "action", "rule", "unit", "hinted"}
+    assert set(ds.column_names) >= {"prompt", "completion", "expert_action", "rule", "unit", "hinted"}
     for r in ds:
         ref = reference_rule(r["T"], r["T_low"], r["T_high"], r["T_safe_low"], r["T_safe_high"], r["a_prev"])
-        assert parse_completion(r["completion"], r["unit"]).action == ref[0] == r["action"]
+        assert parse_completion(r["completion"], r["unit"]).action == ref[0] == r["expert_action"]
         assert r["completion"][0]["role"] == "assistant"
         assert not r["hinted"] and "Hint:" not in r["prompt"][-1]["content"]
     card = (out / "README.md").read_text()

@@ -24,7 +24,8 @@ import numpy as np
 from ..artifacts import atomic_dir, is_fresh, write_json_atomic, write_manifest
 from ..loop import LoopConfig, RuleActionAgent, run_closed_loop, run_static
 from ..metrics import in_range_of_rollout, summarize
-from ..plant import PlantParams, Scenarios, rollout_hrbc, sample_scenarios
+from ..plant import PlantParams, Scenarios, rng_for, rollout_hrbc, sample_scenarios
+from ..reprompting import arm_name, make_reprompt
 from ..spec import validate_unit
 
 logger = logging.getLogger(__name__)
@@ -113,23 +114,12 @@ def make_agent(spec: str, cfg: EvalConfig) -> Any:
                                                      batch_size=cfg.batch_size), cfg.prompt_style)
 
 
-def make_reprompt(spec: str, cfg: EvalConfig) -> Any:
-    from ..loop import EmptyRepromptAgent, TeacherRepromptAgent
-    from ..teachers import APITeacher, APITeacherConfig, RuleTeacher
+def benchmark_rows(n: int, seed: int, band: float, safety_margin: float) -> list[dict[str, Any]]:
+    """Protocol (ii)'s fixed states (the `benchmark` seed stream): the same for every model."""
+    from ..states import STATE_KEYS, rows_from_columns, sample_states, states_to_columns
 
-    if spec == "rule":
-        return TeacherRepromptAgent(RuleTeacher())
-    if spec == "empty":
-        return EmptyRepromptAgent()
-    if spec == "none":
-        return None
-    if spec == "api":
-        return TeacherRepromptAgent(APITeacher(APITeacherConfig()))
-    if Path(spec).exists():
-        from .reprompt import ModelRepromptAgent
-
-        return ModelRepromptAgent.from_path(spec, cfg.device, batch_size=cfg.batch_size)
-    raise ValueError(f"reprompt={spec!r}; allowed: 'rule', 'empty', 'none', 'api', or a checkpoint path")
+    arr = sample_states(n, seed, "benchmark", band=band, safety_margin=safety_margin)
+    return rows_from_columns(states_to_columns(arr, ["Q"], "compact", seed), ("T_set", *STATE_KEYS))
 
 
 def scenario_sets(cfg: EvalConfig, episodes: int, steps: int) -> tuple[Scenarios, list[str]]:
@@ -147,7 +137,7 @@ def start_scenarios(steps: int = 200, seed: int = 7) -> Scenarios:
     """Cold (T_out = 22) and hot (T_out = 28) starts from T0 = 12, 17, ..., 42 with T_set = 25 (paper figures)."""
     T0 = np.tile(np.arange(12.0, 42.1, 5.0), 2)
     amb = np.repeat([22.0, 28.0], len(T0) // 2)
-    rng = np.random.default_rng(np.random.SeedSequence([seed, 99]))
+    rng = rng_for(seed, "starts")
     return Scenarios(T0, np.full(len(T0), 25.0), np.repeat(amb[:, None], steps, axis=1),
                      rng.standard_normal((len(T0), steps)), "starts")
 
@@ -158,9 +148,8 @@ def _save_run(folder: Path, records: list[dict[str, Any]], key: Any, extra: dict
     with atomic_dir(folder) as tmp:
         Dataset.from_list(records).save_to_disk(str(tmp / "records"))
         summary = {**extra, **summarize(records)}
-        if "scenario_set" in records[0]:
-            for s in sorted({r["scenario_set"] for r in records}):
-                summary[f"set:{s}"] = summarize([r for r in records if r["scenario_set"] == s])
+        for s in sorted({r["scenario_set"] for r in records if r["scenario_set"]}):
+            summary[f"set:{s}"] = summarize([r for r in records if r["scenario_set"] == s])
         write_json_atomic(tmp / "summary.json", summary)
         write_manifest(tmp, key, "evaluate", {"run": extra.get("run")})
     return summary
@@ -221,35 +210,24 @@ def run_evaluate(cfg: EvalConfig) -> Path:
                 agent = make_agent(spec, cfg)
             loop_cfg = LoopConfig(n_max=opts.get("n_max", cfg.n_max), validator=opts["validator"],
                                   fallback=opts["fallback"], retry_temperature=cfg.retry_temperature)
-            reprompt = make_reprompt(opts["reprompt"], cfg)
+            reprompt = make_reprompt(opts["reprompt"], cfg.device, cfg.batch_size)
             t0 = time.perf_counter()
             if run == "benchmark":
-                from .states import sample_states, states_to_columns
-
-                arr = sample_states(cfg.benchmark_states, cfg.seed, "benchmark", band=cfg.band,
-                                    safety_margin=cfg.safety_margin)
-                cols = states_to_columns(arr, ["Q"], cfg.prompt_style, cfg.seed)
-                keys = ("T", "T_set", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev", "unit")
-                rows = [{k: cols[k][i] for k in keys} for i in range(cfg.benchmark_states)]
-                rows = [{**r, "a_prev": int(r["a_prev"])} for r in rows]
+                rows = benchmark_rows(cfg.benchmark_states, cfg.seed, cfg.band, cfg.safety_margin)
                 records = run_static(rows, agent, loop_cfg, reprompt, protocol=run, seed=cfg.seed)
                 hrbc = None
             elif run == "starts":
                 scn = start_scenarios(cfg.starts_steps, cfg.seed)
                 names = ["cold" if a == 22.0 else "hot" for a in scn.T_out[:, 0]]
                 records = run_closed_loop(scn, agent, loop_cfg, reprompt, cfg.band, cfg.safety_margin,
-                                          unit="Q", protocol=run, seed=cfg.seed)
-                for r in records:
-                    r["scenario_set"] = names[r["episode"]]
+                                          unit="Q", protocol=run, seed=cfg.seed, scenario_sets=names)
                 hrbc = _hrbc_reference(scn, names, cfg)
             else:
                 eps = cfg.episodes if run == "closed_loop" else (cfg.remap_episodes or cfg.episodes)
                 steps = cfg.steps if run == "closed_loop" else (cfg.remap_steps or cfg.steps)
                 scn, names = scenario_sets(cfg, eps, steps)
                 records = run_closed_loop(scn, agent, loop_cfg, reprompt, cfg.band, cfg.safety_margin,
-                                          unit=opts["unit"], protocol=run, seed=cfg.seed)
-                for r in records:
-                    r["scenario_set"] = names[r["episode"]]
+                                          unit=opts["unit"], protocol=run, seed=cfg.seed, scenario_sets=names)
                 hrbc = _hrbc_reference(scn, names, cfg)
             wall = time.perf_counter() - t0
             summary = _save_run(folder, records, key, {"controller": spec, "name": name, "run": run, **opts,
@@ -267,19 +245,11 @@ def run_evaluate(cfg: EvalConfig) -> Path:
     return out
 
 
-def arm_name(spec: str, specs: list[str]) -> str:
-    fixed = {"rule": "rule_teacher", "empty": "empty", "api": "api_teacher"}
-    if spec in fixed:
-        return fixed[spec]
-    paths = [s for s in specs if s not in fixed]
-    return "distilled" if len(paths) == 1 else f"distilled:{Path(spec).name}"
-
-
 def _reprompt_compare(cfg: EvalConfig, spec: str, name: str, out: Path, agent: Any) -> Any:
     """Replay protocol (i)'s wrong first answers with every reprompt agent of cfg.reprompt_compare."""
     from datasets import load_from_disk
 
-    from .reprompt import _failure, compare_reprompters, format_comparison, save_comparison
+    from ..reprompting import compare_reprompters, first_attempt_failures, format_comparison, save_comparison
 
     folder = out / name / "reprompt_compare"
     cl = out / name / "closed_loop"
@@ -289,14 +259,14 @@ def _reprompt_compare(cfg: EvalConfig, spec: str, name: str, out: Path, agent: A
     if not cfg.overwrite and is_fresh(folder, key):
         logger.info("evaluate: %s/reprompt_compare is up to date, skipping", name)
         return agent
-    failures = []
-    for r in load_from_disk(str(cl / "records")).to_list():
-        f = _failure(r, r["attempts"][0]["completion"], r["attempts"][0]["action"], "closed_loop")
-        if f is not None:
-            failures.append({**f, "episode": r["episode"], "step": r["step"], "scenario_set": r.get("scenario_set")})
+    recs = load_from_disk(str(cl / "records")).to_list()
+    wrong = [r for r in recs if r["attempts"][0]["agent_action"] != r["expert_action"]]
+    failures = [{**f, "episode": r["episode"], "step": r["step"], "scenario_set": r["scenario_set"]}
+                for f, r in zip(first_attempt_failures(wrong, "closed_loop"), wrong)]
     if agent is None:
         agent = make_agent(spec, cfg)
-    arms = {arm_name(s, cfg.reprompt_compare): make_reprompt(s, cfg) for s in cfg.reprompt_compare}
+    arms = {arm_name(s, cfg.reprompt_compare): make_reprompt(s, cfg.device, cfg.batch_size)
+            for s in cfg.reprompt_compare}
     t0 = time.perf_counter()
     summary, records = compare_reprompters(agent, arms, failures, cfg.n_max, cfg.reprompt_compare_temperatures)
     for r in records:

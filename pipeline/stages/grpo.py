@@ -17,14 +17,9 @@ from typing import Any
 
 import numpy as np
 
-from .sft import (
-    ActionScriptArguments,
-    _train_key,
-    evaluate_heldout,
-    heldout_rows,
-    train_resumable,
-    write_heldout,
-)
+from ..states import PROMPT_KEYS
+from ..training import evaluate_heldout, heldout_rows, train_resumable, trainer_stage_start, write_heldout
+from .sft import ActionScriptArguments
 
 logger = logging.getLogger(__name__)
 
@@ -66,7 +61,7 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
     if script_args.prompt_source == "near_threshold":
         from datasets import Dataset
 
-        from .states import sample_states, states_to_columns
+        from ..states import sample_states, states_to_columns
 
         arr = sample_states(script_args.prompt_pool, seed + 101, "train", threshold_fraction=0.9,
                             kinds=("paper", "feasible", "hard"))
@@ -79,8 +74,7 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
         raise ValueError(f"prompt_source={script_args.prompt_source!r}; allowed: ['train_data', 'near_threshold']")
     stats: dict[str, Any] = {"pool": len(pool)}
     if script_args.pass_rate_filter and len(pool):
-        rows = pool.select_columns(["T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev", "unit",
-                                    "action"]).to_list()
+        rows = pool.select_columns([*PROMPT_KEYS, "expert_action"]).to_list()
         backend = TransformersBackend(model, tok, max_new_tokens=script_args.max_new_tokens,
                                       batch_size=script_args.eval_batch_size, do_sample=True,
                                       temperature=script_args.pass_rate_temperature)
@@ -91,7 +85,7 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
         hits = np.zeros(len(rows))
         for k in range(script_args.pass_rate_samples):
             dec = agent.act(rows, do_sample=True, seed=seed + k)
-            hits += np.array([d.action == r["action"] for d, r in zip(dec, rows)])
+            hits += np.array([d.action == r["expert_action"] for d, r in zip(dec, rows)])
         if was_training:
             model.train()
         rate = hits / script_args.pass_rate_samples
@@ -105,21 +99,19 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
         pool = pool.select(sorted(keep.tolist()))
         logger.info("grpo: pass-rate filter: %d of %d prompts unsure (mean sampled pass rate %.3f); training on %d",
                     stats["unsure"], len(rows), rate.mean(), len(keep))
-    cols = ["prompt", "action", "rule", "unit"]
+    cols = ["prompt", "expert_action", "rule", "unit"]
     return pool.select_columns(cols), stats
 
 
 def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: Any) -> Path:
     from trl import GRPOTrainer
 
-    from ..artifacts import is_fresh, write_manifest
+    from ..artifacts import write_manifest
     from ..models import load_model
     from ..rewards import get_reward_funcs
 
-    out = Path(training_args.output_dir)
-    key = {"script": script_args, "model": model_args, "train": _train_key(training_args)}
-    if is_fresh(out, key):
-        logger.info("grpo: %s is up to date, skipping", out)
+    out, key, fresh = trainer_stage_start("grpo", script_args, training_args, model_args)
+    if fresh:
         return out
     name = model_args.model_name_or_path
     local = name.startswith((".", "/", "runs/")) or name.count("/") != 1  # hub ids are exactly "org/name"

@@ -17,8 +17,8 @@ from ..teachers import REASONING_STYLES, APITeacherConfig, make_teacher
 from ..text import parse_action
 
 logger = logging.getLogger(__name__)
-STATE_COLUMNS = ("T", "T_set", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev", "action", "rule",
-                 "unit")
+STATE_COLUMNS = ("T", "T_set", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev", "expert_action",
+                 "rule", "unit")
 
 
 @dataclass
@@ -87,7 +87,7 @@ def build_traces(cfg: TracesConfig, api: APITeacherConfig | None = None) -> Path
         teacher = make_teacher(cfg.teacher, cfg.reasoning_style, api)
         completions = teacher.traces(state_rows, cfg.seed)
         parsed = [parse_action(c, r["unit"]) if c is not None else None for c, r in zip(completions, state_rows)]
-        keep = [p is not None and p == r["action"] for p, r in zip(parsed, state_rows)]
+        keep = [p is not None and p == r["expert_action"] for p, r in zip(parsed, state_rows)]
         kept_idx = [i for i, k in enumerate(keep) if k]
         ds = rows.select(kept_idx).add_column("completion", [
             [{"role": "assistant", "content": completions[i]}] for i in kept_idx

@@ -1,8 +1,6 @@
 # `rulealign run recipes/tiny-cpu`: every stage, in order, on GPUs (set DEEPSEEK_API_KEY for the teacher, or teacher: rule in traces.yaml).
-name: qwen2.5-1.5b
 out: runs/qwen2.5-1.5b
 report: runs/qwen2.5-1.5b/report
-main_controller: grpo
 stages:
   - {name: states,   kind: states,   config: states.yaml,   output: runs/qwen2.5-1.5b/states}
   - {name: traces,   kind: traces,   config: traces.yaml,   output: runs/qwen2.5-1.5b/traces}

@@ -3,10 +3,8 @@
 # The action agent is the SFT checkpoint (no GRPO stage), stopped at a warm-up length (260 steps, ~96 %
 # held-out) so that it makes greedy errors for the reprompt agents to correct.
 # `rulealign run recipes/tiny-cpu-hinted`
-name: tiny-cpu-hinted
 out: runs/tiny-cpu-hinted
 report: runs/tiny-cpu-hinted/report
-main_controller: sft
 stages:
   - {name: states,   kind: states,   config: states.yaml,   output: runs/tiny-cpu-hinted/states}
   - {name: traces,   kind: traces,   config: traces.yaml,   output: runs/tiny-cpu-hinted/traces}

@@ -1,8 +1,6 @@
 # `rulealign run recipes/tiny-cpu`: every stage, in order, on a 2-core CPU.
-name: tiny-cpu
 out: runs/tiny-cpu
 report: runs/tiny-cpu/report
-main_controller: grpo
 stages:
   - {name: states,   kind: states,   config: states.yaml,   output: runs/tiny-cpu/states}
   - {name: traces,   kind: traces,   config: traces.yaml,   output: runs/tiny-cpu/traces}

@@ -1,0 +1,60 @@
+"""The one command table: `rulealign <command>` (pipeline/cli.py) and the stage kinds of a recipe's
+pipeline.yaml (pipeline/runner.py) both read it. Each entry names its dataclass configs (trainer
+stages parse trl's configs too, as trl's own scripts do) and the function that runs them; imports
+are lazy because the later stages pull in torch and trl.
+"""
+
+from __future__ import annotations
+
+import importlib
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+
+@dataclass(frozen=True)
+class Command:
+    help: str
+    module: str  # where the function lives
+    function: str
+    configs: tuple[str, ...]  # "module:Class" of each dataclass the command parses, in order
+    stage: bool = True  # usable as a `kind` in pipeline.yaml
+
+    def load(self) -> tuple[tuple[type, ...], Callable[..., Any]]:
+        types = []
+        for ref in self.configs:
+            mod, name = ref.split(":")
+            types.append(getattr(importlib.import_module(mod), name))
+        return tuple(types), getattr(importlib.import_module(self.module), self.function)
+
+
+_TRL = "trl"
+COMMANDS: dict[str, Command] = {
+    "states": Command("rule-labelled state datasets (stage 1)", "pipeline.stages.states", "build_states",
+                      ("pipeline.stages.states:StatesConfig",)),
+    "traces": Command("teacher reasoning traces with rejection sampling (stage 2)", "pipeline.stages.traces",
+                      "build_traces", ("pipeline.stages.traces:TracesConfig", "pipeline.teachers:APITeacherConfig")),
+    "sft": Command("SFT warm-up of the action agent (stage 3; `accelerate launch recipes/sft.py` for several GPUs)",
+                   "pipeline.stages.sft", "run_sft",
+                   ("pipeline.stages.sft:ActionScriptArguments", f"{_TRL}:SFTConfig", f"{_TRL}:ModelConfig")),
+    "grpo": Command("GRPO of the action agent with the reward table (stage 4)", "pipeline.stages.grpo", "run_grpo",
+                    ("pipeline.stages.grpo:GRPOScriptArguments", f"{_TRL}:GRPOConfig", f"{_TRL}:ModelConfig")),
+    "profile": Command("error profiling of the action agent (stage 5)", "pipeline.stages.profile", "run_profile",
+                       ("pipeline.stages.profile:ProfileConfig",)),
+    "hints": Command("teacher Wait... hints with the STaR filter (stage 6)", "pipeline.stages.hints", "run_hints",
+                     ("pipeline.stages.hints:HintsConfig", "pipeline.teachers:APITeacherConfig")),
+    "reprompt": Command("distillation of the Reprompt Agent (stage 7)", "pipeline.stages.reprompt", "run_reprompt",
+                        ("pipeline.stages.reprompt:RepromptScriptArguments", f"{_TRL}:SFTConfig",
+                         f"{_TRL}:ModelConfig")),
+    "eval": Command("the three evaluation protocols (closed loop, benchmark, re-mapping)", "pipeline.stages.evaluate",
+                    "run_evaluate", ("pipeline.stages.evaluate:EvalConfig",)),
+    "report": Command("Markdown + HTML report with plots from saved evaluation records", "pipeline.report",
+                      "build_report", ("pipeline.report:ReportConfig",)),
+    "simulate": Command("closed-loop runs of the expert controller (HRBC), one JSON record per step",
+                        "pipeline.simulate", "run_simulate", ("pipeline.simulate:SimulateConfig",)),
+    "act": Command("the action agent on a JSONL file of states (greedy, batched)", "pipeline.act", "run_act",
+                   ("pipeline.act:ActConfig",), stage=False),
+    "tiny-model": Command("build a tiny Qwen2 model + tokenizer from the task's own text", "pipeline.models",
+                          "build_tiny_model", ("pipeline.models:TinyModelConfig",), stage=False),
+}
+STAGE_KINDS = tuple(name for name, c in COMMANDS.items() if c.stage)

@@ -1,0 +1,119 @@
+"""The report's numbers, from saved per-step records and per-failure comparison records only.
+
+Every number is recomputed here from `<eval>/<controller>/<run>/records` (never read from a
+summary) and saved in `report.json`, so `eval/verify_report.py` can check each one.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..metrics import summarize
+from ..reprompting import summarize_comparison
+
+PAPER = {
+    "closed_loop_acc": "91.5 % (86.3–100 %)",
+    "closed_loop_base_acc": "39.5 %",
+    "closed_loop_irr": "95 % (re-mapping run; compare the feasible set)",
+    "benchmark": {"GPT-4o": "93.07 % / 4.50 s / 0.16", "DeepSeek-V3": "98.47 % / 6.28 s / 0.09",
+                  "SLM (Qwen2.5-1.5B GRPO)": "96.67 % / 3.84 s / 0.38"},
+    "remap": {"format": "100 %", "acc": "74.1 %", "irr": "95 %"},
+}
+
+
+def load_runs(eval_dir: str | Path) -> dict[str, dict[str, list[dict[str, Any]]]]:
+    from datasets import load_from_disk
+
+    runs: dict[str, dict[str, list[dict[str, Any]]]] = {}
+    for rec_dir in sorted(Path(eval_dir).glob("*/*/records")):
+        ctrl, run = rec_dir.parent.parent.name, rec_dir.parent.name
+        runs.setdefault(ctrl, {})[run] = load_from_disk(str(rec_dir)).to_list()
+    return runs
+
+
+def load_comparisons(eval_dir: str | Path, reprompt_dir: str | Path | None = None,
+                     ) -> tuple[list[dict[str, Any]], list[str]]:
+    """Per-failure records of every reprompt comparison (protocol (i) replays and the held-out failures),
+    and the controllers whose protocol (i) run had no wrong first answer to replay."""
+    from datasets import load_from_disk
+
+    folders = [(f, f.parent.name) for f in sorted(Path(eval_dir).glob("*/reprompt_compare"))]
+    if reprompt_dir:
+        folders.append((Path(reprompt_dir) / "comparison_heldout", None))
+    records, empty = [], []
+    for folder, ctrl in folders:
+        summ = folder / "summary.json"
+        if ctrl is not None and summ.is_file() and json.loads(summ.read_text()).get("n_failures") == 0:
+            empty.append(ctrl)
+        elif (folder / "comparison").is_dir():
+            records += [{**r, "controller": ctrl} for r in load_from_disk(str(folder / "comparison")).to_list()]
+    return records, empty
+
+
+def reprompt_results(records: list[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Per (controller, source, arm, retry temperature): the comparison's rates, recomputed from its records."""
+
+    results = []
+    for ctrl in sorted({str(r["controller"]) for r in records}):
+        sub = [r for r in records if str(r["controller"]) == ctrl]
+        for res in summarize_comparison(sub)["results"]:
+            results.append({**res, "controller": None if ctrl == "None" else ctrl})
+    order = {"closed_loop": 0, "heldout_greedy": 1, "heldout_sampled": 2}
+    arms = {"distilled": 0, "rule_teacher": 1, "api_teacher": 2, "empty": 9}
+    results.sort(key=lambda r: (str(r["controller"]), order.get(r["source"], 5), r["retry_temperature"],
+                                arms.get(r["arm"], 5), r["arm"]))
+    return results
+
+
+def split_set(records: list[dict[str, Any]], s: str) -> list[dict[str, Any]]:
+    return [r for r in records if r.get("scenario_set") == s]
+
+
+def compute(runs: dict[str, dict[str, list[dict[str, Any]]]]) -> dict[str, Any]:
+    """All report numbers from records."""
+    out: dict[str, Any] = {}
+    for ctrl, rs in runs.items():
+        out[ctrl] = {}
+        for run, recs in rs.items():
+            s = summarize(recs)
+            sets = sorted({r["scenario_set"] for r in recs if r.get("scenario_set")})
+            for st in sets:
+                s[f"set:{st}"] = summarize(split_set(recs, st))
+            out[ctrl][run] = s
+    return out
+
+
+
+
+def training_numbers(dirs: list[str]) -> dict[str, dict[str, Any]]:
+    """Held-out greedy accuracy before/after each training stage, from its saved per-state decisions."""
+    out: dict[str, dict[str, Any]] = {}
+    for d in dirs:
+        acc = {}
+        for tag in ("heldout_before", "heldout"):
+            f = Path(d) / f"{tag}_decisions.jsonl"
+            if f.is_file():
+                recs = [json.loads(x) for x in f.read_text().splitlines() if x.strip()]
+                ok = [r["agent_action"] == r["expert_action"] for r in recs]
+                acc[tag] = (float(np.mean(ok)), len(ok), len(ok) - int(sum(ok)))
+        if "heldout" in acc:
+            a, n, err = acc["heldout"]
+            out[Path(d).name] = {"n": n, "accuracy": a, "errors": err,
+                                 "accuracy_before": acc["heldout_before"][0] if "heldout_before" in acc else None}
+    return out
+
+
+def trace_episode(records: list[dict[str, Any]], requested: int = -1) -> int:
+    """The protocol (i) episode the execution-trace figure shows: the requested one, else the paper-set episode
+    with the most reprompts (ties: the lowest index)."""
+    if requested >= 0:
+        return requested
+    counts = {r["episode"]: 0 for r in records if (r["scenario_set"] or "paper") == "paper"}
+    for r in records:
+        if r["episode"] in counts:
+            counts[r["episode"]] += r["n_attempts"] - 1
+    return max(counts, key=lambda e: (counts[e], -e))

@@ -1,0 +1,176 @@
+"""The report's text: sections built as a list of Markdown strings, HTML rendered by the `markdown` library."""
+
+from __future__ import annotations
+
+import base64
+import math
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
+from ..metrics import CONFUSION_COLS
+from ..rules import ACTIONS, RULES
+from .compute import PAPER
+
+
+def pct(x: float) -> str:
+    return "–" if x is None or (isinstance(x, float) and math.isnan(x)) else f"{100 * x:.2f} %"
+
+
+def table(header: list[str], rows: list[list[str]]) -> str:
+    lines = ["| " + " | ".join(header) + " |", "|" + "---|" * len(header)]
+    lines += ["| " + " | ".join(r) + " |" for r in rows]
+    return "\n".join(lines)
+
+
+def _lat(s: dict[str, Any]) -> str:
+    L = s["latency_s"]
+    return f"{1000 * L['mean']:.1f} / {1000 * L['p50']:.1f} / {1000 * L['p95']:.1f} / {1000 * L['p99']:.1f} / " \
+           f"{1000 * L['max']:.1f}"
+
+
+def _irr(s: dict[str, Any], h: dict[str, Any] | None, st: str) -> str:
+    x = s.get(f"set:{st}")
+    if not x or "in_range_rate" not in x:
+        return "–"
+    ref = ""
+    if h and f"set:{st}" in h:
+        ref = f" (HRBC {pct(h[f'set:{st}']['in_range_rate'])})"
+    return f"{pct(x['in_range_rate'])} / {pct(x['in_range_rate_after'])}{ref}"
+
+
+def header_section() -> str:
+    return ("# rulealign report\n\n"
+            "Every number below is recomputed from the per-step records saved under the evaluation folder "
+            "(`report.json` holds them all). Latency is per control step, all attempts and hint writing included "
+            "(mean / p50 / p95 / p99 / max, ms). IRR: share of steps with T_low <= T <= T_high (all steps / after "
+            "step 100), beside HRBC on the same scenarios.\n")
+
+
+def _controllers(numbers: dict[str, Any]) -> list[str]:
+    return [c for c in numbers if not c.startswith("_")]
+
+
+def closed_loop_section(numbers: dict[str, Any], main: str | None, base: str | None) -> str:
+    ctrls, hrbc = _controllers(numbers), numbers.get("hrbc", {})
+    rows = []
+    for c in ctrls:
+        s = numbers[c].get("closed_loop")
+        if not s:
+            continue
+        paper = PAPER["closed_loop_acc"] if c == main else (PAPER["closed_loop_base_acc"] if c == base else "")
+        sp = s.get("set:paper", s)
+        rows.append([c, pct(sp["accuracy"]), pct(sp["first_attempt_accuracy"]),
+                     f"{pct(sp.get('per_episode_accuracy_min'))} – {pct(sp.get('per_episode_accuracy_max'))}",
+                     f"{sp['avg_reprompts']:.3f}", pct(sp["fallback_rate"]),
+                     _irr(s, hrbc.get("closed_loop"), "paper"), _irr(s, hrbc.get("closed_loop"), "feasible"),
+                     _lat(sp), f"{sp['tokens_per_decision']:.1f}", pct(sp["format_consistency"]), paper])
+    md: list[str] = []
+    if rows:
+        first = next(numbers[c]["closed_loop"] for c in ctrls if numbers[c].get("closed_loop"))
+        sp = first.get("set:paper", first)
+        eps = sp.get("episodes", 0)
+        md += [f"## Protocol (i): closed loop, {eps} randomised experiments × {sp['n'] // max(eps, 1)} steps", "",
+               table(["controller", "Acc", "first-attempt Acc", "per-experiment Acc (min – max)", "reprompts/step",
+                      "fallback", "IRR paper set", "IRR feasible set", "latency ms", "tokens/decision",
+                      "format", "paper"], rows), ""]
+    if main and "closed_loop" in numbers.get(main, {}):
+        s = numbers[main]["closed_loop"].get("set:paper", numbers[main]["closed_loop"])
+        md += [f"### Per-rule accuracy ({main}, protocol i)", "",
+               table(["rule", "steps", "Acc"], [[r, str(s["per_rule_count"][r]), pct(s["per_rule_accuracy"][r])]
+                                                for r in RULES if r in s["per_rule_accuracy"]]), ""]
+        md += [f"### Confusion matrix ({main}, protocol i; rows expert, columns agent's final answer)", "",
+               table(["expert \\ agent"] + [str(c) if c is not None else "invalid" for c in CONFUSION_COLS],
+                     [[str(a)] + [str(v) for v in row] for a, row in zip(ACTIONS, s["confusion"])]), ""]
+    return "\n".join(md)
+
+
+def benchmark_section(numbers: dict[str, Any]) -> str:
+    rows = []
+    for c in _controllers(numbers):
+        s = numbers[c].get("benchmark")
+        if s:
+            rows.append([c, pct(s["accuracy"]), pct(s["first_attempt_accuracy"]),
+                         f"{1000 * s['latency_s']['mean']:.1f}", f"{s['avg_reprompts']:.3f}",
+                         f"{s['tokens_per_decision']:.1f}"])
+    if not rows:
+        return ""
+    return "\n".join(["## Protocol (ii): cross-model benchmark, the same 1,500 states for every model", "",
+                      table(["controller", "Acc", "first-attempt Acc", "latency mean (ms)", "reprompts/state",
+                             "tokens/decision"], rows), "",
+                      "Paper (Acc / latency / reprompts): "
+                      + "; ".join(f"{k} {v}" for k, v in PAPER["benchmark"].items()), ""])
+
+
+def remap_section(numbers: dict[str, Any]) -> str:
+    hrbc = numbers.get("hrbc", {})
+    rows = []
+    for c in _controllers(numbers):
+        for run in sorted(r for r in numbers[c] if r.startswith("remap_")):
+            s = numbers[c][run]
+            h = hrbc.get(run) or hrbc.get("closed_loop")
+            rows.append([c, run.removeprefix("remap_"), pct(s["format_consistency"]),
+                         pct(s.get("set:paper", s)["accuracy"]), _irr(s, h, "paper"), _irr(s, h, "feasible"),
+                         f"{PAPER['remap']['format']} / {PAPER['remap']['acc']} / {PAPER['remap']['irr']}"])
+    if not rows:
+        return ""
+    return "\n".join(["## Protocol (iii): symbolic re-mapping (unit F), the agent's own actions drive the plant", "",
+                      table(["controller", "validator", "format consistency", "Acc (paper set)", "IRR paper set",
+                             "IRR feasible set", "paper (format / Acc / IRR)"], rows), ""])
+
+
+def training_section(numbers: dict[str, dict[str, Any]]) -> str:
+    rows = [[name, str(t["n"]), pct(t["accuracy_before"]) if t["accuracy_before"] is not None else "–",
+             pct(t["accuracy"]), str(t["errors"])] for name, t in numbers.items()]
+    if not rows:
+        return ""
+    return "\n".join(["## Training: held-out greedy accuracy", "",
+                      table(["stage", "held-out states", "before the stage", "after", "errors after"], rows), ""])
+
+
+def figures_section(figures: Sequence[tuple[str, str]], src: Any = None) -> str:
+    """Figures as Markdown images; `src(path)` gives the image source (default: the file name beside the report)."""
+    if not figures:
+        return ""
+    return "\n".join(["## Figures", ""] + [f"![{t}]({src(p) if src else p})\n\n*{t}*\n" for p, t in figures])
+
+
+def render_markdown(sections: Sequence[str]) -> str:
+    return "\n".join(s for s in sections if s)
+
+
+def render_html(sections: Sequence[str], figures: Sequence[tuple[str, str]], folder: Path) -> str:
+    """A self-contained page: the same sections through the `markdown` library, figures inlined as data URIs."""
+    import markdown
+
+    def data_uri(p: str) -> str:
+        return "data:image/png;base64," + base64.b64encode((folder / p).read_bytes()).decode()
+
+    body = markdown.markdown(render_markdown([*sections, figures_section(figures, data_uri)]),
+                             extensions=["tables"], output_format="html")
+    style = ("body{font-family:sans-serif;max-width:1200px;margin:auto}table{border-collapse:collapse;font-size:13px}"
+             "td,th{border:1px solid #ccc;padding:3px 6px}img{max-width:100%}")
+    return (f"<!doctype html><html><head><meta charset='utf-8'><title>rulealign report</title><style>{style}</style>"
+            f"</head><body>{body}</body></html>")
+
+
+def reprompt_section(results: list[dict[str, Any]], empty: Sequence[str] = ()) -> str:
+    rows = []
+    for r in results:
+        where = {"closed_loop": f"protocol (i), {r['controller']}'s wrong first answers",
+                 "heldout_greedy": "held-out failures, greedy first answer",
+                 "heldout_sampled": "held-out failures, sampled first answer (T = 1)"}.get(
+            r["source"], f"held-out failures ({r['source']})")
+        rows.append([where, r["arm"], "greedy" if r["retry_temperature"] == 0 else f"T = {r['retry_temperature']:g}",
+                     str(r["wrong_first"]), str(r["fixed"]), pct(r["reprompt_success_rate"]),
+                     f"{r['leaked_hints']} of {r['hints_written'] + r['leaked_hints']}"])
+    for ctrl in empty:
+        rows.insert(0, [f"protocol (i), {ctrl}'s wrong first answers", "all", "–", "0", "–", "– (none to replay)", "–"])
+    md = ("## Reprompt agents on the same wrong first answers\n\nEach recorded wrong first answer is attempt 1; "
+          "each arm then writes a hint for the latest wrong answer and re-asks the action agent, up to N_max "
+          "attempts in all (empty = plain retry, no hint). Every arm sees the same failures and seeds.\n\n"
+          + table(["failures", "reprompt agent", "retry decoding", "wrong first answers", "made right",
+                    "reprompt success rate", "hints rejected as leaks"], rows) + "\n") if rows else ""
+    return md
+
+

@@ -1,0 +1,140 @@
+"""Helpers every trainer stage shares: resumable training, the stage key, and greedy held-out evaluation.
+
+The SFT, GRPO and reprompt stages (and the learning curve) use these; they live here so that no
+stage imports another (open-r1 keeps the same plumbing in `utils/`).
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import time
+from pathlib import Path
+from typing import Any
+
+from .states import PROMPT_KEYS
+
+logger = logging.getLogger(__name__)
+HELDOUT_COLUMNS = (*PROMPT_KEYS, "expert_action", "rule")
+
+
+def heldout_rows(path: str, n: int) -> list[dict[str, Any]]:
+    from datasets import load_from_disk
+
+    test = load_from_disk(path)["test"]
+    return test.select(range(min(n, len(test)))).select_columns(list(HELDOUT_COLUMNS)).to_list()
+
+
+def evaluate_heldout(model: Any, tok: Any, rows: list[dict[str, Any]], batch_size: int = 256,
+                     max_new_tokens: int = 160, prompt_style: str = "compact") -> dict[str, Any]:
+    from .agents import ActionAgent, TransformersBackend, greedy_accuracy
+
+    was_training = model.training
+    model.eval()
+    agent = ActionAgent(TransformersBackend(model, tok, max_new_tokens=max_new_tokens, batch_size=batch_size),
+                        prompt_style)
+    res = greedy_accuracy(agent, rows)
+    if was_training:
+        model.train()
+    return res
+
+
+def write_heldout(out_dir: str | Path, res: dict[str, Any], rows: list[dict[str, Any]], extra: dict,
+                  name: str = "heldout") -> None:
+    from .artifacts import write_json_atomic
+
+    out_dir = Path(out_dir)
+    summary = {k: v for k, v in res.items() if k != "decisions"} | extra
+    with open(out_dir / f"{name}_decisions.jsonl", "w") as f:
+        for r, d in zip(rows, res["decisions"]):
+            f.write(json.dumps({**r, "completion": d.completion, "agent_action": d.action, "tokens": d.tokens}) + "\n")
+    if name == "heldout":
+        write_json_atomic(out_dir / "heldout_eval.json", summary)
+
+
+def learning_curve_callback(tok: Any, rows: list[dict[str, Any]], every: int, out_file: Path, batch_size: int,
+                            max_new_tokens: int):
+    from transformers import TrainerCallback
+
+    class LearningCurve(TrainerCallback):
+        """Held-out greedy accuracy against wall time (training time only; evaluation time excluded)."""
+
+        def __init__(self) -> None:
+            self.t0 = None
+            self.eval_time = 0.0
+
+        def on_train_begin(self, args, state, control, **kw):
+            self.t0 = time.perf_counter()
+
+        def on_step_end(self, args, state, control, model=None, **kw):
+            if state.global_step % every or not state.is_world_process_zero:
+                return
+            t = time.perf_counter()
+            train_seconds = t - self.t0 - self.eval_time
+            res = evaluate_heldout(model, tok, rows, batch_size, max_new_tokens)
+            self.eval_time += time.perf_counter() - t
+            rec = {"step": state.global_step, "train_seconds": round(train_seconds, 2),
+                   "accuracy": res["accuracy"], "format_rate": res["format_rate"]}
+            with open(out_file, "a") as f:
+                f.write(json.dumps(rec) + "\n")
+            logger.info("learning curve: %s", rec)
+
+    return LearningCurve()
+
+
+def last_checkpoint(output_dir: str) -> str | None:
+    from transformers.trainer_utils import get_last_checkpoint
+
+    return get_last_checkpoint(output_dir) if Path(output_dir).is_dir() else None
+
+
+def train_resumable(trainer: Any, tok: Any, training_args: Any, stage: str) -> tuple[Any, float]:
+    """Train from the last checkpoint in output_dir (if any), save model + tokenizer there.
+    Returns trl's TrainOutput and the training wall time in seconds."""
+    out = str(training_args.output_dir)
+    resume = last_checkpoint(out) if training_args.resume_from_checkpoint is None else \
+        training_args.resume_from_checkpoint
+    if resume:
+        logger.info("%s: resuming from %s", stage, resume)
+    t0 = time.perf_counter()
+    result = trainer.train(resume_from_checkpoint=resume)
+    seconds = time.perf_counter() - t0
+    trainer.save_model(out)
+    tok.save_pretrained(out)
+    return result, seconds
+
+
+def ensure_tiny_model(script_args: Any, model_args: Any) -> None:
+    """Build the tiny model at model_name_or_path when the recipe asks for it and it is not there yet."""
+    if script_args.build_tiny_model and not Path(model_args.model_name_or_path).exists():
+        from .models import TinyModelConfig, build_tiny_model
+
+        build_tiny_model(TinyModelConfig(out=model_args.model_name_or_path, hidden_size=script_args.tiny_hidden_size,
+                                         num_hidden_layers=script_args.tiny_layers))
+
+
+def train_key(training_args: Any) -> dict[str, Any]:
+    """The training arguments that change the result (not logging, paths of resumption, or reporting)."""
+    keep = ("learning_rate", "num_train_epochs", "max_steps", "per_device_train_batch_size",
+            "gradient_accumulation_steps", "lr_scheduler_type", "warmup_steps", "warmup_ratio", "weight_decay",
+            "seed", "max_length", "bf16", "beta", "num_generations", "temperature", "max_completion_length",
+            "loss_type", "epsilon", "scale_rewards", "reward_weights")
+    return {k: getattr(training_args, k, None) for k in keep}
+
+
+def stage_key(script_args: Any, training_args: Any, model_args: Any) -> dict[str, Any]:
+    """What makes a trainer stage's result: its script arguments, the model, the training arguments that matter."""
+    return {"script": script_args, "model": model_args, "train": train_key(training_args)}
+
+
+def trainer_stage_start(stage: str, script_args: Any, training_args: Any, model_args: Any,
+                        ) -> tuple[Path, dict[str, Any], bool]:
+    """The prologue of every trainer stage: (output folder, stage key, fresh?). A fresh stage is logged and skipped."""
+    from .artifacts import is_fresh
+
+    out = Path(training_args.output_dir)
+    key = stage_key(script_args, training_args, model_args)
+    fresh = is_fresh(out, key)
+    if fresh:
+        logger.info("%s: %s is up to date, skipping", stage, out)
+    return out, key, fresh
