@@ -27,4 +27,4 @@ bench: $(STAMP)
 	$(PY) benchmarks/bench.py
 
 clean:
-	rm -rf runs data/states data/traces
+	rm -rf runs

@@ -1,4 +1,4 @@
-"""The three evaluation protocols (SPEC §7) for any set of controllers.
+"""The three evaluation protocols (docs/method.md §7) for any set of controllers.
 
     python eval/run.py --config recipes/tiny-cpu/eval.yaml
     python eval/run.py --controllers hrbc runs/tiny-cpu/grpo openai:gpt-4o --api_base_url https://api.openai.com/v1

@@ -27,6 +27,8 @@ class ActConfig:
     band: float = field(default=2.0, metadata={"help": "Band used when a line gives T_set instead of thresholds."})
     safety_margin: float = field(default=5.0, metadata={"help": "Safety margin used with T_set."})
     device: str | None = field(default=None, metadata={"help": "cpu / cuda (default: cuda when available)."})
+    strict: bool = field(default=False, metadata={"help": "Stop with an error when a state lies outside the spec "
+                                                          "range the checkpoint was trained on (default: warn)."})
 
     def __post_init__(self) -> None:
         if self.prompt_style not in PROMPT_STYLES:
@@ -43,7 +45,7 @@ def _number(rec: dict, key: str, where: str) -> float:
 
 
 def normalize_state(rec: Any, where: str, band: float = 2.0, safety_margin: float = 5.0) -> dict[str, Any]:
-    """A state line -> the SPEC §2 fields; accepts the four thresholds or T_set (+ band, safety_margin)."""
+    """A state line -> the docs/method.md §2 fields; accepts the four thresholds or T_set (+ band, safety_margin)."""
     if not isinstance(rec, dict):
         raise ValueError(f"{where}: expected a JSON object, got {type(rec).__name__}")
     out: dict[str, Any] = {"T": _number(rec, "T", where)}
@@ -91,7 +93,8 @@ def run_act(cfg: ActConfig) -> Path:
     rows = read_states(cfg.input, cfg.band, cfg.safety_margin)
     backend = TransformersBackend.from_path(cfg.model, cfg.device, max_new_tokens=cfg.max_new_tokens,
                                             batch_size=cfg.batch_size)
-    decisions = ActionAgent(backend, cfg.prompt_style).act(rows, do_sample=False)
+    agent = ActionAgent(backend, cfg.prompt_style, strict=cfg.strict)
+    decisions = agent.act(rows, do_sample=False)
     from .artifacts import write_jsonl_atomic
 
     out = Path(cfg.output)
@@ -103,5 +106,6 @@ def run_act(cfg: ActConfig) -> Path:
                         "expert_action": expert, "rule": rule})
     n_ok = sum(rec["agent_action"] == rec["expert_action"] for rec in records)
     write_jsonl_atomic(out, records)
-    print(f"act: {len(rows)} states -> {out}; agreement with the expert rules {n_ok / max(len(rows), 1):.4f}")
+    outside = (f"; {agent.outside['rows']} outside the trained spec range" if agent.outside else "")
+    print(f"act: {len(rows)} states -> {out}; agreement with the expert rules {n_ok / max(len(rows), 1):.4f}{outside}")
     return out

@@ -1,4 +1,4 @@
-"""Agents (SPEC §5) and their generation backends.
+"""Agents (docs/method.md §5) and their generation backends.
 
 Backends turn chat prompts into completions, batched:
 - `TransformersBackend`: a local model (greedy or sampled), left-padded batches with KV cache.
@@ -50,7 +50,9 @@ class TransformersBackend:
         from .models import load_for_inference
 
         model, tok = load_for_inference(path, device)
-        return cls(model, tok, **kw)
+        backend = cls(model, tok, **kw)
+        backend.path = path
+        return backend
 
     def generate(self, prompts: Sequence[list[dict[str, str]]], do_sample: bool | None = None,
                  seed: int | None = None) -> list[Generation]:
@@ -94,8 +96,38 @@ class Decision:
 class ActionAgent:
     """LM(state prompt [+ hint]) -> completion -> action."""
 
-    def __init__(self, backend: Any, prompt_style: str = "compact") -> None:
-        self.backend, self.prompt_style = backend, prompt_style
+    def __init__(self, backend: Any, prompt_style: str = "compact", spec_range: Any = None,
+                 strict: bool = False) -> None:
+        """`spec_range`: the range the model was trained on (default: the checkpoint's spec_range.json, if any).
+        States outside it are counted and warned about once; `strict` makes them an error."""
+        self.backend, self.prompt_style, self.strict = backend, prompt_style, strict
+        if spec_range is None and getattr(backend, "path", None):
+            from .spec import read_spec_range
+
+            spec_range = read_spec_range(backend.path)
+        self.spec_range = spec_range
+        self.outside: dict[str, int] = {}
+        self._warned = False
+
+    def check_range(self, rows: Sequence[dict[str, Any]]) -> dict[str, int]:
+        """Count the rows outside the trained spec range (warn once; raise when strict)."""
+        if self.spec_range is None or not rows:
+            return {}
+        v = self.spec_range.violations(rows)
+        if not v:
+            return v
+        for k, c in v.items():
+            self.outside[k] = self.outside.get(k, 0) + c
+        detail = ", ".join(f"{k} {c}" for k, c in v.items() if k != "rows")
+        msg = (f"{v['rows']} of {len(rows)} states lie outside the spec range this model was trained on "
+               f"({self.spec_range.describe()}); outside, by field: {detail}")
+        if self.strict:
+            raise ValueError(msg + " (strict: pass strict=false to answer them anyway)")
+        if not self._warned:
+            logger.warning("%s; its answers there are not covered by training (further cases are counted in "
+                           "agent.outside)", msg)
+            self._warned = True
+        return v
 
     def prompts(self, rows: Sequence[dict[str, Any]], hints: Sequence[str | None] | None = None):
         hints = hints if hints is not None else [None] * len(rows)
@@ -108,6 +140,8 @@ class ActionAgent:
 
     def act(self, rows: Sequence[dict[str, Any]], hints: Sequence[str | None] | None = None,
             do_sample: bool | None = None, seed: int | None = None) -> list[Decision]:
+        if hints is None or not any(hints):  # retries with hints re-ask the same states: count them once
+            self.check_range(rows)
         gens = self.backend.generate(self.prompts(rows, hints), do_sample=do_sample, seed=seed)
         return [Decision(g.text, parse_completion(g.text, r.get("unit", "Q")).action, g.tokens, g.latency_s)
                 for g, r in zip(gens, rows)]

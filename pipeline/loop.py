@@ -1,4 +1,4 @@
-"""Algorithm 1 (SPEC §5): action agent -> validator -> reprompt agent, up to N_max attempts per step.
+"""Algorithm 1 (docs/method.md §5): action agent -> validator -> reprompt agent, up to N_max attempts per step.
 
 `decide` runs the attempts for a batch of states at once: one batched generate per attempt for
 every state still needing it. `run_closed_loop` advances all episodes of a protocol in lockstep
@@ -255,8 +255,9 @@ def run_closed_loop(
 
 
 def run_static(rows: Sequence[dict[str, Any]], agent: Any, cfg: LoopConfig, reprompt: RepromptAgent | None = None,
-               protocol: str = "benchmark", seed: int = 0, batch: int = 500) -> list[dict[str, Any]]:
-    """Protocol (ii): a fixed set of states, each decided independently (no plant)."""
+               protocol: str = "benchmark", seed: int = 0, batch: int = 500,
+               scenario_sets: Sequence[str | None] | None = None) -> list[dict[str, Any]]:
+    """Protocol (ii) and the generalization families: fixed states, each decided independently (no plant)."""
     validator = make_validator(cfg.validator)
     out = []
     for start in range(0, len(rows), batch):
@@ -264,6 +265,7 @@ def run_static(rows: Sequence[dict[str, Any]], agent: Any, cfg: LoopConfig, repr
         results = decide(chunk, agent, validator, reprompt, cfg, seed=seed + start)
         for i, (r, res) in enumerate(zip(chunk, results)):
             a_star, rule = expert_of(state_of(r))
-            out.append(step_record(protocol, None, 0, start + i, r, a_star, rule, res,
+            out.append(step_record(protocol, scenario_sets[start + i] if scenario_sets else None, 0, start + i, r,
+                                   a_star, rule, res,
                                    executed_action(r, res, cfg.fallback)))
     return out

@@ -1,4 +1,4 @@
-"""SPEC §7 metrics, computed from per-step records only (so anyone can recompute them)."""
+"""docs/method.md §7 metrics, computed from per-step records only (so anyone can recompute them)."""
 
 from __future__ import annotations
 

@@ -23,6 +23,8 @@ CHAT_TEMPLATE = (
 )
 SPECIAL_TOKENS = ["<|endoftext|>", "<|im_start|>", "<|im_end|>"]
 TAG_TOKENS = ["<think>", "</think>", "<answer>", "</answer>"]
+UNIT_LETTER_RE = r"(?<=[=+\-0-9])[A-Za-z]|(?<=[=+\-0-9][A-Za-z])[A-Za-z]|(?<=[=+\-0-9][A-Za-z]{2})[A-Za-z]"
+SYMBOL_LETTERS = [chr(c) for c in range(65, 91)] + [chr(c) for c in range(97, 123)]
 
 
 @dataclass
@@ -34,7 +36,7 @@ class TinyModelConfig:
     num_key_value_heads: int = field(default=4, metadata={"help": "KV heads (GQA when < heads)."})
     intermediate_size: int = field(default=512, metadata={"help": "MLP width."})
     max_position_embeddings: int = field(default=512, metadata={"help": "Longest sequence."})
-    vocab_size: int = field(default=512, metadata={"help": "BPE vocabulary size (upper bound)."})
+    vocab_size: int = field(default=1024, metadata={"help": "BPE vocabulary size (upper bound)."})
     corpus_states: int = field(default=4000, metadata={"help": "States whose text trains the tokenizer."})
     seed: int = field(default=0, metadata={"help": "Init and corpus seed."})
     overwrite: bool = field(default=False, metadata={"help": "Rebuild even if the folder exists."})
@@ -49,14 +51,14 @@ def task_corpus(n_states: int = 4000, seed: int = 0) -> list[str]:
     arr = sample_states(n_states, seed, "train")
     out: list[str] = []
     for style, teacher_style in (("compact", "digits"), ("full", "words")):
-        cols = states_to_columns(arr, ["Q", "F"], style, seed)
+        cols = states_to_columns(arr, ["Q"], style, seed)  # no other unit: F must stay unseen
         rows = [{k: cols[k][i] for k in ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev", "unit")}
                 for i in range(n_states)]
         out += ["\n".join(m["content"] for m in p) for p in cols["prompt"]]
         out += RuleTeacher(teacher_style).traces(rows, seed)
     for templates in _HINT_TEMPLATES.values():
         out += list(templates)
-    out += [FULL_SYSTEM, AUDITOR_SYSTEM, " ".join(action_texts("Q") + action_texts("F")), "user assistant system"]
+    out += [FULL_SYSTEM, AUDITOR_SYSTEM, " ".join(action_texts("Q")), "user assistant system"]
     return out
 
 
@@ -68,6 +70,8 @@ def build_tokenizer(corpus: list[str], vocab_size: int = 512) -> Any:
     tok.pre_tokenizer = pre_tokenizers.Sequence(
         [
             pre_tokenizers.Split(Regex(r"</?(think|answer)>"), behavior="isolated"),
+            # a unit symbol (letters right after '=', a sign or a digit) is spelled one letter per token
+            pre_tokenizers.Split(Regex(UNIT_LETTER_RE), behavior="isolated"),
             pre_tokenizers.Digits(individual_digits=True),
             pre_tokenizers.ByteLevel(add_prefix_space=False, use_regex=True),
         ]
@@ -192,3 +196,76 @@ def load_for_inference(path: str, device: str | None = None, dtype: str = "auto"
     model.to(device).eval()
     tok = load_tokenizer(path)
     return model, tok
+
+
+# --------------------------------------------------------------------------------------------
+# Unit symbols as opaque symbols (docs/method.md §8): the letter tokens keep random embeddings
+# --------------------------------------------------------------------------------------------
+SYMBOL_FILE = "symbol_embeddings.json"
+
+
+def symbol_token_ids(tok: Any) -> list[int]:
+    """Ids of the single-letter tokens (A-Z, a-z) a unit symbol is spelled with."""
+    vocab = tok.get_vocab()
+    return sorted(vocab[c] for c in SYMBOL_LETTERS if c in vocab)
+
+
+def randomize_symbol_rows(model: Any, ids: list[int], std: float, seed: int | None = None) -> None:
+    """Fresh N(0, std^2) vectors for the letter rows (input embedding; the tied output head shares them)."""
+    import torch
+
+    w = model.get_input_embeddings().weight
+    g = torch.Generator(device="cpu")
+    g.manual_seed(seed) if seed is not None else g.seed()
+    with torch.no_grad():
+        w[ids] = (torch.randn(len(ids), w.shape[1], generator=g) * std).to(w.device, w.dtype)
+
+
+def freeze_symbol_rows(model: Any, ids: list[int]) -> Any:
+    """Zero the gradient of the letter rows, so no training step moves them (returns the hook handle)."""
+    import torch
+
+    w = model.get_input_embeddings().weight
+    mask = torch.ones(w.shape[0], 1, dtype=w.dtype, device=w.device)
+    mask[ids] = 0
+    return w.register_hook(lambda grad: grad * mask.to(grad.device, grad.dtype))
+
+
+def symbol_embedding_callback(tok: Any, std: float = 0.1, final_seed: int = 0) -> Any:
+    """SFT callback: every step the letter rows get fresh random vectors and no gradient, so the model learns
+    to copy a unit symbol whatever its embedding is, instead of learning the symbols it was shown. The saved
+    model keeps one seeded draw: the same distribution for letters seen in training and letters never seen (F)."""
+    from transformers import TrainerCallback
+
+    ids = symbol_token_ids(tok)
+
+    class SymbolEmbeddings(TrainerCallback):
+        def __init__(self) -> None:
+            self.hook = None
+
+        def on_train_begin(self, args, state, control, model=None, **kw):
+            if self.hook is None:
+                self.hook = freeze_symbol_rows(model, ids)
+
+        def on_step_begin(self, args, state, control, model=None, **kw):
+            randomize_symbol_rows(model, ids, std)
+
+        def on_train_end(self, args, state, control, model=None, **kw):
+            randomize_symbol_rows(model, ids, std, final_seed)
+
+    return SymbolEmbeddings()
+
+
+def write_symbol_marker(folder: str | Path, tok: Any, std: float, seed: int) -> None:
+    import json
+
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    (Path(folder) / SYMBOL_FILE).write_text(json.dumps({"mode": "random", "std": std, "seed": seed,
+                                                        "token_ids": symbol_token_ids(tok)}) + "\n")
+
+
+def read_symbol_marker(folder: str | Path) -> dict[str, Any] | None:
+    import json
+
+    p = Path(folder) / SYMBOL_FILE
+    return json.loads(p.read_text()) if p.is_file() else None

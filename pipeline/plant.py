@@ -1,4 +1,4 @@
-"""The thermal zone (SPEC §1): a first-order energy balance, vectorised over episodes.
+"""The thermal zone (docs/method.md §1): a first-order energy balance, vectorised over episodes.
 
     T[t+1] = T[t] + dt/C * (UA * (T_out[t] - T[t]) + Q * a[t] + eps[t]),  eps ~ N(0, sigma_q^2)
 
@@ -23,6 +23,7 @@ STREAMS: dict[str, int] = {
     "profile": 4,  # error profiling (hard scenarios)
     "heldout_failures": 5,  # failures the agents never trained on
     "feasible": 7,  # the feasible scenario set
+    "generalization": 8,  # the generalization families' held-out states
     "starts": 99,  # process noise of the cold/hot-start runs
 }
 SCENARIO_KINDS = ("paper", "feasible", "hard")
@@ -117,10 +118,10 @@ def sample_scenarios(n: int, steps: int = 500, seed: int = 0, stream: str = "eva
     """Randomised scenarios from a named seed stream.
 
     kind="paper":    T0 ~ U[0,45], T_set ~ U[0,40], T_out base ~ U[-20,40] + sinusoid (amp U[0,5],
-                     period U[100,500]) + random walk, clipped to [-20, 40] (SPEC §1).
-    kind="feasible": T_set ~ U[10,30], T_out base T_set + U[-6,6], amplitude <= 2 (SPEC §7).
+                     period U[100,500]) + random walk, clipped to [-20, 40] (docs/method.md §1).
+    kind="feasible": T_set ~ U[10,30], T_out base T_set + U[-6,6], amplitude <= 2 (docs/method.md §7).
     kind="hard":     setpoints near the ambient limits, fast ambient swings, starts outside the
-                     safety envelope (error profiling, SPEC §6.5).
+                     safety envelope (error profiling, docs/method.md §6.5).
     """
     if kind not in SCENARIO_KINDS:
         raise ValueError(f"scenario kind={kind!r}; allowed: {list(SCENARIO_KINDS)}")
@@ -202,7 +203,7 @@ class ThermalZoneEnv(gym.Env):
     """One thermal zone under a requirement spec.
 
     Action: Discrete(5, start=-2), the multiple of Q. Observation: what the rules read, as shown
-    (one decimal): OBS_FIELDS. Reward: the SPEC §4 table of the action against the expert action.
+    (one decimal): OBS_FIELDS. Reward: the docs/method.md §4 table of the action against the expert action.
     """
 
     metadata = {"render_modes": []}

@@ -13,7 +13,7 @@ from typing import Any
 
 OUTCOMES = ("pass", "reprompt_success", "failure")
 # Protocols whose records are independent states, not trajectories (no plant step, no in-range).
-STATIC_PROTOCOLS = ("benchmark",)
+STATIC_PROTOCOLS = ("benchmark", "generalization")
 
 
 @dataclass

@@ -66,7 +66,7 @@ class RepromptAgent(Protocol):
 
 
 class TeacherRepromptAgent:
-    """Hints from a teacher (the rule teacher by default: SPEC §5's Wait... hints, written by rule)."""
+    """Hints from a teacher (the rule teacher by default: docs/method.md §5's Wait... hints, written by rule)."""
 
     def __init__(self, teacher: Any) -> None:
         self.teacher = teacher

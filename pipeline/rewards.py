@@ -1,4 +1,4 @@
-"""The reward table (SPEC §4) as data, and trl reward functions built from it.
+"""The reward table (docs/method.md §4) as data, and trl reward functions built from it.
 
 Reward functions have trl's signature `fn(prompts, completions, **kwargs) -> list[float]`; the
 ground truth arrives as dataset columns: `action` (int, -2..2), `rule` (rule id) and `unit`.
@@ -74,7 +74,7 @@ def _units(prompts: Sequence[Any] | None, n: int, kwargs: dict[str, Any]) -> lis
 
 
 def make_action_reward(table: RewardTable | None = None) -> Callable[..., list[float]]:
-    """The SPEC §4 reward; logs the share of each case and accuracy per rule id when trl offers log_metric."""
+    """The docs/method.md §4 reward; logs the share of each case and accuracy per rule id when trl offers log_metric."""
     table = table or RewardTable()
 
     def action_reward(prompts=None, completions=None, **kwargs) -> list[float]:

@@ -1,4 +1,4 @@
-"""The expert rules (SPEC §2), i.e. the Heuristic Rule-Based Controller (HRBC).
+"""The expert rules (docs/method.md §2), i.e. the Heuristic Rule-Based Controller (HRBC).
 
 Priority order, first match wins. All comparisons are made in integer tenths of the values as a
 model is shown them (rounded to one decimal), so a perfect reader of the prompt can be exactly right.

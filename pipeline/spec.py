@@ -1,4 +1,4 @@
-"""The requirement spec (SPEC §2): setpoint, band, safety margin, power unit and its symbol.
+"""The requirement spec (docs/method.md §2): setpoint, band, safety margin, power unit and its symbol.
 
 Everything a model is shown is rounded to one decimal, and the labels are computed from those
 rounded values, so the spec stores its temperatures in integer tenths as well as floats.
@@ -135,3 +135,86 @@ def validate_unit(unit: str) -> str:
     """Validate a unit symbol on its own (used for datasets whose rows carry the unit)."""
     RequirementSpec(unit=unit)
     return unit
+
+
+# --------------------------------------------------------------------------------------------
+# The supported spec range (docs/method.md §2): what a trained agent is meant to follow
+# --------------------------------------------------------------------------------------------
+@dataclass(frozen=True)
+class SpecRange:
+    """A range of specs and states: setpoint, band, margin in (band, margin_max], unit symbols of
+    unit_letters ASCII letters, temperatures in T. Checks work on rows with the four thresholds."""
+
+    T_set: tuple[float, float] = (-30.0, 120.0)
+    band: tuple[float, float] = (0.5, 5.0)
+    margin_max: float = 15.0
+    unit_letters: tuple[int, int] = (1, 3)
+    T: tuple[float, float] = (-100.0, 250.0)
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()}
+
+    @classmethod
+    def from_dict(cls, d: dict[str, Any]) -> SpecRange:
+        return cls(**{k: tuple(v) if isinstance(v, list) else v for k, v in d.items()})
+
+    def violations(self, rows: Any) -> dict[str, int]:
+        """How many rows fall outside the range, per field (T_set, band, safety_margin, symmetry, unit, T)."""
+
+        rows = list(rows)
+        if not rows:
+            return {}
+        t = {k: to_tenths([r[k] for r in rows]) for k in ("T", *THRESHOLD_KEYS)}
+        two_set = t["T_low"] + t["T_high"]
+        band2, margin2 = t["T_high"] - t["T_low"], t["T_safe_high"] - t["T_safe_low"]
+        lo, hi = (int(x) for x in to_tenths(self.T_set))
+        b_lo, b_hi = (int(x) for x in to_tenths(self.band))
+        m_hi = int(to_tenths(self.margin_max))
+        T_lo, T_hi = (int(x) for x in to_tenths(self.T))
+        n_lo, n_hi = self.unit_letters
+        units = [str(r.get("unit", "Q")) for r in rows]
+        masks = {
+            "T_set": (two_set < 2 * lo) | (two_set > 2 * hi),
+            "band": (band2 < 2 * b_lo) | (band2 > 2 * b_hi),
+            "safety_margin": (margin2 <= band2) | (margin2 > 2 * m_hi),
+            "symmetry": two_set != t["T_safe_low"] + t["T_safe_high"],
+            "unit": np.array([not (n_lo <= len(u) <= n_hi and u.isascii() and u.isalpha()) for u in units]),
+            "T": (t["T"] < T_lo) | (t["T"] > T_hi),
+        }
+        out = {k: int(m.sum()) for k, m in masks.items() if m.any()}
+        if out:
+            out["rows"] = int(np.logical_or.reduce(list(masks.values())).sum())
+        return out
+
+    def describe(self) -> str:
+        return (f"T_set in [{self.T_set[0]:g}, {self.T_set[1]:g}] degC, band in [{self.band[0]:g}, {self.band[1]:g}], "
+                f"safety margin in (band, {self.margin_max:g}], unit symbols of {self.unit_letters[0]}-"
+                f"{self.unit_letters[1]} ASCII letters, T in [{self.T[0]:g}, {self.T[1]:g}] degC")
+
+
+SUPPORTED_RANGE = SpecRange()
+# The paper's grid (T_set 0-40, band 2, margin 5, unit Q): what a checkpoint trained on it alone follows.
+PAPER_GRID = SpecRange(T_set=(0.0, 40.0), band=(2.0, 2.0), margin_max=5.0, unit_letters=(1, 1), T=(-20.0, 60.0))
+SPEC_RANGE_FILE = "spec_range.json"
+
+
+def read_spec_range(folder: str | Path) -> SpecRange | None:
+    """The spec range a checkpoint (or artifact) was trained on, from its spec_range.json (None: not recorded)."""
+    import json
+
+    p = Path(folder) / SPEC_RANGE_FILE
+    return SpecRange.from_dict(json.loads(p.read_text())) if p.is_file() else None
+
+
+def write_spec_range(folder: str | Path, rng: SpecRange) -> None:
+    import json
+
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    (Path(folder) / SPEC_RANGE_FILE).write_text(json.dumps(rng.to_dict(), indent=2) + "\n")
+
+
+def copy_spec_range(src: str | Path, dst: str | Path) -> None:
+    """Carry the spec range of an input artifact to what is made from it (states -> traces -> checkpoints)."""
+    rng = read_spec_range(src)
+    if rng is not None:
+        write_spec_range(dst, rng)

@@ -23,7 +23,7 @@ PROMPT_KEYS = ("T", *THRESHOLD_KEYS, "a_prev", "unit")
 STATE_KEYS = ("T", *THRESHOLD_KEYS, "T_out", "a_prev", "unit")
 # Temperature columns of a states dataset (one-decimal floats)
 TEMPERATURE_KEYS = ("T", "T_set", *THRESHOLD_KEYS, "T_out")
-SOURCES = ("trajectory", "threshold", "rebalance")
+SOURCES = ("trajectory", "threshold", "rebalance", "spec_range")
 
 
 def state_of(row: dict[str, Any]) -> dict[str, int]:
@@ -135,9 +135,9 @@ def _place_for_rule(rule: str, th: dict[str, np.ndarray], rng: np.random.Generat
     elif rule == "safety_low":
         T = slo - rng.integers(0, 101, k)
     elif rule == "upper_band":
-        T = rng.integers(hi + 1, shi)
+        T = rng.integers(hi + 1, np.maximum(shi, hi + 2))  # margin = band + 0.1: no upper_band state
     elif rule == "lower_band":
-        T = rng.integers(slo + 1, lo)
+        T = rng.integers(np.minimum(slo + 1, lo - 1), lo)
     else:
         T = rng.integers(lo, hi + 1)
         if rule == "latch_heat":
@@ -149,11 +149,14 @@ def _place_for_rule(rule: str, th: dict[str, np.ndarray], rng: np.random.Generat
     return T, prev
 
 
-def states_to_columns(arr: dict[str, np.ndarray], units: list[str], style: str, seed: int) -> dict[str, Any]:
-    """Dataset columns: temperatures as one-decimal floats (exactly tenths/10), rule ids, chat prompts."""
+def states_to_columns(arr: dict[str, np.ndarray], units: list[str], style: str, seed: int,
+                      unit_col: list[str] | None = None) -> dict[str, Any]:
+    """Dataset columns: temperatures as one-decimal floats (exactly tenths/10), rule ids, chat prompts.
+    Each row's unit is drawn from `units`, unless `unit_col` gives one per row."""
     n = len(arr["T"])
-    rng = np.random.default_rng(seed)
-    unit_col = [units[i] for i in rng.integers(0, len(units), n)] if len(units) > 1 else [units[0]] * n
+    if unit_col is None:
+        rng = np.random.default_rng(seed)
+        unit_col = [units[i] for i in rng.integers(0, len(units), n)] if len(units) > 1 else [units[0]] * n
     prompts = render_prompts(arr["T"], arr["T_low"], arr["T_high"], arr["T_safe_low"], arr["T_safe_high"],
                              arr["a_prev"], unit_col, style)
     cols: dict[str, Any] = {
@@ -176,3 +179,159 @@ def rule_shares(rule_idx: np.ndarray) -> dict[str, float]:
     return {r: float(c[i]) for i, r in enumerate(RULES)}
 
 
+
+
+# --------------------------------------------------------------------------------------------
+# States over the supported spec range, unit symbols, and the generalization families
+# --------------------------------------------------------------------------------------------
+LETTERS = "ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz"
+NEVER_IN_POOL = "F"  # protocol (iii)'s symbol: no unit the training data draws from contains it
+
+
+def sample_spec_states(n: int, rng: np.random.Generator, spec_range: Any = None,
+                       T_set: tuple[float, float] | None = None, band: tuple[float, float] | None = None,
+                       margin: tuple[float, float] | None = None, near_fraction: float = 0.35,
+                       rule_fraction: float = 0.4, far_fraction: float = 0.05) -> dict[str, np.ndarray]:
+    """Labelled states with a spec drawn per row (integer tenths), by default over the whole supported range.
+
+    `T_set`, `band` and `margin` narrow the draw (margin is clipped to (band, margin_max]). Temperatures:
+    near_fraction on or within 1.0 degC of one of the four thresholds, rule_fraction inside one rule's
+    region (rules drawn uniformly, so latch and default are covered), far_fraction anywhere in the
+    range's T, the rest uniform over the safety envelope widened by 30 degC; a_prev uniform in -2..2."""
+    from .spec import SUPPORTED_RANGE
+
+    R = spec_range or SUPPORTED_RANGE
+    s_lo, s_hi = (int(x) for x in to_tenths(T_set or R.T_set))
+    b_lo, b_hi = (int(x) for x in to_tenths(band or R.band))
+    m_hi = int(to_tenths(R.margin_max))
+    T_lo, T_hi = (int(x) for x in to_tenths(R.T))
+    s = rng.integers(s_lo, s_hi + 1, n)
+    b = rng.integers(b_lo, b_hi + 1, n)
+    if margin is None:
+        m = b + 1 + (rng.random(n) * (m_hi - b)).astype(np.int64)
+    else:
+        mm_lo, mm_hi = (int(x) for x in to_tenths(margin))
+        m = np.clip(rng.integers(mm_lo, mm_hi + 1, n), b + 1, m_hi)
+    th = {"T_low": s - b, "T_high": s + b, "T_safe_low": s - m, "T_safe_high": s + m}
+    prev = rng.integers(-2, 3, n)
+    kind = rng.random(n)
+    T = rng.integers(th["T_safe_low"] - 300, th["T_safe_high"] + 301)
+    far = rng.random(n) < far_fraction
+    T[far] = rng.integers(T_lo, T_hi + 1, int(far.sum()))
+    near = kind < near_fraction
+    k = int(near.sum())
+    which = rng.integers(0, 4, k)
+    thr_val = np.stack([th[name][near] for name in THRESHOLD_KEYS])[which, np.arange(k)]
+    on = rng.random(k) < 0.35
+    d = rng.choice([-1, 1], k) * np.where(rng.random(k) < 0.5, 1, rng.integers(2, 11, k))
+    T[near] = thr_val + np.where(on, 0, d)
+    placed = np.flatnonzero((kind >= near_fraction) & (kind < near_fraction + rule_fraction))
+    r_pick = rng.integers(0, len(RULES), len(placed))
+    for r_idx in range(len(RULES)):
+        take = placed[r_pick == r_idx]
+        if len(take):
+            T[take], prev[take] = _place_for_rule(RULES[r_idx], {kk: v[take] for kk, v in th.items()}, rng)
+    T = np.clip(T, T_lo, T_hi)
+    action, rule = expert_action_tenths(T, th["T_low"], th["T_high"], th["T_safe_low"], th["T_safe_high"], prev)
+    on_threshold = np.zeros(n, dtype=bool)
+    for name in THRESHOLD_KEYS:
+        on_threshold |= T == th[name]
+    return {"T": T, "T_set": s, "T_out": T.copy(), "a_prev": prev, "kind": np.full(n, -1), **th,
+            "expert_action": action, "rule": rule, "source": np.full(n, SOURCES.index("spec_range")),
+            "on_threshold": on_threshold}
+
+
+def unit_pool(n: int = 400, seed: int = 0, exclude: str = NEVER_IN_POOL) -> list[str]:
+    """The unit symbols training data draws from: every single letter but the excluded ones, then 2- and
+    3-letter symbols that contain none of them (a fixed list for a seed)."""
+    letters = [c for c in LETTERS if c not in exclude]
+    rng = np.random.default_rng([seed, 4242])
+    pool, seen = list(letters), set(letters)
+    while len(pool) < n:
+        u = "".join(rng.choice(letters, int(rng.integers(2, 4))))
+        if u not in seen:
+            pool.append(u)
+            seen.add(u)
+    return pool
+
+
+def unseen_units(n: int, rng: np.random.Generator, pool: Sequence[str]) -> list[str]:
+    """n unit symbols of 1-3 ASCII letters that are not in the pool (F and symbols containing it included)."""
+    pool_set, out = set(pool), []
+    while len(out) < n:
+        u = "".join(rng.choice(list(LETTERS), int(rng.integers(1, 4))))
+        if u not in pool_set:
+            out.append(u)
+    return out
+
+
+# family -> (description, sampler keyword arguments, unit: "Q" | "F" | "unseen")
+FAMILIES: dict[str, tuple[str, dict[str, Any], str]] = {
+    "like_training": ("the paper's grid: HRBC trajectories (paper, feasible, hard), T_set 0-40, band 2, margin 5, "
+                      "unit Q", {"grid": True}, "Q"),
+    "hot_setpoints": ("T_set 40-120 degC (lab heaters, ovens), band and margin over the supported range",
+                      {"T_set": (40.0, 120.0)}, "Q"),
+    "negative_setpoints": ("T_set -30-0 degC (cold storage), band and margin over the supported range",
+                           {"T_set": (-30.0, 0.0)}, "Q"),
+    "narrow_bands": ("band 0.5-1.0, margin up to band + 3, T_set over the supported range",
+                     {"band": (0.5, 1.0), "margin": (0.6, 4.0)}, "Q"),
+    "wide_bands": ("band 3-5, margin 8-15, T_set over the supported range", {"band": (3.0, 5.0), "margin": (8.0, 15.0)},
+                   "Q"),
+    "unit_F": ("the paper's grid with the unit renamed F (protocol iii's symbol, never in training)", {"grid": True},
+               "F"),
+    "unseen_units": ("the whole supported range, unit symbols of 1-3 letters never in the training pool",
+                     {}, "unseen"),
+}
+
+
+def family_states(name: str, n: int, seed: int = 7) -> dict[str, Any]:
+    """Columns of n states of a generalization family from the `generalization` seed stream (no stage trains on it)."""
+    if name not in FAMILIES:
+        raise ValueError(f"generalization family={name!r}; allowed: {list(FAMILIES)}")
+    _, kw, unit = FAMILIES[name]
+    rng = rng_for(seed, "generalization")
+    rng = np.random.default_rng([int(rng.integers(2**31)), list(FAMILIES).index(name)])
+    kw = dict(kw)
+    if kw.pop("grid", False):
+        arr = sample_states(n, int(rng.integers(2**31)), "generalization", kinds=("paper", "feasible", "hard"))
+    else:
+        arr = sample_spec_states(n, rng, **kw)
+    units = {"Q": ["Q"] * n, "F": ["F"] * n}.get(unit) or unseen_units(n, rng, unit_pool())
+    cols = states_to_columns(arr, ["Q"], "compact", seed)
+    cols["unit"] = units
+    cols["prompt"] = render_prompts(arr["T"], arr["T_low"], arr["T_high"], arr["T_safe_low"], arr["T_safe_high"],
+                                    arr["a_prev"], units, "compact")
+    cols["family"] = [name] * n
+    return cols
+
+
+def mixed_states(n: int, seed: int, stream: str, spec_fraction: float = 0.0, **grid: Any) -> dict[str, np.ndarray]:
+    """n labelled states: a share spec_fraction drawn over the whole supported range (`sample_spec_states`), the
+    rest from the paper's grid (`sample_states` with the `grid` keyword arguments), shuffled together."""
+    n_spec = int(round(n * spec_fraction))
+    parts = []
+    if n - n_spec:
+        parts.append(sample_states(n - n_spec, seed, stream, **grid))
+    rng = np.random.default_rng([int(rng_for(seed, stream).integers(2**31)), 77])
+    if n_spec:
+        parts.append(sample_spec_states(n_spec, rng))
+    keys = [k for k in parts[0] if all(k in p for p in parts)]
+    order = rng.permutation(n) if len(parts) > 1 else np.arange(n)
+    return {k: np.concatenate([p[k] for p in parts])[order] for k in keys}
+
+
+def draw_units(n: int, seed: int, units: Sequence[str] = ("Q",), pool_share: float = 0.0,
+               pool_size: int = 400) -> list[str]:
+    """One unit symbol per row: from the training pool (never F) with probability pool_share, else from `units`."""
+    rng = np.random.default_rng([seed, 31337])
+    pool = unit_pool(pool_size)
+    from_pool = rng.random(n) < pool_share
+    base = rng.integers(0, len(units), n)
+    picks = rng.integers(0, len(pool), n)
+    return [pool[p] if fp else units[b] for fp, b, p in zip(from_pool, base, picks)]
+
+
+def benchmark_rows(n: int, seed: int, band: float, safety_margin: float) -> list[dict[str, Any]]:
+    """Protocol (ii)'s fixed states (the `benchmark` seed stream): the same for every model."""
+    arr = sample_states(n, seed, "benchmark", band=band, safety_margin=safety_margin)
+    return rows_from_columns(states_to_columns(arr, ["Q"], "compact", seed), ("T_set", *STATE_KEYS))

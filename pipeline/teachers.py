@@ -1,8 +1,8 @@
-"""Teachers: who writes reasoning traces and "Wait..." hints (SPEC §5, §6.2, §6.6).
+"""Teachers: who writes reasoning traces and "Wait..." hints (docs/method.md §5, §6.2, §6.6).
 
 Two kinds behind one interface:
 - `RuleTeacher`: built in, no network. Writes the step-by-step check of the rule hierarchy for a
-  state, in the SPEC §3 grammar, ending in the right answer, and hints for wrong answers.
+  state, in the docs/method.md §3 grammar, ending in the right answer, and hints for wrong answers.
 - `APITeacher`: any OpenAI-compatible endpoint (DeepSeek-R1, a vLLM or Ollama server), with bounded
   concurrency, timeouts, retries with backoff and an append-only on-disk cache keyed by request.
 
@@ -235,7 +235,7 @@ class APITeacherConfig:
     backoff_s: float = field(default=1.0, metadata={"help": "First backoff; doubles each retry."})
     temperature: float = field(default=0.6, metadata={"help": "Sampling temperature."})
     max_tokens: int = field(default=2048, metadata={"help": "Completion budget per request."})
-    cache: str = field(default="data/teacher_cache.jsonl", metadata={"help": "Append-only request cache."})
+    cache: str = field(default="runs/teacher_cache.jsonl", metadata={"help": "Append-only request cache."})
 
     def __post_init__(self) -> None:
         if self.max_concurrency < 1 or self.max_retries < 0 or self.timeout_s <= 0:

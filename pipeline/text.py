@@ -1,4 +1,4 @@
-"""Prompts, action text and the strict answer grammar (SPEC §3).
+"""Prompts, action text and the strict answer grammar (docs/method.md §3).
 
 A completion is `<think> ... </think>` followed by `<answer>ACTION</answer>`; ACTION is one of
 `-2U, -U, 0, +U, +2U` for the prompt's unit symbol U. Parsing is total: anything else is invalid
@@ -109,8 +109,11 @@ def parse_action(completion: Any, unit: str = "Q") -> int | None:
 # --------------------------------------------------------------------------------------------
 # Numbers as shown
 # --------------------------------------------------------------------------------------------
-def fmt_signed(t: int, width: int = 2) -> str:
-    """Fixed-width signed one-decimal number from integer tenths: 74 -> '+07.4', -53 -> '-05.3'."""
+COMPACT_WIDTH = 3  # integer digits of compact prompts: every temperature of the supported range has the same width
+
+
+def fmt_signed(t: int, width: int = COMPACT_WIDTH) -> str:
+    """Fixed-width signed one-decimal number from integer tenths: 74 -> '+007.4', -53 -> '-005.3'."""
     t = int(t)
     sign = "-" if t < 0 else "+"
     q, r = divmod(abs(t), 10)

@@ -138,3 +138,30 @@ def trainer_stage_start(stage: str, script_args: Any, training_args: Any, model_
     if fresh:
         logger.info("%s: %s is up to date, skipping", stage, out)
     return out, key, fresh
+
+
+def family_rows(name: str, n: int, seed: int = 7) -> list[dict[str, Any]]:
+    """Held-out rows of a generalization family (published in data/generalization when it is there)."""
+    from .data import eval_set_path, load_eval_set
+    from .states import family_states, rows_from_columns
+
+    p = eval_set_path(f"generalization/{name}")
+    if p.is_file() and seed == 7:
+        return load_eval_set(str(p))[:n]
+    return rows_from_columns(family_states(name, n, seed), (*HELDOUT_COLUMNS, "T_set", "T_out"))
+
+
+def evaluate_families(model: Any, tok: Any, script_args: Any) -> dict[str, dict[str, Any]]:
+    """Greedy accuracy and format rate per generalization family (script_args.eval_families)."""
+    out = {}
+    for name in getattr(script_args, "eval_families", []) or []:
+        rows = family_rows(name, script_args.eval_family_n)
+        res = evaluate_heldout(model, tok, rows, script_args.eval_batch_size, script_args.max_new_tokens,
+                               getattr(script_args, "prompt_style", "compact"))
+        out[name] = {"n": res["n"], "accuracy": res["accuracy"], "format_rate": res["format_rate"],
+                     "errors": res["errors"], "mean_tokens": res["mean_tokens"]}
+    return out
+
+
+def format_families(fam: dict[str, dict[str, Any]]) -> str:
+    return ", ".join(f"{k} {v['accuracy']:.4f} (format {v['format_rate']:.4f})" for k, v in fam.items())

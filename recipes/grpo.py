@@ -1,4 +1,4 @@
-"""GRPO of the action agent with the SPEC §4 reward table.
+"""GRPO of the action agent with the docs/method.md §4 reward table.
 
     accelerate launch recipes/grpo.py --config recipes/tiny-cpu/grpo.yaml
     accelerate launch --config_file recipes/accelerate/zero2.yaml recipes/grpo.py \

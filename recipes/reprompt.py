@@ -1,4 +1,4 @@
-"""Distillation of the Reprompt Agent (SPEC §6.7): SFT on (state, wrong completion) -> Wait... hint.
+"""Distillation of the Reprompt Agent (docs/method.md §6.7): SFT on (state, wrong completion) -> Wait... hint.
 
     accelerate launch recipes/reprompt.py --config recipes/tiny-cpu/reprompt.yaml
 """

@@ -1,4 +1,4 @@
-"""SFT warm-up of the action agent (SPEC §6.3).
+"""SFT warm-up of the action agent (docs/method.md §6.3).
 
     accelerate launch recipes/sft.py --config recipes/tiny-cpu/sft.yaml
     python recipes/sft.py --config recipes/qwen2.5-1.5b/sft.yaml --use_peft true

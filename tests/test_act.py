@@ -49,3 +49,25 @@ def test_act_end_to_end(tmp_path, capsys):
         assert r["agent_action"] is None or r["agent_action"] in (-2, -1, 0, 1, 2)
         assert r["latency_s"] > 0
     assert "agreement with the expert rules" in capsys.readouterr().out
+
+
+def test_act_warns_outside_the_trained_spec_range_and_strict_stops(tmp_path, capsys, caplog):
+    from pipeline.spec import PAPER_GRID, write_spec_range
+
+    model = tmp_path / "m"
+    build_tiny_model(TinyModelConfig(out=str(model), hidden_size=32, num_hidden_layers=1, num_attention_heads=2,
+                                     num_key_value_heads=2, intermediate_size=64, corpus_states=300))
+    write_spec_range(model, PAPER_GRID)  # as a checkpoint trained on the paper's grid records it
+    inp = tmp_path / "states.jsonl"
+    lines = [{"T": 20.0, "T_set": 25.0}, {"T": 70.0, "T_set": 65.0}, {"T": 1.0, "T_set": 2.0, "unit": "kW"}]
+    inp.write_text("\n".join(json.dumps(x) for x in lines) + "\n")
+    out = tmp_path / "a.jsonl"
+    args = ["act", "--model", str(model), "--input", str(inp), "--output", str(out), "--max_new_tokens", "4"]
+    with caplog.at_level("WARNING"):
+        assert main(args) == 0
+    assert "2 of 3 states lie outside the spec range" in caplog.text and "T_set 1" in caplog.text
+    assert "unit 1" in caplog.text and "2 outside the trained spec range" in capsys.readouterr().out
+    out.unlink()
+    with pytest.raises(ValueError, match="outside the spec range"):
+        main([*args, "--strict", "true"])
+    assert not out.exists()  # nothing half-written

@@ -19,6 +19,7 @@ from .render import (
     benchmark_section,
     closed_loop_section,
     figures_section,
+    generalization_section,
     header_section,
     remap_section,
     render_html,
@@ -98,7 +99,7 @@ def build_report(cfg: ReportConfig) -> Path:
         if comp or empty:
             numbers["_reprompt_compare"], comparison = reprompt_table(comp, empty)
         sections = [header_section(), closed_loop_section(numbers, main, cfg.base), benchmark_section(numbers),
-                    remap_section(numbers), comparison, training]
+                    remap_section(numbers), generalization_section(numbers), comparison, training]
         (tmp / "report.md").write_text(render_markdown([*sections, figures_section(figures)]))
         (tmp / "report.html").write_text(render_html(sections, figures, tmp))
         write_json_atomic(tmp / "report.json", numbers)

@@ -10,7 +10,10 @@ from typing import Any
 
 from ..metrics import CONFUSION_COLS
 from ..rules import ACTIONS, RULES
+from ..states import FAMILIES
 from .compute import PAPER
+
+FAMILY_ORDER = list(FAMILIES)
 
 
 def pct(x: float) -> str:
@@ -117,6 +120,29 @@ def remap_section(numbers: dict[str, Any]) -> str:
     return "\n".join(["## Protocol (iii): symbolic re-mapping (unit F), the agent's own actions drive the plant", "",
                       table(["controller", "validator", "format consistency", "Acc (paper set)", "IRR paper set",
                              "IRR feasible set", "paper (format / Acc / IRR)"], rows), ""])
+
+
+def generalization_section(numbers: dict[str, Any]) -> str:
+    """Greedy first-answer accuracy and format consistency per generalization family and controller."""
+    ctrls = [c for c in _controllers(numbers) if "generalization" in numbers[c]]
+    if not ctrls:
+        return ""
+    fams = sorted({k.removeprefix("set:") for c in ctrls for k in numbers[c]["generalization"] if k.startswith("set:")},
+                  key=lambda f: FAMILY_ORDER.index(f) if f in FAMILY_ORDER else 99)
+    rows = []
+    for f in fams:
+        row = [f]
+        for c in ctrls:
+            s = numbers[c]["generalization"].get(f"set:{f}")
+            row.append(f"{pct(s['accuracy'])} / {pct(s['format_consistency'])} ({s['n']})" if s else "–")
+        rows.append(row)
+    allrow = ["all families"] + [f"{pct(numbers[c]['generalization']['accuracy'])} / "
+                                 f"{pct(numbers[c]['generalization']['format_consistency'])} "
+                                 f"({numbers[c]['generalization']['n']})" for c in ctrls]
+    return "\n".join(["## Generalization: the supported spec range, by family", "",
+                      "Greedy first answer on the published held-out states of each family (data/generalization, "
+                      "a seed stream no stage trains on): accuracy / format consistency (states).", "",
+                      table(["family", *ctrls], [*rows, allrow]), ""])
 
 
 def training_section(numbers: dict[str, dict[str, Any]]) -> str:

@@ -1,4 +1,4 @@
-"""Stage 8 (SPEC §7): the three evaluation protocols, never mixed.
+"""Stage 8 (docs/method.md §7): the three evaluation protocols, never mixed.
 
 - closed_loop (i): 30 randomised experiments x 500 steps from the `eval` seed stream, plus the
   feasible set (`feasible` stream) in the same lockstep batch; rule validator; expert fallback.
@@ -27,9 +27,10 @@ from ..metrics import in_range_of_rollout, summarize
 from ..plant import PlantParams, Scenarios, rng_for, rollout_hrbc, sample_scenarios
 from ..reprompting import arm_name, make_reprompt
 from ..spec import validate_unit
+from ..states import benchmark_rows
 
 logger = logging.getLogger(__name__)
-PROTOCOLS = ("closed_loop", "benchmark", "remap")
+PROTOCOLS = ("closed_loop", "benchmark", "remap", "generalization")
 
 
 @dataclass
@@ -41,11 +42,14 @@ class EvalConfig:
     protocols: list[str] = field(default_factory=lambda: list(PROTOCOLS), metadata={"help": f"Of {list(PROTOCOLS)}."})
     episodes: int = field(default=30, metadata={"help": "Experiments per scenario set."})
     steps: int = field(default=500, metadata={"help": "Steps per experiment."})
-    feasible: bool = field(default=True, metadata={"help": "Also run the feasible scenario set (SPEC §7)."})
+    feasible: bool = field(default=True, metadata={"help": "Also run the feasible scenario set (docs/method.md §7)."})
     remap_episodes: int | None = field(default=None, metadata={"help": "Experiments for remap (default: episodes)."})
     remap_steps: int | None = field(default=None, metadata={"help": "Steps for remap (default: steps)."})
     starts_steps: int = field(default=200, metadata={"help": "Steps of the cold/hot-start runs (0: skip)."})
-    benchmark_states: int = field(default=1500, metadata={"help": "States of protocol (ii)."})
+    benchmark_states: int = field(default=1500, metadata={"help": "States of protocol (ii) (the first N of the set)."})
+    benchmark_set: str = field(default="benchmark", metadata={
+        "help": "Protocol (ii)'s states: a published set of data/ by name ('benchmark'), the path of a states.jsonl, "
+                "or 'generate' (draw benchmark_states from the benchmark seed stream with this config's band/margin)."})
     seed: int = field(default=7, metadata={"help": "Root seed (eval / feasible / benchmark streams)."})
     n_max: int = field(default=3, metadata={"help": "Attempts per step."})
     reprompt: str = field(default="rule", metadata={"help": "'rule', 'empty' (plain retry), 'none' (no retry), "
@@ -57,6 +61,11 @@ class EvalConfig:
     reprompt_compare_temperatures: list[float] = field(default_factory=lambda: [0.0, 1.0], metadata={
         "help": "Retry decodings of the reprompt comparison (0: greedy), each run for every reprompt agent."})
     remap_unit: str = field(default="F", metadata={"help": "Unit symbol of protocol (iii)."})
+    families: list[str] = field(default_factory=lambda: ["like_training", "hot_setpoints", "negative_setpoints",
+                                                         "narrow_bands", "wide_bands", "unit_F", "unseen_units"],
+                                metadata={"help": "Generalization families (data/generalization) of the "
+                                                  "'generalization' protocol: greedy first answers, per family."})
+    family_n: int = field(default=1000, metadata={"help": "States per generalization family (the first N)."})
     remap_validators: list[str] = field(default_factory=lambda: ["none", "twin"],
                                         metadata={"help": "Validators of protocol (iii) runs."})
     prompt_style: str = field(default="compact", metadata={"help": "Prompt style of local models."})
@@ -68,12 +77,19 @@ class EvalConfig:
     band: float = field(default=2.0, metadata={"help": "Spec band."})
     safety_margin: float = field(default=5.0, metadata={"help": "Spec safety margin."})
     device: str | None = field(default=None, metadata={"help": "cpu / cuda."})
+    strict_spec_range: bool = field(default=False, metadata={
+        "help": "Stop when a state lies outside the spec range a checkpoint was trained on (default: warn, count)."})
     overwrite: bool = field(default=False, metadata={"help": "Rerun finished runs."})
 
     def __post_init__(self) -> None:
         bad = [p for p in self.protocols if p not in PROTOCOLS]
         if bad:
             raise ValueError(f"protocols entry {bad[0]!r}; allowed: {list(PROTOCOLS)}")
+        from ..states import FAMILIES
+
+        bad = [f for f in self.families if f not in FAMILIES]
+        if bad:
+            raise ValueError(f"families entry {bad[0]!r}; allowed: {list(FAMILIES)}")
         for v in self.remap_validators:
             if v not in ("none", "twin", "rules"):
                 raise ValueError(f"remap_validators entry {v!r}; allowed: ['none', 'twin', 'rules']")
@@ -111,15 +127,8 @@ def make_agent(spec: str, cfg: EvalConfig) -> Any:
     if not Path(spec).exists():
         raise FileNotFoundError(f"controllers entry {spec!r}: no such checkpoint (or use 'hrbc' / 'openai:<model>')")
     return ActionAgent(TransformersBackend.from_path(spec, cfg.device, max_new_tokens=cfg.max_new_tokens,
-                                                     batch_size=cfg.batch_size), cfg.prompt_style)
-
-
-def benchmark_rows(n: int, seed: int, band: float, safety_margin: float) -> list[dict[str, Any]]:
-    """Protocol (ii)'s fixed states (the `benchmark` seed stream): the same for every model."""
-    from ..states import STATE_KEYS, rows_from_columns, sample_states, states_to_columns
-
-    arr = sample_states(n, seed, "benchmark", band=band, safety_margin=safety_margin)
-    return rows_from_columns(states_to_columns(arr, ["Q"], "compact", seed), ("T_set", *STATE_KEYS))
+                                                     batch_size=cfg.batch_size), cfg.prompt_style,
+                       strict=cfg.strict_spec_range)
 
 
 def scenario_sets(cfg: EvalConfig, episodes: int, steps: int) -> tuple[Scenarios, list[str]]:
@@ -191,6 +200,9 @@ def run_evaluate(cfg: EvalConfig) -> Path:
         if "benchmark" in protocols:
             runs.append(("benchmark", {"validator": "rules", "fallback": "expert", "unit": "Q",
                                        "reprompt": cfg.reprompt}))
+        if "generalization" in protocols:
+            runs.append(("generalization", {"validator": "rules", "fallback": "expert", "unit": "Q",
+                                            "reprompt": "none", "n_max": 1}))
         if "remap" in protocols:
             for v in cfg.remap_validators:
                 # no validator: nobody rejects, so the agent's first answer is executed (invalid: hold a_prev)
@@ -201,7 +213,9 @@ def run_evaluate(cfg: EvalConfig) -> Path:
             folder = out / name / run
             key = {"controller": spec, "run": run, "opts": opts, "cfg": {
                 k: getattr(cfg, k) for k in ("episodes", "steps", "feasible", "remap_episodes", "remap_steps",
-                                             "benchmark_states", "seed", "n_max", "starts_steps", "retry_temperature",
+                                             "benchmark_states", "benchmark_set", "families", "family_n", "seed",
+                                             "n_max", "starts_steps",
+                                             "retry_temperature",
                                              "prompt_style", "max_new_tokens", "band", "safety_margin")}}
             if not cfg.overwrite and is_fresh(folder, key):
                 logger.info("evaluate: %s/%s is up to date, skipping", name, run)
@@ -213,8 +227,24 @@ def run_evaluate(cfg: EvalConfig) -> Path:
             reprompt = make_reprompt(opts["reprompt"], cfg.device, cfg.batch_size)
             t0 = time.perf_counter()
             if run == "benchmark":
-                rows = benchmark_rows(cfg.benchmark_states, cfg.seed, cfg.band, cfg.safety_margin)
+                if cfg.benchmark_set == "generate":
+                    rows = benchmark_rows(cfg.benchmark_states, cfg.seed, cfg.band, cfg.safety_margin)
+                else:
+                    from ..data import load_eval_set
+
+                    rows = load_eval_set(cfg.benchmark_set)[: cfg.benchmark_states]
                 records = run_static(rows, agent, loop_cfg, reprompt, protocol=run, seed=cfg.seed)
+                hrbc = None
+            elif run == "generalization":
+                from ..data import load_eval_set
+
+                rows, names = [], []
+                for fam in cfg.families:
+                    part = load_eval_set(f"generalization/{fam}")[: cfg.family_n]
+                    rows += part
+                    names += [fam] * len(part)
+                records = run_static(rows, agent, loop_cfg, reprompt, protocol=run, seed=cfg.seed,
+                                     scenario_sets=names)
                 hrbc = None
             elif run == "starts":
                 scn = start_scenarios(cfg.starts_steps, cfg.seed)
@@ -230,8 +260,12 @@ def run_evaluate(cfg: EvalConfig) -> Path:
                                           unit=opts["unit"], protocol=run, seed=cfg.seed, scenario_sets=names)
                 hrbc = _hrbc_reference(scn, names, cfg)
             wall = time.perf_counter() - t0
+            outside = dict(getattr(agent, "outside", {}))
+            if hasattr(agent, "outside"):
+                agent.outside.clear()
             summary = _save_run(folder, records, key, {"controller": spec, "name": name, "run": run, **opts,
-                                                       "wall_seconds": round(wall, 1), "hrbc": hrbc})
+                                                       "wall_seconds": round(wall, 1), "hrbc": hrbc,
+                                                       "decisions_outside_spec_range": outside})
             head = summary.get("set:paper", summary)  # protocol (i) proper is the paper set
             msg = (f"evaluate: {name}/{run}{' (paper set)' if 'set:paper' in summary else ''}: Acc "
                    f"{head['accuracy']:.4f} (first attempt {head['first_attempt_accuracy']:.4f}), reprompts/step "

@@ -1,4 +1,4 @@
-"""Stage 4 (SPEC §6.4): GRPO of the action agent with the reward table (trl GRPOTrainer).
+"""Stage 4 (docs/method.md §6.4): GRPO of the action agent with the reward table (trl GRPOTrainer).
 
 Starts from the SFT checkpoint. Rewards are chosen by name from `pipeline.rewards.REWARD_REGISTRY`,
 their scores come from the recipe (`reward_table`). An SFT model is nearly deterministic, so most
@@ -17,8 +17,18 @@ from typing import Any
 
 import numpy as np
 
+from ..models import SYMBOL_FILE, freeze_symbol_rows, read_symbol_marker
+from ..spec import copy_spec_range
 from ..states import PROMPT_KEYS
-from ..training import evaluate_heldout, heldout_rows, train_resumable, trainer_stage_start, write_heldout
+from ..training import (
+    evaluate_families,
+    evaluate_heldout,
+    format_families,
+    heldout_rows,
+    train_resumable,
+    trainer_stage_start,
+    write_heldout,
+)
 from .sft import ActionScriptArguments
 
 logger = logging.getLogger(__name__)
@@ -29,8 +39,9 @@ class GRPOScriptArguments(ActionScriptArguments):
     reward_funcs: list[str] = field(default_factory=lambda: ["action", "format"],
                                     metadata={"help": "Reward functions by registry name."})
     reward_table: dict[str, float] | str | None = field(
-        default=None, metadata={"help": "Scores of the SPEC §4 cases (correct, latch_early_exit, polarity_inversion, "
-                                        "invalid, other); unset keys keep SPEC values."})
+        default=None, metadata={"help": "Scores of the docs/method.md §4 cases (correct, latch_early_exit, "
+                                        "polarity_inversion, "
+                                        "invalid, other); unset keys keep the table of docs/method.md §4."})
     prompt_pool: int = field(default=4000, metadata={"help": "Training states considered for GRPO prompts."})
     prompt_source: str = field(default="train_data", metadata={
         "help": "'train_data' (rows of train_data's train split) or 'near_threshold' (fresh states from the train "
@@ -40,6 +51,10 @@ class GRPOScriptArguments(ActionScriptArguments):
     pass_rate_temperature: float = field(default=1.0, metadata={"help": "Sampling temperature for the filter."})
     pass_rate_max: float = field(default=0.99, metadata={"help": "Drop prompts whose sampled pass rate exceeds this."})
     min_prompts: int = field(default=64, metadata={"help": "Pad the filtered set with random prompts to this size."})
+    prompt_spec_fraction: float = field(default=0.0, metadata={
+        "help": "near_threshold source: share of the pool drawn over the whole supported spec range."})
+    prompt_pool_unit_share: float = field(default=0.0, metadata={
+        "help": "near_threshold source: share of prompts whose unit comes from the training pool (never F)."})
 
 
 def _table(script_args: GRPOScriptArguments) -> dict[str, float] | None:
@@ -61,11 +76,13 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
     if script_args.prompt_source == "near_threshold":
         from datasets import Dataset
 
-        from ..states import sample_states, states_to_columns
+        from ..states import draw_units, mixed_states, states_to_columns
 
-        arr = sample_states(script_args.prompt_pool, seed + 101, "train", threshold_fraction=0.9,
-                            kinds=("paper", "feasible", "hard"))
-        pool = Dataset.from_dict(states_to_columns(arr, ["Q"], "compact", seed))
+        n = script_args.prompt_pool
+        arr = mixed_states(n, seed + 101, "train", script_args.prompt_spec_fraction, threshold_fraction=0.9,
+                           kinds=("paper", "feasible", "hard"))
+        units = draw_units(n, seed, ["Q"], script_args.prompt_pool_unit_share)
+        pool = Dataset.from_dict(states_to_columns(arr, ["Q"], script_args.prompt_style, seed, units))
     elif script_args.prompt_source == "train_data":
         src = load_from_disk(script_args.train_data)["train"]
         idx = rng.permutation(len(src))[: min(script_args.prompt_pool, len(src))]
@@ -123,10 +140,15 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
                                 "`rulealign run recipes/tiny-cpu --only states` (or `rulealign states`)")
     reward_funcs = get_reward_funcs(script_args.reward_funcs, _table(script_args))
     model, tok = load_model(model_args)
+    symbols = read_symbol_marker(name) if local else None
+    if symbols:  # the letter rows stay the random draw the SFT stage left (an unseen symbol stays like a seen one)
+        freeze_symbol_rows(model, symbols["token_ids"])
     rows = heldout_rows(script_args.eval_states, script_args.eval_n) if script_args.eval_n else []
-    before = None
+    before = fam_before = None
     if rows:
-        before = evaluate_heldout(model, tok, rows, script_args.eval_batch_size, script_args.max_new_tokens)
+        before = evaluate_heldout(model, tok, rows, script_args.eval_batch_size, script_args.max_new_tokens,
+                                  script_args.prompt_style)
+        fam_before = evaluate_families(model, tok, script_args)
         print(f"grpo: held-out greedy accuracy before GRPO {before['accuracy']:.4f} on {before['n']} states")
     train, prompt_stats = build_grpo_prompts(script_args, model, tok, training_args.seed)
     trainer = GRPOTrainer(model=model, reward_funcs=reward_funcs, args=training_args, train_dataset=train,
@@ -135,12 +157,17 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
     extra: dict[str, Any] = {"train_seconds": round(train_seconds, 1), "global_step": trainer.state.global_step,
                              "prompts": prompt_stats, "log_history": trainer.state.log_history}
     if rows and trainer.is_world_process_zero():
-        res = evaluate_heldout(trainer.model, tok, rows, script_args.eval_batch_size, script_args.max_new_tokens)
+        res = evaluate_heldout(trainer.model, tok, rows, script_args.eval_batch_size, script_args.max_new_tokens,
+                               script_args.prompt_style)
         err_b, err_a = 1 - before["accuracy"], 1 - res["accuracy"]
         rel = (err_b - err_a) / err_b if err_b > 0 else None  # undefined: no error to reduce
+        fam = evaluate_families(trainer.model, tok, script_args)
         summary = {"stage": "grpo", "checkpoint": str(out), "accuracy_before": before["accuracy"],
                    "error_rate_before": err_b, "error_rate_after": err_a, "relative_error_reduction": rel,
-                   "per_rule_before": before["per_rule"]}
+                   "per_rule_before": before["per_rule"], "per_family": fam, "per_family_before": fam_before}
+        if fam:
+            print("grpo: held-out accuracy per family, before: " + format_families(fam_before) + "; after: "
+                  + format_families(fam))
         write_heldout(out, res, rows, summary)
         write_heldout(out, before, rows, {}, name="heldout_before")
         extra.update(heldout_accuracy=res["accuracy"], heldout_accuracy_before=before["accuracy"])
@@ -148,5 +175,9 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
               f"(error {err_b:.4f} -> {err_a:.4f}, " + (f"{100 * rel:+.1f} % relative reduction)" if rel is not None
                                                         else "no held-out error before GRPO to reduce)"))
     if trainer.is_world_process_zero():
+        if local:
+            copy_spec_range(name, out)
+            if symbols:
+                (out / SYMBOL_FILE).write_text((Path(name) / SYMBOL_FILE).read_text())
         write_manifest(out, key, "grpo", extra)
     return out

@@ -1,4 +1,4 @@
-"""Stage 3 (SPEC §6.3): SFT warm-up of the action agent on teacher traces (trl SFTTrainer).
+"""Stage 3 (docs/method.md §6.3): SFT warm-up of the action agent on teacher traces (trl SFTTrainer).
 
 Loss is on the completion only (prompt-completion rows). After training, greedy accuracy on the
 held-out test split of the states dataset (overall and per rule id) is written beside the
@@ -12,9 +12,12 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from ..spec import copy_spec_range
 from ..training import (
     ensure_tiny_model,
+    evaluate_families,
     evaluate_heldout,
+    format_families,
     heldout_rows,
     last_checkpoint,
     learning_curve_callback,
@@ -30,8 +33,8 @@ logger = logging.getLogger(__name__)
 class ActionScriptArguments:
     """Our fields for the SFT and GRPO recipes (trl's SFTConfig/GRPOConfig and ModelConfig carry the rest)."""
 
-    train_data: str = field(default="data/traces", metadata={"help": "Training DatasetDict (its train split)."})
-    eval_states: str = field(default="data/states", metadata={"help": "States DatasetDict; its test split is "
+    train_data: str = field(default="runs/traces", metadata={"help": "Training DatasetDict (its train split)."})
+    eval_states: str = field(default="runs/states", metadata={"help": "States DatasetDict; its test split is "
                                                                       "the held-out set for greedy accuracy."})
     eval_n: int = field(default=2000, metadata={"help": "Held-out states to score after training (0: skip)."})
     eval_batch_size: int = field(default=256, metadata={"help": "Batch size of the greedy held-out evaluation."})
@@ -44,6 +47,26 @@ class ActionScriptArguments:
                                                            "log accuracy against wall time (0: off)."})
     curve_n: int = field(default=300, metadata={"help": "Held-out states per learning-curve point."})
     max_train_rows: int | None = field(default=None, metadata={"help": "Use at most this many training rows."})
+    prompt_style: str = field(default="compact", metadata={
+        "help": "Prompt style of the held-out evaluation and of fresh GRPO prompts (the recipe's one style): "
+                "compact | full."})
+    eval_families: list[str] = field(default_factory=list, metadata={
+        "help": "Generalization families (pipeline.states.FAMILIES) scored after training, per family; [] skips."})
+    eval_family_n: int = field(default=500, metadata={"help": "Held-out states per generalization family."})
+    symbol_embeddings: str = field(default="learned", metadata={
+        "help": "'learned' (ordinary embeddings) or 'random' (tiny models: the letter tokens of unit symbols get fresh "
+                "random embeddings every step and keep one random draw, so any unseen symbol is copied like a seen "
+                "one; later stages keep those rows frozen)."})
+    symbol_embedding_std: float = field(default=0.1, metadata={"help": "Std of the random letter embeddings."})
+
+    def __post_init__(self) -> None:
+        if self.symbol_embeddings not in ("learned", "random"):
+            raise ValueError(f"symbol_embeddings={self.symbol_embeddings!r}; allowed: ['learned', 'random']")
+        from ..states import FAMILIES
+
+        bad = [f for f in self.eval_families if f not in FAMILIES]
+        if bad:
+            raise ValueError(f"eval_families entry {bad[0]!r}; allowed: {list(FAMILIES)}")
 
 
 def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: Any) -> Path:
@@ -67,6 +90,10 @@ def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: 
     model, tok = load_model(model_args)
     rows = heldout_rows(script_args.eval_states, script_args.eval_n) if script_args.eval_n else []
     callbacks = []
+    if script_args.symbol_embeddings == "random":
+        from ..models import symbol_embedding_callback
+
+        callbacks.append(symbol_embedding_callback(tok, script_args.symbol_embedding_std, training_args.seed))
     if script_args.curve_every and rows:
         out.mkdir(parents=True, exist_ok=True)
         curve = out / "learning_curve.jsonl"
@@ -80,10 +107,20 @@ def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: 
     extra: dict[str, Any] = {"train_seconds": round(train_seconds, 1), "train_loss": result.training_loss,
                              "train_rows": len(train), "global_step": trainer.state.global_step,
                              "log_history": trainer.state.log_history}
+    if trainer.is_world_process_zero():
+        copy_spec_range(script_args.train_data, out)
+        if script_args.symbol_embeddings == "random":
+            from ..models import write_symbol_marker
+
+            write_symbol_marker(out, tok, script_args.symbol_embedding_std, training_args.seed)
     if rows and trainer.is_world_process_zero():
-        res = evaluate_heldout(trainer.model, tok, rows, script_args.eval_batch_size, script_args.max_new_tokens)
-        write_heldout(out, res, rows, {"stage": "sft", "checkpoint": str(out)})
+        res = evaluate_heldout(trainer.model, tok, rows, script_args.eval_batch_size, script_args.max_new_tokens,
+                               script_args.prompt_style)
+        fam = evaluate_families(trainer.model, tok, script_args)
+        write_heldout(out, res, rows, {"stage": "sft", "checkpoint": str(out), "per_family": fam})
         extra["heldout_accuracy"] = res["accuracy"]
+        if fam:
+            print("sft: held-out accuracy per family: " + format_families(fam))
         print(f"sft: held-out greedy accuracy {res['accuracy']:.4f} on {res['n']} states "
               f"(format {res['format_rate']:.4f}); per rule: "
               + ", ".join(f"{k} {v:.3f}" for k, v in res["per_rule"].items()))

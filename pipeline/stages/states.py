@@ -1,4 +1,4 @@
-"""Stage 1 (SPEC §6.1): rule-labelled states.
+"""Stage 1 (docs/method.md §6.1): rule-labelled states.
 
 Rows come from closed-loop HRBC trajectories of randomised scenarios (paper and feasible kinds)
 plus states placed on and next to every threshold, with a_prev drawn uniformly there so the latch
@@ -13,8 +13,8 @@ from pathlib import Path
 
 from ..artifacts import dataset_card, is_fresh, push_dataset, save_dataset_dir
 from ..rules import RULES
-from ..spec import RequirementSpec, validate_unit
-from ..states import rule_shares, sample_states, states_to_columns
+from ..spec import PAPER_GRID, SUPPORTED_RANGE, RequirementSpec, SpecRange, validate_unit, write_spec_range
+from ..states import draw_units, mixed_states, rule_shares, states_to_columns
 from ..text import PROMPT_STYLES
 
 logger = logging.getLogger(__name__)
@@ -22,7 +22,7 @@ logger = logging.getLogger(__name__)
 
 @dataclass
 class StatesConfig:
-    out: str = field(default="data/states", metadata={"help": "Output folder (a DatasetDict on disk)."})
+    out: str = field(default="runs/states", metadata={"help": "Output folder (a DatasetDict on disk)."})
     n: int = field(default=100_000, metadata={"help": "Rows in the train split."})
     n_test: int = field(default=2_000, metadata={"help": "Rows in the test split (disjoint seed stream)."})
     seed: int = field(default=7, metadata={"help": "Root seed; splits use the 'train' and 'test' streams."})
@@ -42,6 +42,13 @@ class StatesConfig:
     band: float = field(default=2.0, metadata={"help": "Spec band (degC)."})
     safety_margin: float = field(default=5.0, metadata={"help": "Spec safety margin (degC)."})
     units: list[str] = field(default_factory=lambda: ["Q"], metadata={"help": "Unit symbols drawn per row."})
+    spec_fraction: float = field(default=0.0, metadata={
+        "help": "Share of rows drawn over the whole supported spec range (docs/method.md §2): setpoints, bands, "
+                "margins, temperatures, a_prev; the rest come from the paper's grid (band/safety_margin above)."})
+    pool_unit_share: float = field(default=0.0, metadata={
+        "help": "Share of rows whose unit symbol comes from the training pool (1-3 letters, never F) instead of "
+                "`units`."})
+    unit_pool_size: int = field(default=400, metadata={"help": "Symbols in the training unit pool."})
     prompt_style: str = field(default="compact", metadata={"help": f"One of {list(PROMPT_STYLES)}."})
     episode_steps: int = field(default=500, metadata={"help": "Steps per simulated episode."})
     push_to_hub: str | None = field(default=None, metadata={"help": "Hub dataset repo id to push to."})
@@ -52,7 +59,7 @@ class StatesConfig:
             raise ValueError(f"n={self.n}, n_test={self.n_test}; allowed: n >= 1, n_test >= 0")
         if not 0.0 <= self.min_rule_share <= 1.0 / len(RULES):
             raise ValueError(f"min_rule_share={self.min_rule_share!r}; allowed: a number in [0, 1/7]")
-        for name in ("threshold_fraction", "on_threshold_share", "perturb_prev"):
+        for name in ("threshold_fraction", "on_threshold_share", "perturb_prev", "spec_fraction", "pool_unit_share"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"{name}={v!r}; allowed: a number in [0, 1]")
@@ -71,6 +78,15 @@ class StatesConfig:
         RequirementSpec(band=self.band, safety_margin=self.safety_margin)
 
 
+def spec_range_of(cfg: StatesConfig) -> SpecRange:
+    """The spec range the states cover (recorded beside them, then beside every checkpoint trained on them)."""
+    if cfg.spec_fraction > 0:
+        return SUPPORTED_RANGE
+    lengths = [len(u) for u in cfg.units]
+    return SpecRange(T_set=PAPER_GRID.T_set, band=(cfg.band, cfg.band), margin_max=cfg.safety_margin,
+                     unit_letters=(min(lengths), max(lengths)), T=PAPER_GRID.T)
+
+
 def build_states(cfg: StatesConfig) -> Path:
     from datasets import Dataset, DatasetDict
 
@@ -82,25 +98,29 @@ def build_states(cfg: StatesConfig) -> Path:
         for split, n in (("train", cfg.n), ("test", cfg.n_test)):
             if n == 0:
                 continue
-            arr = sample_states(n, cfg.seed, split, cfg.threshold_fraction, cfg.on_threshold_share,
-                                cfg.perturb_prev, cfg.band, cfg.safety_margin, cfg.episode_steps,
-                                min_rule_share=cfg.min_rule_share, kinds=tuple(cfg.scenario_kinds))
+            arr = mixed_states(n, cfg.seed, split, cfg.spec_fraction, threshold_fraction=cfg.threshold_fraction,
+                               on_threshold_share=cfg.on_threshold_share, perturb_prev=cfg.perturb_prev,
+                               band=cfg.band, safety_margin=cfg.safety_margin, episode_steps=cfg.episode_steps,
+                               min_rule_share=cfg.min_rule_share, kinds=tuple(cfg.scenario_kinds))
+            units = draw_units(n, cfg.seed + (split == "test"), cfg.units, cfg.pool_unit_share, cfg.unit_pool_size) \
+                if cfg.pool_unit_share > 0 else None
             shares = rule_shares(arr["rule"])
             stats[f"{split} rows"] = n
             stats[f"{split} on a threshold"] = f"{arr['on_threshold'].mean():.3f}"
             stats.update({f"{split} share {r}": f"{v:.3f}" for r, v in shares.items()})
             splits[split] = Dataset.from_dict(states_to_columns(arr, cfg.units, cfg.prompt_style,
-                                                                cfg.seed + (split == "test")))
+                                                                cfg.seed + (split == "test"), units))
         dd = DatasetDict(splits)
         card = dataset_card(
             "rulealign states",
-            "Rule-labelled thermal-zone states (SPEC §2 labels computed in integer tenths of the values "
+            "Rule-labelled thermal-zone states (docs/method.md §2 labels computed in integer tenths of the values "
             "as shown). Rows come from closed-loop HRBC trajectories of randomised scenarios plus states "
             "on and next to every threshold; train and test use disjoint seed streams.",
             cfg,
             stats,
         )
         save_dataset_dir(dd, out, cfg, "states", card, {"stats": stats})
+        write_spec_range(out, spec_range_of(cfg))
         logger.info("states: %s", stats)
     if cfg.push_to_hub:
         from datasets import load_from_disk

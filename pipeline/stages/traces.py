@@ -1,4 +1,4 @@
-"""Stage 2 (SPEC §6.2): teacher traces with rejection sampling.
+"""Stage 2 (docs/method.md §6.2): teacher traces with rejection sampling.
 
 The teacher writes reasoning + answer for N training states; a trace is kept only when its parsed
 answer equals the expert action (traces whose answer disagrees with the rules are dropped).
@@ -13,6 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from ..artifacts import dataset_card, is_fresh, push_dataset, save_dataset_dir
+from ..spec import copy_spec_range
 from ..teachers import REASONING_STYLES, APITeacherConfig, make_teacher
 from ..text import parse_action
 
@@ -23,8 +24,8 @@ STATE_COLUMNS = ("T", "T_set", "T_low", "T_high", "T_safe_low", "T_safe_high", "
 
 @dataclass
 class TracesConfig:
-    states: str = field(default="data/states", metadata={"help": "States DatasetDict (its train split is used)."})
-    out: str = field(default="data/traces", metadata={"help": "Output folder."})
+    states: str = field(default="runs/states", metadata={"help": "States DatasetDict (its train split is used)."})
+    out: str = field(default="runs/traces", metadata={"help": "Output folder."})
     n: int = field(default=5000, metadata={"help": "States to ask the teacher about (paper: ~5,000)."})
     teacher: str = field(default="rule", metadata={"help": "'rule' (built in) or 'api' (OpenAI-compatible)."})
     reasoning_style: str = field(default="digits", metadata={"help": f"Rule teacher style: {list(REASONING_STYLES)}."})
@@ -108,6 +109,7 @@ def build_traces(cfg: TracesConfig, api: APITeacherConfig | None = None) -> Path
             "`completion` are chat messages (trl prompt-completion format); the state and its label ride along.",
             key, stats)
         save_dataset_dir(DatasetDict({"train": ds}), out, key, "traces", card, {"stats": stats})
+        copy_spec_range(cfg.states, out)
         logger.info("traces: kept %d of %d (%.1f %%)", len(kept_idx), n, 100 * kept)
         print(f"traces: kept {len(kept_idx)} of {n} teacher traces ({100 * kept:.1f} %) -> {out}")
     if cfg.push_to_hub:

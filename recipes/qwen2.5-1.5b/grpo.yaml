@@ -1,4 +1,4 @@
-# GRPO of the SFT checkpoint with the SPEC §4 reward table (G = 8), vLLM generation when installed.
+# GRPO of the SFT checkpoint with the docs/method.md §4 reward table (G = 8), vLLM generation when installed.
 model_name_or_path: runs/qwen2.5-1.5b/sft
 dtype: bfloat16
 attn_implementation: sdpa

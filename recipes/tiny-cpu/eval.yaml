@@ -1,8 +1,8 @@
 # Stage 8: the three protocols for the GRPO action agent; the SFT checkpoint on the benchmark
 # (base vs trained); HRBC beside as the reference of every in-range rate.
 out: runs/tiny-cpu/eval
-controllers: [hrbc, runs/tiny-cpu/grpo, "runs/tiny-cpu/sft@benchmark"]
-protocols: [closed_loop, benchmark, remap]
+controllers: [hrbc, runs/tiny-cpu/grpo, "runs/tiny-cpu/sft@benchmark,generalization"]
+protocols: [closed_loop, benchmark, remap, generalization]
 episodes: 30
 steps: 500
 feasible: true

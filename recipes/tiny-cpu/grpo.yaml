@@ -1,4 +1,4 @@
-# GRPO of the tiny SFT checkpoint with the SPEC §4 reward table, on CPU.
+# GRPO of the tiny SFT checkpoint with the docs/method.md §4 reward table, on CPU.
 # Model
 model_name_or_path: runs/tiny-cpu/sft
 dtype: float32
@@ -8,6 +8,10 @@ eval_states: runs/tiny-cpu/states
 eval_n: 2000
 prompt_pool: 8000
 prompt_source: near_threshold
+prompt_spec_fraction: 0.6
+prompt_pool_unit_share: 0.5
+eval_families: [like_training, hot_setpoints, negative_setpoints, narrow_bands, wide_bands, unit_F, unseen_units]
+eval_family_n: 500
 pass_rate_filter: true
 pass_rate_samples: 2
 pass_rate_temperature: 1.0

@@ -9,6 +9,11 @@ dtype: float32
 train_data: runs/tiny-cpu/traces
 eval_states: runs/tiny-cpu/states
 eval_n: 2000
+# held-out accuracy per generalization family (data/generalization)
+eval_families: [like_training, hot_setpoints, negative_setpoints, narrow_bands, wide_bands, unit_F, unseen_units]
+eval_family_n: 500
+# unit symbols as opaque symbols: letter tokens keep random embeddings, so an unseen symbol (F) is copied like any
+symbol_embeddings: random
 # Trainer
 output_dir: runs/tiny-cpu/sft
 use_cpu: true

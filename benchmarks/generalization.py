@@ -1,0 +1,86 @@
+"""Accuracy by generalization family through `rulealign act` (greedy, batched), side by side per checkpoint.
+
+The families (pipeline.states.FAMILIES, published in data/generalization) cover the supported spec range:
+like training, hot and negative setpoints, narrow and wide bands/margins, the unseen unit F and unit
+symbols never in the training pool; their states come from the `generalization` seed stream, which no
+stage trains on. `--fresh SEED` draws new states of every family from that stream instead (another root
+seed than the published one), and `--states FILE.jsonl` scores any state file (e.g. from your own
+generator) as one more family. The states and every decision are saved under --out.
+
+    python benchmarks/generalization.py --model runs/tiny-cpu/sft runs/tiny-cpu/grpo
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from pathlib import Path
+
+STATE_FIELDS = ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev", "unit")
+
+
+def family_states(name: str, n: int, fresh: int | None) -> list[dict]:
+    from pipeline.data import load_eval_set
+    from pipeline.states import family_states as draw
+    from pipeline.states import rows_from_columns
+
+    if fresh is None:
+        return load_eval_set(f"generalization/{name}")[:n]
+    return rows_from_columns(draw(name, n, fresh), STATE_FIELDS)
+
+
+def main() -> None:
+    from pipeline.cli import main as cli
+    from pipeline.states import FAMILIES
+
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--model", nargs="+", default=["runs/tiny-cpu/grpo"])
+    ap.add_argument("--out", default="runs/generalization")
+    ap.add_argument("--n", type=int, default=1000, help="states per family")
+    ap.add_argument("--families", nargs="+", default=list(FAMILIES))
+    ap.add_argument("--fresh", type=int, default=None, help="draw the families anew with this root seed")
+    ap.add_argument("--states", nargs="*", default=[], help="extra JSONL state files, each scored as a family")
+    ap.add_argument("--batch_size", type=int, default=512)
+    args = ap.parse_args()
+    out = Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    sets = {f: family_states(f, args.n, args.fresh) for f in args.families}
+    for p in args.states:
+        sets[Path(p).stem] = [json.loads(x) for x in Path(p).read_text().splitlines() if x.strip()]
+    results = []
+    for name, rows in sets.items():
+        inp = out / f"{name}.jsonl"
+        inp.write_text("".join(json.dumps({k: r[k] for k in STATE_FIELDS if k in r}) + "\n" for r in rows))
+        for model in args.model:
+            dec = out / f"{name}__{Path(model).name}.jsonl"
+            t0 = time.perf_counter()
+            cli(["act", "--model", model, "--input", str(inp), "--output", str(dec),
+                 "--batch_size", str(args.batch_size)])
+            recs = [json.loads(x) for x in dec.read_text().splitlines() if x.strip()]
+            results.append({"family": name, "model": model, "n": len(recs),
+                            "accuracy": sum(r["agent_action"] == r["expert_action"] for r in recs) / len(recs),
+                            "parsable": sum(r["agent_action"] is not None for r in recs) / len(recs),
+                            "tokens": sum(r["tokens"] for r in recs) / len(recs),
+                            "seconds": round(time.perf_counter() - t0, 1)})
+    for model in args.model:
+        mine = [r for r in results if r["model"] == model]
+        n = sum(r["n"] for r in mine)
+        results.append({"family": "all", "model": model, "n": n,
+                        "accuracy": sum(r["accuracy"] * r["n"] for r in mine) / n,
+                        "parsable": sum(r["parsable"] * r["n"] for r in mine) / n,
+                        "tokens": sum(r["tokens"] * r["n"] for r in mine) / n,
+                        "seconds": sum(r["seconds"] for r in mine)})
+    (out / "summary.json").write_text(json.dumps(results, indent=2) + "\n")
+    names = [Path(m).name for m in args.model]
+    print(f"{'family':<20} {'n':>6} " + " ".join(f"{m + ' acc / parsable':>30}" for m in names))
+    for fam in [*sets, "all"]:
+        rs = [next(r for r in results if r["family"] == fam and r["model"] == m) for m in args.model]
+        print(f"{fam:<20} {rs[0]['n']:>6} " + " ".join(
+            f"{100 * r['accuracy']:>13.2f} % / {100 * r['parsable']:>7.2f} %" for r in rs))
+    print(f"(states and decisions: {out}; tokens per decision: "
+          + ", ".join(f"{Path(r['model']).name} {r['tokens']:.1f}" for r in results if r["family"] == "all") + ")")
+
+
+if __name__ == "__main__":
+    main()

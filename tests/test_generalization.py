@@ -1,0 +1,109 @@
+"""The supported spec range: sampling over it, unit pools, families, range checks, unit-letter tokens."""
+
+import numpy as np
+import pytest
+
+from pipeline.plant import rng_for
+from pipeline.rules import RULES, expert_action_tenths
+from pipeline.spec import PAPER_GRID, SUPPORTED_RANGE, SpecRange, read_spec_range, write_spec_range
+from pipeline.states import (
+    FAMILIES,
+    NEVER_IN_POOL,
+    draw_units,
+    family_states,
+    mixed_states,
+    rows_from_columns,
+    sample_spec_states,
+    sample_states,
+    unit_pool,
+    unseen_units,
+)
+
+
+def test_spec_states_cover_the_supported_range_and_every_rule():
+    a = sample_spec_states(20000, np.random.default_rng(0))
+    s2 = a["T_low"] + a["T_high"]
+    assert s2.min() >= -600 and s2.max() <= 2400 and (s2 < 0).mean() > 0.1 and (s2 > 1000).mean() > 0.2
+    band = (a["T_high"] - a["T_low"]) // 2
+    margin = (a["T_safe_high"] - a["T_safe_low"]) // 2
+    assert band.min() == 5 and band.max() == 50 and (margin > band).all() and margin.max() <= 150
+    assert a["T"].min() >= -1000 and a["T"].max() <= 2500
+    ref, rule = expert_action_tenths(a["T"], a["T_low"], a["T_high"], a["T_safe_low"], a["T_safe_high"], a["a_prev"])
+    assert (ref == a["expert_action"]).all() and (rule == a["rule"]).all()
+    shares = np.bincount(a["rule"], minlength=len(RULES)) / len(rule)
+    assert shares.min() > 0.05, shares
+    # negative and three-digit numbers, mixed signs
+    assert ((a["T"] < 0) & (a["T_safe_high"] > 0)).any() and (np.abs(a["T"]) >= 1000).any()
+    rows = rows_from_columns({k: list(v / 10) for k, v in a.items() if k.startswith("T")} | {
+        "a_prev": a["a_prev"], "unit": ["Q"] * len(a["T"])}, ("T", "T_low", "T_high", "T_safe_low", "T_safe_high",
+                                                            "a_prev", "unit"))
+    assert SUPPORTED_RANGE.violations(rows) == {}
+
+
+def test_mixed_states_without_spec_rows_are_the_grid_states():
+    a = sample_states(500, 7, "train", kinds=("paper", "feasible", "hard"))
+    b = mixed_states(500, 7, "train", 0.0, kinds=("paper", "feasible", "hard"))
+    assert all(np.array_equal(a[k], b[k]) for k in a)
+    c = mixed_states(500, 7, "train", 0.5, kinds=("paper", "feasible", "hard"))
+    assert (c["source"] == 3).sum() == 250
+
+
+def test_unit_pool_never_holds_F_and_unseen_units_are_not_in_it():
+    pool = unit_pool()
+    assert len(pool) == len(set(pool)) == 400
+    assert not any(NEVER_IN_POOL in u for u in pool)
+    assert all(1 <= len(u) <= 3 and u.isascii() and u.isalpha() for u in pool)
+    unseen = unseen_units(2000, np.random.default_rng(1), pool)
+    assert not set(unseen) & set(pool) and any("F" in u for u in unseen)
+    units = draw_units(1000, 0, ["Q"], 0.7)
+    assert 0.2 < np.mean([u == "Q" for u in units]) < 0.45 and not any("F" in u for u in units)
+
+
+@pytest.mark.parametrize("name", list(FAMILIES))
+def test_families(name):
+    cols = family_states(name, 300)
+    rows = rows_from_columns(cols, ("T", "T_set", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev", "unit",
+                                    "expert_action", "rule"))
+    assert cols["family"] == [name] * 300
+    assert SUPPORTED_RANGE.violations(rows) == {}
+    assert all(p[0]["content"].endswith(f"unit={u}") for p, u in zip(cols["prompt"], cols["unit"]))
+    s = np.array([r["T_set"] for r in rows])
+    if name == "hot_setpoints":
+        assert s.min() >= 40
+    if name == "negative_setpoints":
+        assert s.max() <= 0
+    if name == "unit_F":
+        assert set(cols["unit"]) == {"F"}
+    if name == "unseen_units":
+        assert not set(cols["unit"]) & set(unit_pool())
+    # the family's stream is not a training stream
+    assert not np.array_equal(rng_for(7, "generalization").integers(1 << 30, size=4),
+                              rng_for(7, "train").integers(1 << 30, size=4))
+
+
+def test_spec_range_violations_name_the_field(tmp_path):
+    ok = {"T": 25.3, "T_low": 23.0, "T_high": 27.0, "T_safe_low": 20.0, "T_safe_high": 30.0, "a_prev": 0, "unit": "Q"}
+    assert SUPPORTED_RANGE.violations([ok]) == {}
+    hot = {**ok, "T_low": 148.0, "T_high": 152.0, "T_safe_low": 145.0, "T_safe_high": 155.0}
+    wide = {**ok, "T_safe_low": 5.0, "T_safe_high": 45.0}
+    skew = {**ok, "T_safe_low": 19.0}
+    long_unit = {**ok, "unit": "kWh_x"}
+    v = SUPPORTED_RANGE.violations([ok, hot, wide, skew, long_unit, {**ok, "T": 900.0}])
+    assert v == {"T_set": 1, "safety_margin": 1, "symmetry": 1, "unit": 1, "T": 1, "rows": 5}
+    assert PAPER_GRID.violations([{**ok, "T_low": 22.0}])["band"] == 1
+    write_spec_range(tmp_path, SUPPORTED_RANGE)
+    assert read_spec_range(tmp_path) == SUPPORTED_RANGE and read_spec_range(tmp_path / "none") is None
+    assert SpecRange.from_dict(SUPPORTED_RANGE.to_dict()) == SUPPORTED_RANGE
+
+
+def test_tokenizer_spells_unit_symbols_letter_by_letter():
+    from pipeline.models import build_tokenizer, task_corpus
+
+    tok = build_tokenizer(task_corpus(300, 0), 1024)
+    for unit in ("Q", "F", "kWh", "hi", "no", "shi"):
+        text = f"T=+025.3 prev=+2{unit} unit={unit}"
+        toks = tok.tokenize(text)
+        assert toks[-len(unit):] == list(unit), (unit, toks)
+        assert tok.tokenize(f"<answer>-{unit}</answer>") == ["<answer>", "-", *unit, "</answer>"]
+    # field names and reasoning words stay whole tokens
+    assert "shi" in tok.tokenize("\nshi ++ 23 < no")
