@@ -49,7 +49,7 @@ def test_prompt_matches_row(states_dir):
     row = load_from_disk(str(states_dir))["test"][5]
     content = row["prompt"][0]["content"]
     assert row["prompt"][0]["role"] == "user"
-    assert f"T={'-' if row['T'] < 0 else '+'}{abs(row['T']):04.1f}" in content and f"unit={row['unit']}" in content
+    assert f"T={'-' if row['T'] < 0 else '+'}{abs(row['T']):05.1f}" in content and f"unit={row['unit']}" in content
 
 
 def test_splits_disjoint_and_seeded(states_dir, tmp_path):

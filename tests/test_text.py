@@ -71,8 +71,9 @@ def test_any_reasoning_keeps_answer(a, unit, reasoning):
 
 
 def test_fixed_width_numbers():
-    assert fmt_signed(74) == "+07.4" and fmt_signed(-53) == "-05.3" and fmt_signed(0) == "+00.0"
-    assert fmt_signed(1234) == "+123.4"
+    assert fmt_signed(74) == "+007.4" and fmt_signed(-53) == "-005.3" and fmt_signed(0) == "+000.0"
+    assert fmt_signed(1234) == "+123.4" and fmt_signed(-1000) == "-100.0" and fmt_signed(2500) == "+250.0"
+    assert fmt_signed(74, width=2) == "+07.4"
 
 
 @pytest.mark.parametrize("style", ["compact", "full"])
@@ -86,7 +87,9 @@ def test_prompts_carry_unit(style, unit):
         assert m[0]["role"] == "system" and "safety_high" in text and "latch_heat" in text
         assert "25.2" in text
     else:
-        assert "T=+25.2" in text and "shi=+30.0" in text
+        assert "T=+025.2" in text and "shi=+030.0" in text
+        assert "T=+125.2" in "\n".join(x["content"] for x in render_prompt(1252, 0, 0, 0, 0, 0, unit, style))
+        assert "T=-005.3" in "\n".join(x["content"] for x in render_prompt(-53, 0, 0, 0, 0, 0, unit, style))
     hinted = render_prompt(252, 230, 270, 200, 300, 1, unit, style, hint="Wait... check hi")
     assert hinted[-1]["content"].endswith("Hint: Wait... check hi")
 
