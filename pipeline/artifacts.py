@@ -91,6 +91,9 @@ def write_jsonl_atomic(path: str | Path, records: Any) -> int:
     """One JSON object per line, written to a temporary file beside `path` and renamed when complete."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
+    if path.is_dir():
+        raise ArtifactPathError(f"output path {str(path)!r} is a folder; give a file name (e.g. {path / 'out.jsonl'})")
+    remove_stale_temporaries(path)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
     n = 0
     with open(tmp, "w") as f:
@@ -101,11 +104,64 @@ def write_jsonl_atomic(path: str | Path, records: Any) -> int:
     return n
 
 
-@contextmanager
-def atomic_dir(out: str | Path) -> Iterator[Path]:
-    """Yield a temporary folder beside `out`; on success it replaces `out`, on error it is removed."""
+class ArtifactPathError(ValueError):
+    """An output path holds something that is not a previous artifact of the same stage."""
+
+
+def _pid_alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def remove_stale_temporaries(out: Path) -> list[Path]:
+    """Remove what a killed run left beside `out` (`NAME.tmp-PID`, `.NAME.tmp-PID`, `NAME.old-PID` of dead PIDs)."""
+    removed = []
+    if not out.parent.is_dir():
+        return removed
+    for p in out.parent.iterdir():
+        for prefix in (f"{out.name}.tmp-", f".{out.name}.tmp-", f"{out.name}.old-"):
+            tail = p.name[len(prefix):] if p.name.startswith(prefix) else ""
+            if tail.isdigit() and not _pid_alive(int(tail)):
+                shutil.rmtree(p, ignore_errors=True) if p.is_dir() else p.unlink(missing_ok=True)
+                removed.append(p)
+    if removed:
+        logger.info("removed %d leftover(s) of an interrupted run beside %s", len(removed), out)
+    return removed
+
+
+def check_replaceable(out: str | Path, stage: str | None, force: bool = False) -> None:
+    """Raise unless `out` is absent, an empty folder, or a previous artifact of `stage` (its manifest says so).
+    `force` (a stage's --overwrite) allows replacing anything but a file."""
     out = Path(out)
+    if not out.exists() and not out.is_symlink():
+        return
+    if not out.is_dir():
+        raise ArtifactPathError(f"output path {str(out)!r} is an existing file, not a {stage or 'artifact'} folder; "
+                                "choose another path or remove it")
+    if force or not any(out.iterdir()):
+        return
+    m = read_manifest(out)
+    if stage is None or (m is not None and m.get("stage") == stage):
+        return
+    what = f"a {m.get('stage')!r} artifact" if m else "files that are not a rulealign artifact"
+    raise ArtifactPathError(f"output path {str(out)!r} holds {what}; a {stage!r} stage replaces only its own "
+                            "previous output. Choose another path, or pass --overwrite true to replace it")
+
+
+@contextmanager
+def atomic_dir(out: str | Path, stage: str | None = None, force: bool = False) -> Iterator[Path]:
+    """Yield a temporary folder beside `out`; on success it replaces `out`, on error it is removed.
+    `out` may only hold a previous artifact of the same `stage` (see check_replaceable); the check runs
+    before any work and again before the swap."""
+    out = Path(out)
+    check_replaceable(out, stage, force)
     out.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temporaries(out)
     tmp = out.with_name(f"{out.name}.tmp-{os.getpid()}")
     if tmp.exists():
         shutil.rmtree(tmp)
@@ -113,6 +169,11 @@ def atomic_dir(out: str | Path) -> Iterator[Path]:
     try:
         yield tmp
     except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    try:
+        check_replaceable(out, stage, force)
+    except ArtifactPathError:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
     old = out.with_name(f"{out.name}.old-{os.getpid()}")
@@ -150,11 +211,12 @@ def dataset_card(title: str, description: str, config: Any, stats: dict[str, Any
 
 
 def save_dataset_dir(
-    dataset: Any, out: str | Path, config: Any, stage: str, card: str, extra: dict | None = None
+    dataset: Any, out: str | Path, config: Any, stage: str, card: str, extra: dict | None = None,
+    force: bool = False,
 ) -> Path:
     """Save a Dataset/DatasetDict atomically with README.md (card) and manifest.json beside it."""
     out = Path(out)
-    with atomic_dir(out) as tmp:
+    with atomic_dir(out, stage, force) as tmp:
         dataset.save_to_disk(str(tmp))
         (tmp / "README.md").write_text(card)
         write_manifest(tmp, config, stage, extra)

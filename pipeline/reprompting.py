@@ -222,7 +222,7 @@ def save_comparison(folder: Path, summary: dict[str, Any], records: list[dict[st
 
     from .artifacts import atomic_dir, write_json_atomic, write_manifest
 
-    with atomic_dir(folder) as tmp:
+    with atomic_dir(folder, "reprompt_compare") as tmp:
         rows = [{**r, "hints": [h or "" for h in r["hints"]],
                  "actions": [INVALID_ACTION if a is None else int(a) for a in r["actions"]]} for r in records]
         if rows:  # no failure to replay: summary and manifest only

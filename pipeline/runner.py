@@ -65,13 +65,35 @@ def run_pipeline(cfg: RunConfig) -> dict[str, Any]:
     root = Path(spec.get("out", f"runs/{recipe.name}"))
     stamps_dir = root / ".stamps"
     stamps_dir.mkdir(parents=True, exist_ok=True)
+    names = [st["name"] for st in spec["stages"]]
     overrides: dict[str, list[str]] = {}
     for o in cfg.set or []:
         if "." not in o or "=" not in o:
             raise ValueError(f"run: --set {o!r}; allowed form: stage.field=value")
         stage, rest = o.split(".", 1)
         k, v = rest.split("=", 1)
+        if stage not in names:
+            raise ValueError(f"run: --set {o!r}: no stage {stage!r} in {recipe / 'pipeline.yaml'}; allowed: {names}")
         overrides.setdefault(stage, []).extend([f"--{k}", v])
+    bad = [n for n in cfg.only or [] if n not in names]
+    if bad:
+        raise ValueError(f"run: --only {bad[0]!r}: no such stage; allowed: {names}")
+    # Parse and validate every stage's config and overrides before anything is run or removed: a typo must
+    # never cost a finished artifact.
+    parsed: dict[str, tuple[Any, ...]] = {}
+    for st in spec["stages"]:
+        if cfg.only and st["name"] not in cfg.only:
+            continue
+        cfg_path = recipe / st["config"]
+        if not cfg_path.is_file():
+            raise FileNotFoundError(f"run: stage {st['name']!r}: config {cfg_path} not found")
+        types, _ = table[st["kind"]]
+        args = ["--config", str(cfg_path), *st.get("args", []), *overrides.get(st["name"], [])]
+        try:
+            parsed[st["name"]] = tuple(TrlParser(types).parse_args_and_config(args=args))
+        except (ValueError, SystemExit) as e:
+            raise ValueError(f"run: stage {st['name']!r} ({cfg_path}, overrides {overrides.get(st['name'], [])}): "
+                             f"{e}") from None
     prev = ""
     t_all = time.perf_counter()
     timings: list[tuple[str, str, float]] = []
@@ -98,9 +120,8 @@ def run_pipeline(cfg: RunConfig) -> dict[str, Any]:
             stamp_file.unlink()
         print(f"{head}: running ({kind}, {cfg_path})", flush=True)
         t0 = time.perf_counter()
-        types, fn = table[kind]
-        configs = TrlParser(types).parse_args_and_config(args=["--config", str(cfg_path), *ov])
-        fn(*configs)
+        _, fn = table[kind]
+        fn(*parsed[name])
         dt = time.perf_counter() - t0
         stamp_file.write_text(json.dumps({"stamp": stamp, "seconds": round(dt, 1), "config": str(cfg_path),
                                           "overrides": ov, "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S")}))

@@ -243,11 +243,16 @@ class APITeacherConfig:
                              f"{self.max_retries} (>= 0), timeout_s={self.timeout_s} (> 0)")
 
 
+class TeacherError(RuntimeError):
+    """The teacher cannot answer (authentication refused, or fewer answers than asked)."""
+
+
 class RequestCache:
     """Append-only JSONL cache: one line per finished request, keyed by the hash of the request body.
 
     A line is written (and flushed, fsync'd) as soon as its answer arrives, so a killed run loses at
-    most the requests in flight; a torn last line is ignored on reload.
+    most the requests in flight. A torn last line (a kill mid-write) is cut off on open, so the next
+    record starts on a line of its own.
     """
 
     def __init__(self, path: str | Path) -> None:
@@ -256,6 +261,13 @@ class RequestCache:
         self._lock = threading.Lock()
         self._data: dict[str, Any] = {}
         if self.path.exists():
+            raw = self.path.read_bytes()
+            if raw and not raw.endswith(b"\n"):  # torn tail: keep every complete line, drop the partial one
+                keep = raw[: raw.rfind(b"\n") + 1]
+                with open(self.path, "r+b") as f:
+                    f.truncate(len(keep))
+                logger.warning("RequestCache: %s ended in a partial line (an interrupted write); removed it",
+                               self.path)
             for line in self.path.read_text().splitlines():
                 try:
                     rec = json.loads(line)
@@ -304,6 +316,7 @@ class APITeacher:
             client = OpenAI(base_url=cfg.base_url, api_key=key, timeout=cfg.timeout_s, max_retries=0)
         self.client = client
         self.requests_sent = 0
+        self._refused: TeacherError | None = None  # set on 401/403: nothing more is sent
 
     def _request(self, messages: list[dict[str, str]]) -> dict[str, Any]:
         return {"model": self.cfg.model, "messages": messages, "temperature": self.cfg.temperature,
@@ -313,6 +326,8 @@ class APITeacher:
         key = RequestCache.key(request)
         if key in self.cache:
             return self.cache.get(key)
+        if self._refused is not None:
+            raise self._refused
         delay = self.cfg.backoff_s
         for attempt in range(self.cfg.max_retries + 1):
             try:
@@ -320,9 +335,17 @@ class APITeacher:
                 resp = self.client.chat.completions.create(**request)
                 msg = resp.choices[0].message
                 out = {"content": msg.content or "", "reasoning": getattr(msg, "reasoning_content", None) or ""}
+                if not out["content"].strip():
+                    raise ValueError("empty answer (null content)")  # never cached: a rerun asks again
                 self.cache.put(key, out)
                 return out
-            except Exception as e:  # noqa: BLE001  (network errors, rate limits, 5xx: all retried)
+            except Exception as e:  # noqa: BLE001  (network errors, rate limits, 5xx, bad bodies: retried)
+                status = getattr(e, "status_code", None) or getattr(getattr(e, "response", None), "status_code", None)
+                if status in (401, 403):  # a wrong key or no access: retrying cannot help
+                    self._refused = TeacherError(
+                        f"APITeacher: {self.cfg.base_url} refused the request (HTTP {status}); check the key in "
+                        f"${self.cfg.api_key_env} and access to model {self.cfg.model!r}")
+                    raise self._refused from None
                 if attempt == self.cfg.max_retries:
                     logger.warning("APITeacher: request failed after %d tries: %s", attempt + 1, type(e).__name__)
                     return None

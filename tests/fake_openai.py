@@ -37,10 +37,16 @@ def parse_prev(s, unit):
     return mag if s[0] == "+" else -mag
 
 
+FAIL_MODES = ("429", "500", "401", "bad_json", "html", "empty_choices", "null_content", "drop")
+
+
 class State:
-    def __init__(self, log_path, wrong_every=5, kill_after=None, client_pid=None, delay=0.01):
+    """`fail`: one of FAIL_MODES, answered to every request while set (None: healthy)."""
+
+    def __init__(self, log_path, wrong_every=5, kill_after=None, client_pid=None, delay=0.01, fail=None):
         self.log_path, self.wrong_every, self.kill_after = log_path, wrong_every, kill_after
-        self.client_pid, self.delay = client_pid, delay
+        self.client_pid, self.delay, self.fail = client_pid, delay, fail
+        self.requests = 0
         self.answered = 0
         self.killed = False
         self.lock = threading.Lock()
@@ -54,6 +60,10 @@ def make_handler(st: State):
         def do_POST(self):
             body = self.rfile.read(int(self.headers.get("Content-Length", 0)))
             req = json.loads(body)
+            with st.lock:
+                st.requests += 1
+            if st.fail is not None and self._fail(st.fail, req):
+                return
             with st.lock:
                 if st.killed:
                     return  # never answer once the client was killed
@@ -98,6 +108,30 @@ def make_handler(st: State):
                 st.answered += 1
                 with open(st.log_path, "a") as f:
                     f.write(hashlib.sha256(json.dumps(req, sort_keys=True).encode()).hexdigest() + "\n")
+
+        def _send(self, code, body, ctype="application/json"):
+            self.send_response(code)
+            self.send_header("Content-Type", ctype)
+            self.send_header("Content-Length", str(len(body)))
+            self.end_headers()
+            self.wfile.write(body)
+
+        def _fail(self, mode, req):
+            if mode == "drop":  # close the connection without an answer
+                self.close_connection = True
+                return True
+            if mode in ("429", "500", "401"):
+                self._send(int(mode), json.dumps({"error": {"message": "no", "type": "x"}}).encode())
+            elif mode == "bad_json":
+                self._send(200, b'{"choices": [')
+            elif mode == "html":
+                self._send(200, b"<html><body>502 Bad Gateway</body></html>", "text/html")
+            else:
+                choices = [] if mode == "empty_choices" else [
+                    {"index": 0, "finish_reason": "stop", "message": {"role": "assistant", "content": None}}]
+                self._send(200, json.dumps({"id": "x", "object": "chat.completion", "created": 0,
+                                            "model": req["model"], "choices": choices}).encode())
+            return True
 
     return H
 

@@ -117,3 +117,51 @@ def test_api_traces_survive_kill_and_resume(tmp_path):
         assert parse_completion(r["completion"], r["unit"]).action == ref == r["expert_action"]
     assert "kept" in done.stdout
     assert np.isclose(len(ds), sum(1 for _ in ds))
+
+
+@pytest.mark.parametrize("mode", ["429", "500", "bad_json", "html", "empty_choices", "null_content", "drop", "401"])
+def test_api_outage_is_not_a_finished_stage(tmp_path, mode):
+    """D3: a failing endpoint leaves no final artifact; 401 is not retried; after recovery the rerun completes."""
+    from fake_openai import State, serve
+
+    states = tmp_path / "states"
+    main(["states", "--n", "60", "--n_test", "0", "--seed", "3", "--out", str(states), "--prompt_style", "full"])
+    st = State(tmp_path / "served.log", wrong_every=0, fail=mode)
+    srv, url = serve(st)
+    args = ["traces", "--teacher", "api", "--states", str(states), "--out", str(tmp_path / "traces"), "--n", "5",
+            "--base_url", url, "--model", "fake-r1", "--api_key_env", "FAKE_KEY", "--cache",
+            str(tmp_path / "cache.jsonl"), "--max_retries", "2", "--backoff_s", "0.01", "--timeout_s", "5",
+            "--max_concurrency", "1"]
+    import os
+
+    os.environ["FAKE_KEY"] = "k"
+    try:
+        with pytest.raises(RuntimeError, match="HTTP 401" if mode == "401" else "answered 0 of 5"):
+            main(args)
+        assert not (tmp_path / "traces").exists()
+        cached = (tmp_path / "cache.jsonl").read_text() if (tmp_path / "cache.jsonl").exists() else ""
+        assert cached == ""  # no failure (null content included) was cached
+        if mode == "401":  # never retried, and nothing more is sent once refused (at most the one in flight)
+            assert st.requests <= 2
+        else:
+            assert st.requests == 5 * 3  # every request, every retry
+        st.fail = None
+        assert main(args) == 0
+        assert len(load_from_disk(str(tmp_path / "traces"))["train"]) == 5
+    finally:
+        srv.shutdown()
+
+
+def test_torn_cache_line_is_cut_before_appending(tmp_path):
+    """D10: a partial last line does not swallow the next record."""
+    from pipeline.teachers import RequestCache
+
+    p = tmp_path / "c.jsonl"
+    c = RequestCache(p)
+    c.put("a", {"content": "1"})
+    with open(p, "a") as f:
+        f.write('{"key": "b", "resp')  # killed mid-write
+    c2 = RequestCache(p)
+    c2.put("c", {"content": "3"})
+    c3 = RequestCache(p)
+    assert c3.get("a") == {"content": "1"} and c3.get("c") == {"content": "3"} and "b" not in c3

@@ -54,7 +54,7 @@ def reprompt_table(records: list[dict[str, Any]], empty: list[str] = ()) -> tupl
 
 
 def build_report(cfg: ReportConfig) -> Path:
-    from ..artifacts import atomic_dir, write_json_atomic
+    from ..artifacts import atomic_dir, write_json_atomic, write_manifest
 
     runs = load_runs(cfg.eval_dir)
     if not runs:
@@ -66,7 +66,7 @@ def build_report(cfg: ReportConfig) -> Path:
         raise ValueError(f"report: main={main!r}; allowed: {ctrls}")
     numbers["_main"] = main
     out = Path(cfg.out)
-    with atomic_dir(out) as tmp:
+    with atomic_dir(out, "report") as tmp:
         figures: list[tuple[str, str]] = []
         cl = runs[main].get("closed_loop")
         if cl:
@@ -103,6 +103,7 @@ def build_report(cfg: ReportConfig) -> Path:
         (tmp / "report.md").write_text(render_markdown([*sections, figures_section(figures)]))
         (tmp / "report.html").write_text(render_html(sections, figures, tmp))
         write_json_atomic(tmp / "report.json", numbers)
+        write_manifest(tmp, cfg, "report", {"main": main})
     print(f"report: {out / 'report.md'} and {out / 'report.html'}")
     return out
 

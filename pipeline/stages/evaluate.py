@@ -154,7 +154,7 @@ def start_scenarios(steps: int = 200, seed: int = 7) -> Scenarios:
 def _save_run(folder: Path, records: list[dict[str, Any]], key: Any, extra: dict[str, Any]) -> dict[str, Any]:
     from datasets import Dataset
 
-    with atomic_dir(folder) as tmp:
+    with atomic_dir(folder, "evaluate") as tmp:
         Dataset.from_list(records).save_to_disk(str(tmp / "records"))
         summary = {**extra, **summarize(records)}
         for s in sorted({r["scenario_set"] for r in records if r["scenario_set"]}):

@@ -12,7 +12,7 @@ from pathlib import Path
 
 from ..artifacts import dataset_card, is_fresh, save_dataset_dir
 from ..reprompting import reprompt_prompt
-from ..teachers import APITeacherConfig, hint_ok, make_teacher
+from ..teachers import APITeacherConfig, TeacherError, hint_ok, make_teacher
 
 logger = logging.getLogger(__name__)
 
@@ -49,6 +49,10 @@ def run_hints(cfg: HintsConfig, api: APITeacherConfig | None = None) -> Path:
     fails = load_from_disk(cfg.profile)["train"].to_list()[: cfg.target]
     teacher = make_teacher(cfg.teacher, api=api)
     hints = teacher.hints([{**f, "wrong_rule": f["wrong_rule"]} for f in fails], cfg.seed) if fails else []
+    if sum(h is not None for h in hints) < len(fails):
+        raise TeacherError(f"hints: the {teacher.name} teacher answered {sum(h is not None for h in hints)} of "
+                           f"{len(fails)} requests; nothing was written to {out}. Rerun when the endpoint is back "
+                           "(answered requests are cached)")
     leaked = [not hint_ok(h, f["expert_action"], f["unit"]) for h, f in zip(hints, fails)]
     cand = [(f, h) for f, h, lk in zip(fails, hints, leaked) if not lk]
     kept_mask = [True] * len(cand)
@@ -66,7 +70,7 @@ def run_hints(cfg: HintsConfig, api: APITeacherConfig | None = None) -> Path:
     ds = Dataset.from_list(rows) if rows else Dataset.from_dict({"prompt": [], "completion": [], "hint": []})
     card = dataset_card("rulealign corrective hints", "Teacher `Wait...` hints for action-agent failures; leaked "
                         "hints dropped; STaR filter: kept only when the re-asked agent answers right.", key, stats)
-    save_dataset_dir(DatasetDict({"train": ds}), out, key, "hints", card, {"stats": stats})
+    save_dataset_dir(DatasetDict({"train": ds}), out, key, "hints", card, {"stats": stats}, cfg.overwrite)
     print(f"hints: {len(fails)} failures, {sum(leaked)} leaked hints dropped, STaR kept {len(rows)} of {len(cand)} "
           f"({100 * stats['kept_fraction']:.1f} %)")
     return out

@@ -11,7 +11,7 @@ import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..artifacts import dataset_card, is_fresh, push_dataset, save_dataset_dir
+from ..artifacts import check_replaceable, dataset_card, is_fresh, push_dataset, save_dataset_dir
 from ..rules import RULES
 from ..spec import PAPER_GRID, SUPPORTED_RANGE, RequirementSpec, SpecRange, validate_unit, write_spec_range
 from ..states import draw_units, mixed_states, rule_shares, states_to_columns
@@ -91,6 +91,7 @@ def build_states(cfg: StatesConfig) -> Path:
     from datasets import Dataset, DatasetDict
 
     out = Path(cfg.out)
+    check_replaceable(out, "states", cfg.overwrite)  # before any work: never wipe what is not ours
     if not cfg.overwrite and is_fresh(out, cfg):
         logger.info("states: %s is up to date, skipping", out)
     else:
@@ -119,7 +120,7 @@ def build_states(cfg: StatesConfig) -> Path:
             cfg,
             stats,
         )
-        save_dataset_dir(dd, out, cfg, "states", card, {"stats": stats})
+        save_dataset_dir(dd, out, cfg, "states", card, {"stats": stats}, cfg.overwrite)
         write_spec_range(out, spec_range_of(cfg))
         logger.info("states: %s", stats)
     if cfg.push_to_hub:

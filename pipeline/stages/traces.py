@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..artifacts import dataset_card, is_fresh, push_dataset, save_dataset_dir
+from ..artifacts import check_replaceable, dataset_card, is_fresh, push_dataset, save_dataset_dir
 from ..spec import copy_spec_range
-from ..teachers import REASONING_STYLES, APITeacherConfig, make_teacher
+from ..teachers import REASONING_STYLES, APITeacherConfig, TeacherError, make_teacher
 from ..text import parse_action
 
 logger = logging.getLogger(__name__)
@@ -73,6 +73,7 @@ def build_traces(cfg: TracesConfig, api: APITeacherConfig | None = None) -> Path
 
     out = Path(cfg.out)
     key = {"traces": cfg, "api": api if cfg.teacher == "api" else None}
+    check_replaceable(out, "traces", cfg.overwrite)
     if not cfg.overwrite and is_fresh(out, key):
         logger.info("traces: %s is up to date, skipping", out)
     else:
@@ -87,6 +88,11 @@ def build_traces(cfg: TracesConfig, api: APITeacherConfig | None = None) -> Path
         state_rows = rows.select_columns(list(STATE_COLUMNS)).to_list()
         teacher = make_teacher(cfg.teacher, cfg.reasoning_style, api)
         completions = teacher.traces(state_rows, cfg.seed)
+        answered = sum(c is not None for c in completions)
+        if answered < n:  # an outage is not a finished stage: write nothing final, resume from the cache
+            raise TeacherError(f"traces: the {teacher.name} teacher answered {answered} of {n} requests; nothing "
+                               f"was written to {out}. Rerun when the endpoint is back: answered requests are "
+                               "cached and are not sent again")
         parsed = [parse_action(c, r["unit"]) if c is not None else None for c, r in zip(completions, state_rows)]
         keep = [p is not None and p == r["expert_action"] for p, r in zip(parsed, state_rows)]
         kept_idx = [i for i, k in enumerate(keep) if k]
@@ -108,7 +114,7 @@ def build_traces(cfg: TracesConfig, api: APITeacherConfig | None = None) -> Path
             "sampling kept only traces whose parsed answer equals the expert action. Columns `prompt` and "
             "`completion` are chat messages (trl prompt-completion format); the state and its label ride along.",
             key, stats)
-        save_dataset_dir(DatasetDict({"train": ds}), out, key, "traces", card, {"stats": stats})
+        save_dataset_dir(DatasetDict({"train": ds}), out, key, "traces", card, {"stats": stats}, cfg.overwrite)
         copy_spec_range(cfg.states, out)
         logger.info("traces: kept %d of %d (%.1f %%)", len(kept_idx), n, 100 * kept)
         print(f"traces: kept {len(kept_idx)} of {n} teacher traces ({100 * kept:.1f} %) -> {out}")

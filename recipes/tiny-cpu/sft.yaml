@@ -25,7 +25,7 @@ learning_rate: 2.0e-3
 lr_scheduler_type: cosine
 warmup_steps: 100
 weight_decay: 0.01
-max_steps: 700
+max_steps: 1000
 curve_every: 200
 curve_n: 300
 logging_steps: 25
