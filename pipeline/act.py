@@ -9,6 +9,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from .models import check_device
 from .spec import RequirementSpec, SpecError, validate_unit
 from .text import PROMPT_STYLES
 
@@ -33,14 +34,20 @@ class ActConfig:
     def __post_init__(self) -> None:
         if self.prompt_style not in PROMPT_STYLES:
             raise ValueError(f"prompt_style={self.prompt_style!r}; allowed: {list(PROMPT_STYLES)}")
+        if self.max_new_tokens < 1:
+            raise ValueError(f"max_new_tokens={self.max_new_tokens}; allowed: an integer >= 1 (about 60 for the tiny "
+                             "model's reasoning)")
+        check_device(self.device)
         if self.batch_size < 1:
             raise ValueError(f"batch_size={self.batch_size}; allowed: an integer >= 1")
 
 
 def _number(rec: dict, key: str, where: str) -> float:
+    from .spec import MAX_ABS_VALUE
+
     v = rec.get(key)
-    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-        raise ValueError(f"{where}: field {key!r}={v!r}; allowed: a finite number")
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or abs(v) > MAX_ABS_VALUE:
+        raise ValueError(f"{where}: field {key!r}={v!r}; allowed: a finite number of magnitude <= {MAX_ABS_VALUE:g}")
     return float(v)
 
 
@@ -51,10 +58,16 @@ def normalize_state(rec: Any, where: str, band: float = 2.0, safety_margin: floa
     out: dict[str, Any] = {"T": _number(rec, "T", where)}
     if all(k in rec for k in THRESHOLDS):
         out.update({k: _number(rec, k, where) for k in THRESHOLDS})
+        if not out["T_safe_low"] < out["T_low"] <= out["T_high"] < out["T_safe_high"]:
+            raise ValueError(f"{where}: thresholds T_safe_low={out['T_safe_low']}, T_low={out['T_low']}, "
+                             f"T_high={out['T_high']}, T_safe_high={out['T_safe_high']}; allowed: T_safe_low < "
+                             "T_low <= T_high < T_safe_high")
     elif "T_set" in rec:
         try:
-            spec = RequirementSpec(T_set=_number(rec, "T_set", where), band=float(rec.get("band", band)),
-                                   safety_margin=float(rec.get("safety_margin", safety_margin)))
+            spec = RequirementSpec(T_set=_number(rec, "T_set", where),
+                                   band=_number({"band": rec.get("band", band)}, "band", where),
+                                   safety_margin=_number({"safety_margin": rec.get("safety_margin", safety_margin)},
+                                                         "safety_margin", where))
         except SpecError as e:
             raise ValueError(f"{where}: {e}") from None
         out.update({k: getattr(spec, k) for k in THRESHOLDS})
@@ -74,15 +87,23 @@ def normalize_state(rec: Any, where: str, band: float = 2.0, safety_margin: floa
 
 def read_states(path: str | Path, band: float = 2.0, safety_margin: float = 5.0) -> list[dict[str, Any]]:
     rows = []
-    with open(path) as f:
-        for i, line in enumerate(f, 1):
-            if not line.strip():
-                continue
-            try:
-                rec = json.loads(line)
-            except json.JSONDecodeError as e:
-                raise ValueError(f"{path}:{i}: not valid JSON ({e.msg})") from None
-            rows.append(normalize_state(rec, f"{path}:{i}", band, safety_margin))
+    if not Path(path).is_file():
+        raise FileNotFoundError(f"input={str(path)!r}: no such file (one JSON state per line)")
+    try:
+        lines = Path(path).read_text(encoding="utf-8").splitlines()
+    except UnicodeDecodeError as e:
+        raise ValueError(f"{path}: not a UTF-8 text file (byte {e.start}); give one JSON state per line") from None
+    for i, line in enumerate(lines, 1):
+        if not line.strip():
+            continue
+        try:
+            rec = json.loads(line)
+        except json.JSONDecodeError as e:
+            raise ValueError(f"{path}:{i}: not valid JSON ({e.msg})") from None
+        rows.append(normalize_state(rec, f"{path}:{i}", band, safety_margin))
+    if not rows:
+        raise ValueError(f"{path}: no states (one JSON object per line, e.g. "
+                         '{"T": 24.1, "T_set": 25.0, "a_prev": 0})')
     return rows
 
 

@@ -73,6 +73,17 @@ def read_manifest(out: str | Path) -> dict[str, Any] | None:
         return None
 
 
+def input_identity(*paths: Any) -> list[dict[str, Any] | None]:
+    """What an output was made from: each input artifact's config hash and finish time (None: not an artifact).
+    Part of a stage's freshness key, so a rebuilt input makes its outputs stale."""
+    out = []
+    for p in paths:
+        m = read_manifest(p) if p else None
+        out.append(None if m is None else {"path": str(p), "config_hash": m.get("config_hash"),
+                                           "finished_at": m.get("finished_at")})
+    return out
+
+
 def is_fresh(out: str | Path, config: Any, ignore: tuple[str, ...] = ()) -> bool:
     """True when `out` holds a finished artifact made by the same config."""
     m = read_manifest(out)

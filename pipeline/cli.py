@@ -21,32 +21,58 @@ def _usage() -> str:
     return "\n".join(lines)
 
 
+def expected_errors() -> tuple[type[BaseException], ...]:
+    """Errors of input and environment (a bad field, a missing file, a refused endpoint): one line, exit 2.
+    Anything else is a bug and keeps its traceback."""
+    import yaml
+
+    from .artifacts import ArtifactPathError
+    from .teachers import TeacherError
+
+    return (ValueError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError, yaml.YAMLError,
+            UnicodeDecodeError, ArtifactPathError, TeacherError)
+
+
+def _one_line(e: BaseException) -> str:
+    import yaml
+
+    if isinstance(e, yaml.YAMLError):  # yaml's own message spans lines with a context excerpt
+        mark = getattr(e, "problem_mark", None)
+        where = f" at line {mark.line + 1}, column {mark.column + 1}" if mark else ""
+        return f"invalid YAML{where}: {getattr(e, 'problem', None) or e}"
+    if isinstance(e, UnicodeDecodeError):
+        return f"not a UTF-8 text file (byte {e.start}: {e.reason}); give a JSON/YAML text file"
+    return " ".join(str(e).split()) or type(e).__name__
+
+
 def main(argv: list[str] | None = None) -> Any:
     argv = list(sys.argv[1:] if argv is None else argv)
+    debug = "--debug" in argv
+    argv = [a for a in argv if a != "--debug"]
     if not argv or argv[0] in ("-h", "--help"):
         print(_usage())
         return 0
     name, rest = argv[0], argv[1:]
-    if name == "run":
-        from .runner import main as run_main
-
-        logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-        return run_main(rest)
-    if name not in COMMANDS:
+    if name != "run" and name not in COMMANDS:
         print(f"rulealign: unknown command {name!r}; allowed: {sorted(COMMANDS)}\n\n{_usage()}", file=sys.stderr)
         return 2
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    from trl import TrlParser
-
-    types, fn = COMMANDS[name].load()
-    parser = TrlParser(types, prog=f"rulealign {name}")
     try:
-        configs = parser.parse_args_and_config(args=rest)
-    except ValueError as e:  # a field with a bad value: say which, and stop
-        print(f"rulealign {name}: {e}", file=sys.stderr)
+        if name == "run":
+            from .runner import main as run_main
+
+            return run_main(rest)
+        from trl import TrlParser
+
+        types, fn = COMMANDS[name].load()
+        configs = TrlParser(types, prog=f"rulealign {name}").parse_args_and_config(args=rest)
+        fn(*configs)
+        return 0
+    except expected_errors() as e:
+        if debug:
+            raise
+        print(f"rulealign {name}: {_one_line(e)} (--debug shows the traceback)", file=sys.stderr)
         return 2
-    fn(*configs)
-    return 0
 
 
 if __name__ == "__main__":

@@ -22,6 +22,7 @@ CHAT_TEMPLATE = (
     "{% if add_generation_prompt %}{{ '<|im_start|>assistant\n' }}{% endif %}"
 )
 SPECIAL_TOKENS = ["<|endoftext|>", "<|im_start|>", "<|im_end|>"]
+MIN_VOCAB = 384
 TAG_TOKENS = ["<think>", "</think>", "<answer>", "</answer>"]
 UNIT_LETTER_RE = r"(?<=[=+\-0-9])[A-Za-z]|(?<=[=+\-0-9][A-Za-z])[A-Za-z]|(?<=[=+\-0-9][A-Za-z]{2})[A-Za-z]"
 SYMBOL_LETTERS = [chr(c) for c in range(65, 91)] + [chr(c) for c in range(97, 123)]
@@ -40,6 +41,19 @@ class TinyModelConfig:
     corpus_states: int = field(default=4000, metadata={"help": "States whose text trains the tokenizer."})
     seed: int = field(default=0, metadata={"help": "Init and corpus seed."})
     overwrite: bool = field(default=False, metadata={"help": "Rebuild even if the folder exists."})
+
+    def __post_init__(self) -> None:
+        for name in ("hidden_size", "num_hidden_layers", "num_attention_heads", "num_key_value_heads",
+                     "intermediate_size", "max_position_embeddings", "corpus_states"):
+            if getattr(self, name) < 1:
+                raise ValueError(f"{name}={getattr(self, name)}; allowed: an integer >= 1")
+        if self.vocab_size < MIN_VOCAB:
+            raise ValueError(f"vocab_size={self.vocab_size}; allowed: >= {MIN_VOCAB} (the 256 byte tokens, the chat "
+                             "specials and the task's merges)")
+        if self.hidden_size % self.num_attention_heads or self.num_attention_heads % self.num_key_value_heads:
+            raise ValueError(f"hidden_size={self.hidden_size}, num_attention_heads={self.num_attention_heads}, "
+                             f"num_key_value_heads={self.num_key_value_heads}; allowed: heads divide hidden_size "
+                             "and KV heads divide heads")
 
 
 def task_corpus(n_states: int = 4000, seed: int = 0) -> list[str]:
@@ -181,11 +195,31 @@ def load_model(model_args: Any, device_map: Any = None) -> tuple[Any, Any]:
     return model, tok
 
 
+DEVICE_RE = r"^(cpu|cuda(:\d+)?|mps|xpu(:\d+)?)$"
+
+
+def check_device(device: str | None) -> str | None:
+    """None (cuda when available, else cpu) or a torch device name."""
+    import re
+
+    if device is not None and not re.match(DEVICE_RE, device):
+        raise ValueError(f"device={device!r}; allowed: cpu, cuda, cuda:N, mps, xpu (or leave it unset)")
+    return device
+
+
+def looks_local(name: str) -> bool:
+    """A path rather than a hub id (hub ids are exactly 'org/name')."""
+    return name.startswith((".", "/", "~", "runs/")) or name.count("/") != 1 or Path(name).exists()
+
+
 def load_for_inference(path: str, device: str | None = None, dtype: str = "auto") -> tuple[Any, Any]:
     """A trained checkpoint (full model or LoRA adapter folder) ready for generation."""
     import torch
     from transformers import AutoModelForCausalLM
 
+    check_device(device)
+    if looks_local(str(path)) and not Path(path).is_dir():
+        raise FileNotFoundError(f"model={str(path)!r}: no such checkpoint folder (a hub model is named 'org/name')")
     device = device or ("cuda" if torch.cuda.is_available() else "cpu")
     p = Path(path)
     if (p / "adapter_config.json").is_file():

@@ -44,11 +44,20 @@ class PlantParams:
     dt: float = field(default=1.0, metadata={"help": "Euler step."})
 
     def __post_init__(self) -> None:
+        import math
+
+        for name in ("C", "UA", "Q", "dt", "sigma_q"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"PlantParams.{name}={v!r}; allowed: a finite number")
         for name in ("C", "UA", "Q", "dt"):
             if not getattr(self, name) > 0:
                 raise ValueError(f"PlantParams.{name}={getattr(self, name)!r}; allowed: a number > 0")
         if not self.sigma_q >= 0:
             raise ValueError(f"PlantParams.sigma_q={self.sigma_q!r}; allowed: a number >= 0")
+        if self.dt * self.UA / self.C >= 1:
+            raise ValueError(f"PlantParams: dt*UA/C = {self.dt * self.UA / self.C:g}; allowed: < 1 (the explicit "
+                             "Euler step overshoots the ambient otherwise); lower dt or UA, or raise C")
 
 
 class ThermalPlant:
@@ -223,6 +232,8 @@ class ThermalZoneEnv(gym.Env):
         RequirementSpec(band=band, safety_margin=safety_margin)  # validates
         if scenario_kind not in SCENARIO_KINDS:
             raise ValueError(f"scenario_kind={scenario_kind!r}; allowed: {list(SCENARIO_KINDS)}")
+        if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
+            raise ValueError(f"steps={steps!r}; allowed: an integer >= 1")
         self.steps, self.band, self.safety_margin = int(steps), band, safety_margin
         self.plant = ThermalPlant(plant)
         self.scenario_kind = scenario_kind
@@ -252,10 +263,25 @@ class ThermalZoneEnv(gym.Env):
         a, idx = expert_action_tenths(to_tenths(self.T), lo, hi, slo, shi, self.a_prev)
         return int(a), RULES[int(idx)]
 
+    RESET_OPTIONS = ("T0", "T_set")
+
     def reset(self, *, seed: int | None = None, options: dict | None = None):
+        """options: T0 and/or T_set (degC) to start a chosen scenario; nothing else is accepted."""
         super().reset(seed=seed)
+        options = dict(options or {})
+        unknown = sorted(set(options) - set(self.RESET_OPTIONS))
+        if unknown:
+            raise ValueError(f"reset options {unknown}; allowed: {list(self.RESET_OPTIONS)}")
         scn_seed = int(self.np_random.integers(0, 2**31 - 1))
         self._scn = sample_scenarios(1, self.steps, seed=scn_seed, stream="eval", kind=self.scenario_kind)
+        if "T_set" in options:
+            from .spec import RequirementSpec
+
+            RequirementSpec(T_set=options["T_set"], band=self.band, safety_margin=self.safety_margin)
+            self._scn.T_set[0] = float(to_tenths(options["T_set"]) / 10)
+        if "T0" in options:
+            to_tenths(options["T0"])  # finite and in range
+            self._scn.T0[0] = float(options["T0"])
         self.T, self.a_prev, self.t = float(self._scn.T0[0]), 0, 0
         a, rule = self.expert()
         return self._obs(), {"expert_action": a, "rule": rule}
@@ -263,9 +289,16 @@ class ThermalZoneEnv(gym.Env):
     def step(self, action):
         from .rewards import score
 
+        if self._scn is None:
+            raise RuntimeError("ThermalZoneEnv.step() before reset(): call reset() first")
+        if self.t >= self.steps:
+            raise RuntimeError(f"ThermalZoneEnv.step() after the episode ended (truncated at {self.steps} steps): "
+                               "call reset()")
+        ok = isinstance(action, (int, np.integer)) and not isinstance(action, bool) or (
+            isinstance(action, np.ndarray) and action.shape == () and np.issubdtype(action.dtype, np.integer))
+        if not ok or not self.action_space.contains(int(action)):
+            raise ValueError(f"action={action!r}; allowed: an integer in -2..2 (the multiple of Q)")
         a = int(action)
-        if not self.action_space.contains(a):
-            raise ValueError(f"action={action!r}; allowed: integers in -2..2")
         a_star, rule = self.expert()
         reward = float(score([a], [a_star], [rule], self.table)[0])
         lo, hi, _, _ = self._thresholds()

@@ -33,6 +33,11 @@ class RewardTable:
         unknown = sorted(set(d) - set(CASES))
         if unknown:
             raise ValueError(f"reward table key {unknown[0]!r}; allowed: {list(CASES)}")
+        import math
+
+        for k, v in d.items():
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+                raise ValueError(f"reward table {k}={v!r}; allowed: a finite number")
         return cls(**{k: float(v) for k, v in d.items()})
 
     def scores(self) -> np.ndarray:

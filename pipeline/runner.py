@@ -46,8 +46,12 @@ def load_pipeline(recipe: Path) -> dict[str, Any]:
     if not p.is_file():
         raise FileNotFoundError(f"run: {p} not found; a recipe folder needs a pipeline.yaml listing its stages")
     spec = yaml.safe_load(p.read_text()) or {}
+    if not isinstance(spec, dict) or not isinstance(spec.get("stages"), list) or not spec["stages"]:
+        raise ValueError(f"run: {p}: needs a non-empty list `stages:` of {{name, kind, config, output}} entries")
     table = _stage_table()
-    for i, st in enumerate(spec.get("stages", [])):
+    for i, st in enumerate(spec["stages"]):
+        if not isinstance(st, dict):
+            raise ValueError(f"run: {p}: stages[{i}] is {st!r}; allowed: a mapping with name, kind, config, output")
         for k in ("name", "kind", "config", "output"):
             if k not in st:
                 raise ValueError(f"run: {p}: stages[{i}] lacks {k!r} (needs name, kind, config, output)")

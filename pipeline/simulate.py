@@ -43,6 +43,7 @@ class SimulateConfig:
         if self.episodes < 1 or self.steps < 1:
             raise ValueError(f"episodes={self.episodes}, steps={self.steps}; allowed: integers >= 1")
         RequirementSpec(band=self.band, safety_margin=self.safety_margin)
+        PlantParams(C=self.C, UA=self.UA, Q=self.Q, sigma_q=self.sigma_q)  # validates the plant parameters
 
     @property
     def plant(self) -> PlantParams:

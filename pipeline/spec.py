@@ -30,9 +30,17 @@ class SpecError(ValueError):
         super().__init__(f"invalid requirement spec: {field_name}={value!r}; allowed: {allowed}")
 
 
+MAX_ABS_VALUE = 1e6  # degC; anything larger is an input error, not a temperature
+
+
 def to_tenths(x: Any) -> np.ndarray:
-    """Round to the one-decimal value a model is shown, as an integer count of tenths."""
-    return np.rint(np.asarray(x, dtype=np.float64) * 10.0).astype(np.int64)
+    """Round to the one-decimal value a model is shown, as an integer count of tenths.
+    Non-finite values and magnitudes beyond MAX_ABS_VALUE are refused (they would overflow int64)."""
+    a = np.asarray(x, dtype=np.float64)
+    if a.size and not (np.isfinite(a).all() and np.abs(a).max() <= MAX_ABS_VALUE):
+        bad = a.flat[int(np.flatnonzero(~(np.isfinite(a) & (np.abs(a) <= MAX_ABS_VALUE)))[0])]
+        raise ValueError(f"value {bad!r}; allowed: a finite number of magnitude <= {MAX_ABS_VALUE:g} (degC)")
+    return np.rint(a * 10.0).astype(np.int64)
 
 
 THRESHOLD_KEYS = ("T_low", "T_high", "T_safe_low", "T_safe_high")

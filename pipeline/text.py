@@ -35,9 +35,9 @@ def action_texts(unit: str = "Q") -> list[str]:
 
 def parse_action_text(s: Any, unit: str = "Q") -> int | None:
     """`+2Q` -> 2 for unit Q; anything else (other unit, extra text) -> None."""
-    if not isinstance(s, str):
+    if not isinstance(s, str) or not isinstance(unit, str) or not _UNIT_OK.match(unit):
         return None
-    s = s.strip()
+    s = s.strip(WHITESPACE)
     if s == "0":
         return 0
     if len(s) < 2 or s[0] not in "+-":
@@ -52,9 +52,13 @@ def parse_action_text(s: Any, unit: str = "Q") -> int | None:
     return mag if s[0] == "+" else -mag
 
 
+# Whitespace around the tags and the action means ASCII space, tab, CR and LF only (not Unicode separators).
+WHITESPACE = " \t\r\n"
+_WS = "[ \t\r\n]*"
+_UNIT_OK = re.compile(r"\A[A-Za-z][A-Za-z_]*\Z")
 _COMPLETION_RE = re.compile(
-    r"\A\s*(?:<think>(?P<think>(?:(?!<think>|</think>|<answer>|</answer>).)*)</think>\s*)?"
-    r"<answer>(?P<answer>(?:(?!<think>|</think>|<answer>|</answer>).)*)</answer>\s*\Z",
+    rf"\A{_WS}(?:<think>(?P<think>(?:(?!<think>|</think>|<answer>|</answer>).)*)</think>{_WS})?"
+    rf"<answer>(?P<answer>(?:(?!<think>|</think>|<answer>|</answer>).)*)</answer>{_WS}\Z",
     re.DOTALL,
 )
 

@@ -82,10 +82,62 @@ def learning_curve_callback(tok: Any, rows: list[dict[str, Any]], every: int, ou
     return LearningCurve()
 
 
-def last_checkpoint(output_dir: str) -> str | None:
-    from transformers.trainer_utils import get_last_checkpoint
+def checkpoint_problem(folder: Path) -> str | None:
+    """Why a trainer checkpoint folder cannot be resumed from (None: it is complete)."""
+    for name in ("config.json", "trainer_state.json"):
+        p = folder / name
+        if (folder / "adapter_config.json").is_file() and name == "config.json":
+            p = folder / "adapter_config.json"
+        try:
+            json.loads(p.read_text())
+        except (OSError, ValueError):
+            return f"{p.name} missing or unreadable"
+    weights = [p for p in folder.glob("*.safetensors")]
+    if not weights:
+        return "no *.safetensors weights"
+    try:
+        from safetensors import safe_open
 
-    return get_last_checkpoint(output_dir) if Path(output_dir).is_dir() else None
+        for w in weights:
+            with safe_open(str(w), framework="pt") as f:
+                for k in f.keys():
+                    f.get_slice(k)  # the header and every tensor's byte range must lie inside the file
+            declared = _safetensors_end(w)
+            if declared is not None and w.stat().st_size < declared:
+                return f"{w.name} truncated"
+    except Exception as e:  # noqa: BLE001  (any failure to read the weights means: incomplete)
+        return f"{weights[0].name} unreadable ({type(e).__name__})"
+    return None
+
+
+def _safetensors_end(path: Path) -> int | None:
+    import struct
+
+    with open(path, "rb") as f:
+        head = f.read(8)
+        if len(head) < 8:
+            return None
+        n = struct.unpack("<Q", head)[0]
+        meta = json.loads(f.read(n))
+    ends = [v["data_offsets"][1] for k, v in meta.items() if k != "__metadata__"]
+    return 8 + n + (max(ends) if ends else 0)
+
+
+def last_checkpoint(output_dir: str) -> str | None:
+    """The newest *complete* checkpoint-N folder (a kill during a save leaves an incomplete one: skipped)."""
+    out = Path(output_dir)
+    if not out.is_dir():
+        return None
+    cands = sorted((p for p in out.glob("checkpoint-*") if p.is_dir() and p.name.split("-")[-1].isdigit()),
+                   key=lambda p: int(p.name.split("-")[-1]), reverse=True)
+    for c in cands:
+        why = checkpoint_problem(c)
+        if why is None:
+            return str(c)
+        moved = c.with_name(f"incomplete-{c.name}-{int(time.time())}")
+        c.rename(moved)  # kept for inspection, out of the trainer's way (it would save into it again)
+        logger.warning("resume: %s is incomplete (%s), moved to %s; resuming from an earlier one", c, why, moved.name)
+    return None
 
 
 def train_resumable(trainer: Any, tok: Any, training_args: Any, stage: str) -> tuple[Any, float]:
@@ -122,18 +174,28 @@ def train_key(training_args: Any) -> dict[str, Any]:
     return {k: getattr(training_args, k, None) for k in keep}
 
 
-def stage_key(script_args: Any, training_args: Any, model_args: Any) -> dict[str, Any]:
-    """What makes a trainer stage's result: its script arguments, the model, the training arguments that matter."""
-    return {"script": script_args, "model": model_args, "train": train_key(training_args)}
+def stage_key(script_args: Any, training_args: Any, model_args: Any, inputs: tuple[str, ...] = ()) -> dict[str, Any]:
+    """What makes a trainer stage's result: its script arguments, the model, the training arguments that matter,
+    and the identity of its input artifacts (so a rebuilt input makes the stage stale)."""
+    from .artifacts import input_identity
+
+    return {"script": script_args, "model": model_args, "train": train_key(training_args),
+            "inputs": input_identity(*inputs)}
 
 
 def trainer_stage_start(stage: str, script_args: Any, training_args: Any, model_args: Any,
-                        ) -> tuple[Path, dict[str, Any], bool]:
+                        inputs: tuple[str, ...] = ()) -> tuple[Path, dict[str, Any], bool]:
     """The prologue of every trainer stage: (output folder, stage key, fresh?). A fresh stage is logged and skipped."""
     from .artifacts import is_fresh
 
     out = Path(training_args.output_dir)
-    key = stage_key(script_args, training_args, model_args)
+    steps, epochs = getattr(training_args, "max_steps", -1), getattr(training_args, "num_train_epochs", 1)
+    if steps == 0 or (steps < 0 and not epochs > 0):
+        raise ValueError(f"{stage}: max_steps={steps}, num_train_epochs={epochs}; allowed: max_steps >= 1, or "
+                         "max_steps -1 with num_train_epochs > 0")
+    if not getattr(training_args, "learning_rate", 1.0) > 0:
+        raise ValueError(f"{stage}: learning_rate={training_args.learning_rate}; allowed: a number > 0")
+    key = stage_key(script_args, training_args, model_args, inputs)
     fresh = is_fresh(out, key)
     if fresh:
         logger.info("%s: %s is up to date, skipping", stage, out)

@@ -68,6 +68,6 @@ def test_act_warns_outside_the_trained_spec_range_and_strict_stops(tmp_path, cap
     assert "2 of 3 states lie outside the spec range" in caplog.text and "T_set 1" in caplog.text
     assert "unit 1" in caplog.text and "2 outside the trained spec range" in capsys.readouterr().out
     out.unlink()
-    with pytest.raises(ValueError, match="outside the spec range"):
-        main([*args, "--strict", "true"])
+    assert main([*args, "--strict", "true"]) == 2
+    assert "outside the spec range" in capsys.readouterr().err
     assert not out.exists()  # nothing half-written

@@ -120,7 +120,7 @@ def test_api_traces_survive_kill_and_resume(tmp_path):
 
 
 @pytest.mark.parametrize("mode", ["429", "500", "bad_json", "html", "empty_choices", "null_content", "drop", "401"])
-def test_api_outage_is_not_a_finished_stage(tmp_path, mode):
+def test_api_outage_is_not_a_finished_stage(tmp_path, mode, capsys):
     """D3: a failing endpoint leaves no final artifact; 401 is not retried; after recovery the rerun completes."""
     from fake_openai import State, serve
 
@@ -136,8 +136,8 @@ def test_api_outage_is_not_a_finished_stage(tmp_path, mode):
 
     os.environ["FAKE_KEY"] = "k"
     try:
-        with pytest.raises(RuntimeError, match="HTTP 401" if mode == "401" else "answered 0 of 5"):
-            main(args)
+        assert main(args) == 2
+        assert ("HTTP 401" if mode == "401" else "answered 0 of 5") in capsys.readouterr().err
         assert not (tmp_path / "traces").exists()
         cached = (tmp_path / "cache.jsonl").read_text() if (tmp_path / "cache.jsonl").exists() else ""
         assert cached == ""  # no failure (null content included) was cached

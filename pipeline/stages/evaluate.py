@@ -21,7 +21,7 @@ from typing import Any
 
 import numpy as np
 
-from ..artifacts import atomic_dir, is_fresh, write_json_atomic, write_manifest
+from ..artifacts import atomic_dir, input_identity, is_fresh, write_json_atomic, write_manifest
 from ..loop import LoopConfig, RuleActionAgent, run_closed_loop, run_static
 from ..metrics import in_range_of_rollout, summarize
 from ..plant import PlantParams, Scenarios, rng_for, rollout_hrbc, sample_scenarios
@@ -211,7 +211,8 @@ def run_evaluate(cfg: EvalConfig) -> Path:
                                             "n_max": cfg.n_max if v != "none" else 1}))
         for run, opts in runs:
             folder = out / name / run
-            key = {"controller": spec, "run": run, "opts": opts, "cfg": {
+            key = {"controller": spec, "run": run, "opts": opts, "inputs": input_identity(spec, opts["reprompt"]),
+                   "cfg": {
                 k: getattr(cfg, k) for k in ("episodes", "steps", "feasible", "remap_episodes", "remap_steps",
                                              "benchmark_states", "benchmark_set", "families", "family_n", "seed",
                                              "n_max", "starts_steps",

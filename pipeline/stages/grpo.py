@@ -127,7 +127,9 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
     from ..models import load_model
     from ..rewards import get_reward_funcs
 
-    out, key, fresh = trainer_stage_start("grpo", script_args, training_args, model_args)
+    out, key, fresh = trainer_stage_start("grpo", script_args, training_args, model_args,
+                                          (model_args.model_name_or_path, script_args.train_data,
+                                           script_args.eval_states))
     if fresh:
         return out
     name = model_args.model_name_or_path

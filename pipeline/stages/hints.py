@@ -10,7 +10,7 @@ import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from ..artifacts import dataset_card, is_fresh, save_dataset_dir
+from ..artifacts import dataset_card, input_identity, is_fresh, save_dataset_dir
 from ..reprompting import reprompt_prompt
 from ..teachers import APITeacherConfig, TeacherError, hint_ok, make_teacher
 
@@ -40,7 +40,8 @@ def run_hints(cfg: HintsConfig, api: APITeacherConfig | None = None) -> Path:
     from ..agents import ActionAgent, TransformersBackend
 
     out = Path(cfg.out)
-    key = {"hints": cfg, "api": api if cfg.teacher == "api" else None}
+    key = {"hints": cfg, "api": api if cfg.teacher == "api" else None,
+           "inputs": input_identity(cfg.profile, cfg.action_model)}
     if not cfg.overwrite and is_fresh(out, key):
         logger.info("hints: %s is up to date, skipping", out)
         return out

@@ -13,7 +13,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..artifacts import dataset_card, is_fresh, save_dataset_dir
+from ..artifacts import dataset_card, input_identity, is_fresh, save_dataset_dir
 from ..loop import LoopConfig, run_closed_loop
 from ..plant import sample_scenarios
 from ..reprompting import FAILURE_COLUMNS, first_attempt_failures, wrong_decisions
@@ -53,7 +53,8 @@ def run_profile(cfg: ProfileConfig) -> Path:
     from ..agents import ActionAgent, TransformersBackend
 
     out = Path(cfg.out)
-    if not cfg.overwrite and is_fresh(out, cfg):
+    key = {"profile": cfg, "inputs": input_identity(cfg.model)}
+    if not cfg.overwrite and is_fresh(out, key):
         logger.info("profile: %s is up to date, skipping", out)
         return out
     backend = TransformersBackend.from_path(cfg.model, cfg.device, max_new_tokens=cfg.max_new_tokens,
@@ -91,7 +92,7 @@ def run_profile(cfg: ProfileConfig) -> Path:
     card = dataset_card("rulealign error profile", "Failures of the action agent (closed loop on hard "
                         "scenarios; near-threshold states, greedy and sampled). `heldout` comes from a seed stream "
                         "no training stage uses.", cfg, stats)
-    save_dataset_dir(dd, out, cfg, "profile", card, {"stats": stats}, cfg.overwrite)
+    save_dataset_dir(dd, out, key, "profile", card, {"stats": stats}, cfg.overwrite)
     print(f"profile: {len(fails)} failures ({len(held)} held out) in {seconds:.0f} s; by rule: "
           + ", ".join(f"{r} {100 * c / max(len(fails), 1):.1f} %" for r, c in by_rule.items()))
     return out

@@ -47,7 +47,9 @@ def run_reprompt(script_args: RepromptScriptArguments, training_args: Any, model
     from ..models import load_model
     from ..teachers import RuleTeacher
 
-    out, key, fresh = trainer_stage_start("reprompt", script_args, training_args, model_args)
+    out, key, fresh = trainer_stage_start("reprompt", script_args, training_args, model_args,
+                                          (script_args.hints, script_args.profile, script_args.action_model,
+                                           model_args.model_name_or_path))
     if fresh:
         return out
     if not Path(script_args.hints).exists():

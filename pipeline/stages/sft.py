@@ -76,7 +76,8 @@ def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: 
     from ..artifacts import config_hash, write_manifest
     from ..models import load_model
 
-    out, key, fresh = trainer_stage_start("sft", script_args, training_args, model_args)
+    out, key, fresh = trainer_stage_start("sft", script_args, training_args, model_args,
+                                          (script_args.train_data, script_args.eval_states))
     if fresh:
         return out
     ensure_tiny_model(script_args, model_args)

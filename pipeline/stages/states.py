@@ -55,6 +55,8 @@ class StatesConfig:
     overwrite: bool = field(default=False, metadata={"help": "Rebuild even if a fresh artifact exists."})
 
     def __post_init__(self) -> None:
+        if self.episode_steps < 1:
+            raise ValueError(f"episode_steps={self.episode_steps}; allowed: an integer >= 1")
         if self.n < 1 or self.n_test < 0:
             raise ValueError(f"n={self.n}, n_test={self.n_test}; allowed: n >= 1, n_test >= 0")
         if not 0.0 <= self.min_rule_share <= 1.0 / len(RULES):

@@ -12,7 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
-from ..artifacts import check_replaceable, dataset_card, is_fresh, push_dataset, save_dataset_dir
+from ..artifacts import check_replaceable, dataset_card, input_identity, is_fresh, push_dataset, save_dataset_dir
 from ..spec import copy_spec_range
 from ..teachers import REASONING_STYLES, APITeacherConfig, TeacherError, make_teacher
 from ..text import parse_action
@@ -72,7 +72,7 @@ def build_traces(cfg: TracesConfig, api: APITeacherConfig | None = None) -> Path
     from datasets import DatasetDict, load_from_disk
 
     out = Path(cfg.out)
-    key = {"traces": cfg, "api": api if cfg.teacher == "api" else None}
+    key = {"traces": cfg, "api": api if cfg.teacher == "api" else None, "inputs": input_identity(cfg.states)}
     check_replaceable(out, "traces", cfg.overwrite)
     if not cfg.overwrite and is_fresh(out, key):
         logger.info("traces: %s is up to date, skipping", out)

@@ -1,0 +1,248 @@
+"""Defects found by trying to break the pipeline (issue: nothing lost, nothing silently wrong). Each test failed
+before its fix."""
+
+import json
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from pipeline.cli import main
+
+sys.path.insert(0, str(Path(__file__).parent))
+
+
+# ---- D1: an output path replaces only a previous artifact of the same stage ---------------------------------
+def test_output_folder_with_foreign_files_is_never_wiped(tmp_path, capsys):
+    out = tmp_path / "mine"
+    (out / "sub").mkdir(parents=True)
+    (out / "notes.txt").write_text("keep me")
+    (out / "sub" / "data.bin").write_bytes(b"\x00\x01")
+    assert main(["states", "--n", "20", "--n_test", "0", "--out", str(out)]) == 2
+    assert "not a rulealign artifact" in capsys.readouterr().err
+    assert (out / "notes.txt").read_text() == "keep me" and (out / "sub" / "data.bin").exists()
+
+
+def test_output_path_that_is_a_file_is_an_error(tmp_path, capsys):
+    f = tmp_path / "states"
+    f.write_text("a file")
+    assert main(["states", "--n", "20", "--n_test", "0", "--out", str(f)]) == 2
+    assert "is an existing file" in capsys.readouterr().err
+    assert f.read_text() == "a file" and not list(tmp_path.glob("states.old-*"))
+
+
+def test_own_artifact_is_replaced_and_overwrite_forces(tmp_path):
+    out = tmp_path / "s"
+    assert main(["states", "--n", "20", "--n_test", "0", "--out", str(out)]) == 0
+    assert main(["states", "--n", "30", "--n_test", "0", "--out", str(out)]) == 0  # its own previous output
+    traces = tmp_path / "t"
+    assert main(["traces", "--states", str(out), "--out", str(traces), "--n", "10"]) == 0
+    assert main(["states", "--n", "20", "--n_test", "0", "--out", str(traces)]) == 2  # a traces artifact
+    assert main(["states", "--n", "20", "--n_test", "0", "--out", str(traces), "--overwrite", "true"]) == 0
+
+
+# ---- D2: a mistyped override never deletes a finished artifact --------------------------------------------
+def test_bad_override_removes_nothing(tmp_path, capsys):
+    from test_e2e import micro_recipe
+
+    rec = micro_recipe(tmp_path)
+    assert main(["run", str(rec), "--only", "states"]) == 0
+    states, stamp = tmp_path / "runs" / "states", tmp_path / "runs" / ".stamps" / "states.json"
+    before = (states / "manifest.json").read_text()
+    capsys.readouterr()
+    for bad in (["--set", "states.bogus=1"], ["--set", "nostage.n=1"], ["--set", "states.n=abc"],
+                ["--only", "statez"]):
+        assert main(["run", str(rec), "--only", "states", *bad]) == 2, bad
+        assert "run:" in capsys.readouterr().err
+        assert (states / "manifest.json").read_text() == before and stamp.exists()
+
+
+# ---- D5: huge or non-finite numbers are refused where they enter -------------------------------------------
+@pytest.mark.parametrize("line", [{"T": 1e308, "T_set": 25}, {"T": 20, "T_low": 1e300, "T_high": 27,
+                                                                "T_safe_low": 20, "T_safe_high": 30},
+                                  {"T": float("nan"), "T_set": 25}])
+def test_act_refuses_huge_and_non_finite(tmp_path, capsys, line):
+    p = tmp_path / "s.jsonl"
+    p.write_text(json.dumps(line) + "\n")
+    assert main(["act", "--model", str(tmp_path / "m"), "--input", str(p), "--output", str(tmp_path / "o")]) == 2
+    err = capsys.readouterr().err
+    assert "s.jsonl:1" in err and ("finite" in err or "T_safe_low <" in err)
+
+
+def test_plant_parameters_must_be_finite_and_stable(capsys):
+    from pipeline.plant import PlantParams
+
+    for kw in ({"UA": float("inf")}, {"C": float("nan")}, {"UA": 30.0}):
+        with pytest.raises(ValueError, match="UA|C"):
+            PlantParams(**kw)
+    assert main(["simulate", "--UA", "inf", "--out", "/dev/null"]) == 2
+    from pipeline.spec import to_tenths
+
+    with pytest.raises(ValueError, match="finite"):
+        to_tenths([1.0, float("inf")])
+
+
+# ---- D6: a standalone stage sees a changed input ----------------------------------------------------------
+def test_traces_rerun_when_the_states_were_rebuilt(tmp_path, capsys):
+    s, t = tmp_path / "s", tmp_path / "t"
+    main(["states", "--n", "50", "--n_test", "0", "--seed", "1", "--out", str(s)])
+    main(["traces", "--states", str(s), "--out", str(t), "--n", "20"])
+    first = json.loads((t / "manifest.json").read_text())["finished_at"]
+    capsys.readouterr()
+    main(["states", "--n", "50", "--n_test", "0", "--seed", "2", "--out", str(s)])
+    import time
+
+    time.sleep(1.1)
+    main(["traces", "--states", str(s), "--out", str(t), "--n", "20"])
+    assert json.loads((t / "manifest.json").read_text())["finished_at"] != first
+    from datasets import load_from_disk
+
+    new = {(r["T"], r["T_low"], r["a_prev"]) for r in load_from_disk(str(s))["train"]}
+    assert all((r["T"], r["T_low"], r["a_prev"]) in new for r in load_from_disk(str(t))["train"])
+
+
+# ---- D7: the gym env follows Gymnasium's conventions -------------------------------------------------------
+def test_env_conventions():
+    import gymnasium as gym
+    from gymnasium.utils.env_checker import check_env
+
+    from pipeline.plant import ThermalZoneEnv
+
+    env = gym.make("rulealign/ThermalZone-v0", steps=3).unwrapped
+    check_env(env, skip_render_check=True)
+    with pytest.raises(RuntimeError, match="reset"):
+        ThermalZoneEnv().step(0)
+    env.reset(seed=1)
+    for bad in (1.7, -0.5, "1", True, 3):
+        with pytest.raises(ValueError, match="allowed"):
+            env.step(bad)
+    for _ in range(3):
+        env.step(np.int64(0))
+    with pytest.raises(RuntimeError, match="ended"):
+        env.step(0)
+    with pytest.raises(ValueError, match="allowed"):
+        env.reset(options={"T_start": 3})
+    obs, _ = env.reset(options={"T0": 33.3, "T_set": 21.0})
+    assert obs[0] == pytest.approx(33.3) and obs[1] == pytest.approx(21.0)
+    with pytest.raises(ValueError, match="finite"):
+        ThermalZoneEnv(reward_table={"correct": float("nan")})
+
+
+# ---- D8: expected errors are one line, exit 2; --debug keeps the traceback ---------------------------------
+def test_clear_errors(tmp_path, capsys):
+    bad_yaml = tmp_path / "bad.yaml"
+    bad_yaml.write_text("n: [1,\n  2\nx: }")
+    binary = tmp_path / "bin.jsonl"
+    binary.write_bytes(b"\x00\xff\xfe")
+    no_stages = tmp_path / "rec"
+    no_stages.mkdir()
+    (no_stages / "pipeline.yaml").write_text("out: runs/x\n")
+    cases = [
+        (["states", "--config", str(bad_yaml)], "invalid YAML at line 3"),
+        (["states", "--config", str(tmp_path / "nope.yaml")], "nope.yaml"),
+        (["states", "--episode_steps", "0"], "episode_steps=0"),
+        (["act", "--input", str(binary), "--model", str(tmp_path)], "not a UTF-8 text file"),
+        (["act", "--device", "tpu"], "device='tpu'"),
+        (["act", "--max_new_tokens", "0"], "max_new_tokens=0"),
+        (["simulate", "--C", "0"], "PlantParams.C"),
+        (["run", str(no_stages)], "non-empty list `stages:`"),
+        (["tiny-model", "--vocab_size", "0", "--out", str(tmp_path / "tm")], "vocab_size=0"),
+    ]
+    for args, msg in cases:
+        assert main(args) == 2, args
+        err = capsys.readouterr().err
+        assert msg in err and "Traceback" not in err and len(err.strip().splitlines()) == 1, (args, err)
+    line = tmp_path / "s.jsonl"
+    line.write_text('{"T": 20, "T_set": 25, "band": "x"}\n')
+    assert main(["act", "--input", str(line), "--model", str(tmp_path)]) == 2
+    assert "s.jsonl:1" in capsys.readouterr().err
+    with pytest.raises(ValueError):
+        main(["states", "--episode_steps", "0", "--debug"])
+
+
+def test_missing_model_folder_is_not_a_hub_id(tmp_path, capsys):
+    p = tmp_path / "s.jsonl"
+    p.write_text('{"T": 20, "T_set": 25}\n')
+    assert main(["act", "--model", str(tmp_path / "runs" / "nope"), "--input", str(p)]) == 2
+    assert "no such checkpoint folder" in capsys.readouterr().err
+
+
+# ---- D9: a killed run's leftovers are removed by the rerun -------------------------------------------------
+def test_leftovers_of_a_killed_run_are_removed(tmp_path):
+    dead = 999_999_999
+    out = tmp_path / "s"
+    (tmp_path / f"s.tmp-{dead}").mkdir()
+    (tmp_path / f"s.tmp-{dead}" / "part").write_text("x")
+    (tmp_path / f".a.jsonl.tmp-{dead}").write_text("half")
+    assert main(["states", "--n", "20", "--n_test", "0", "--out", str(out)]) == 0
+    assert not (tmp_path / f"s.tmp-{dead}").exists()
+    from pipeline.artifacts import write_jsonl_atomic
+
+    write_jsonl_atomic(tmp_path / "a.jsonl", [{"x": 1}])
+    assert not (tmp_path / f".a.jsonl.tmp-{dead}").exists()
+    with pytest.raises(ValueError, match="is a folder"):
+        write_jsonl_atomic(tmp_path, [{"x": 1}])
+
+
+# ---- D11: the grammar's whitespace is ASCII; the unit is validated ------------------------------------------
+@pytest.mark.parametrize("ws", ["\x1c", "\x1f", "\x85", "\xa0", "\u2028", "\u3000"])
+def test_unicode_whitespace_is_invalid(ws):
+    from pipeline.text import parse_completion
+
+    assert parse_completion(f"<answer>{ws}+Q{ws}</answer>", "Q").action is None
+    assert parse_completion(f"<answer>+Q</answer>{ws}", "Q").action is None
+    assert parse_completion("<answer> +Q </answer>\n", "Q").action == 1
+
+
+def test_empty_unit_parses_nothing():
+    from pipeline.text import parse_action_text
+
+    assert parse_action_text("+", "") is None and parse_action_text("+2", "") is None
+    assert parse_action_text("0", "") is None and parse_action_text("-2Q", "Q") == -2
+
+
+# ---- D12: odd values are refused --------------------------------------------------------------------------
+def test_zero_steps_and_inverted_thresholds_and_empty_input(tmp_path, capsys):
+    from trl import ModelConfig, SFTConfig
+
+    from pipeline.stages.sft import ActionScriptArguments, run_sft
+
+    args = SFTConfig(output_dir=str(tmp_path / "sft"), max_steps=0, use_cpu=True, bf16=False, report_to="none")
+    with pytest.raises(ValueError, match="max_steps=0"):
+        run_sft(ActionScriptArguments(train_data=str(tmp_path / "t")), args, ModelConfig(model_name_or_path="x"))
+    assert not (tmp_path / "sft" / "manifest.json").exists()
+    p = tmp_path / "s.jsonl"
+    p.write_text('{"T": 20, "T_low": 27, "T_high": 23, "T_safe_low": 20, "T_safe_high": 30}\n')
+    assert main(["act", "--input", str(p), "--model", str(tmp_path)]) == 2
+    assert "T_safe_low < T_low <= T_high < T_safe_high" in capsys.readouterr().err
+    p.write_text("\n")
+    assert main(["act", "--input", str(p), "--model", str(tmp_path)]) == 2
+    assert "no states" in capsys.readouterr().err
+
+
+# ---- D4: a kill during a checkpoint save never blocks the resume --------------------------------------------
+def test_incomplete_checkpoints_are_skipped(tmp_path):
+    import torch
+    from safetensors.torch import save_file
+
+    from pipeline.training import last_checkpoint
+
+    def ckpt(step: int, truncate: bool = False, empty_config: bool = False) -> Path:
+        c = tmp_path / f"checkpoint-{step}"
+        c.mkdir()
+        (c / "config.json").write_text("" if empty_config else "{}")
+        (c / "trainer_state.json").write_text("{}")
+        save_file({"w": torch.zeros(64, 64)}, str(c / "model.safetensors"))
+        if truncate:
+            data = (c / "model.safetensors").read_bytes()
+            (c / "model.safetensors").write_bytes(data[: len(data) // 2])
+        return c
+
+    ckpt(10)
+    ckpt(20, empty_config=True)
+    ckpt(30, truncate=True)
+    assert last_checkpoint(str(tmp_path)) == str(tmp_path / "checkpoint-10")
+    assert not (tmp_path / "checkpoint-20").exists() and len(list(tmp_path.glob("incomplete-checkpoint-*"))) == 2
+    assert os.path.isdir(tmp_path / "checkpoint-10")
