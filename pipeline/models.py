@@ -245,15 +245,22 @@ def symbol_token_ids(tok: Any) -> list[int]:
     return sorted(vocab[c] for c in SYMBOL_LETTERS if c in vocab)
 
 
-def randomize_symbol_rows(model: Any, ids: list[int], std: float, seed: int | None = None) -> None:
-    """Fresh N(0, std^2) vectors for the letter rows (input embedding; the tied output head shares them)."""
+def symbol_vectors(n: int, dim: int, std: float, seed: int) -> Any:
+    """The fixed set of letter embeddings: n seeded N(0, std^2) vectors (nearly orthogonal in `dim`)."""
+    import torch
+
+    g = torch.Generator(device="cpu").manual_seed(seed)
+    return torch.randn(n, dim, generator=g) * std
+
+
+def assign_symbol_rows(model: Any, ids: list[int], vectors: Any, perm: Any = None) -> None:
+    """Letter i's row (input embedding; the tied output head shares it) := vectors[perm[i]] (perm None: i)."""
     import torch
 
     w = model.get_input_embeddings().weight
-    g = torch.Generator(device="cpu")
-    g.manual_seed(seed) if seed is not None else g.seed()
+    v = vectors if perm is None else vectors[perm]
     with torch.no_grad():
-        w[ids] = (torch.randn(len(ids), w.shape[1], generator=g) * std).to(w.device, w.dtype)
+        w[ids] = v.to(w.device, w.dtype)
 
 
 def freeze_symbol_rows(model: Any, ids: list[int]) -> Any:
@@ -266,10 +273,13 @@ def freeze_symbol_rows(model: Any, ids: list[int]) -> Any:
     return w.register_hook(lambda grad: grad * mask.to(grad.device, grad.dtype))
 
 
-def symbol_embedding_callback(tok: Any, std: float = 0.1, final_seed: int = 0) -> Any:
-    """SFT callback: every step the letter rows get fresh random vectors and no gradient, so the model learns
-    to copy a unit symbol whatever its embedding is, instead of learning the symbols it was shown. The saved
-    model keeps one seeded draw: the same distribution for letters seen in training and letters never seen (F)."""
+def symbol_embedding_callback(tok: Any, std: float = 0.1, seed: int = 0) -> Any:
+    """SFT callback for `symbol_embeddings: shuffled`. The 52 letter tokens share one fixed set of 52 random
+    vectors (no gradient); every step the vectors are dealt to the letters in a fresh random order, so no letter
+    keeps an embedding of its own and the model must copy the unit symbol it is shown, whatever its letters. The
+    saved model deals vector i to letter i: F (never in any training row) has a vector of exactly the same kind,
+    used by other letters during training, as every letter the pool holds."""
+    import torch
     from transformers import TrainerCallback
 
     ids = symbol_token_ids(tok)
@@ -277,16 +287,22 @@ def symbol_embedding_callback(tok: Any, std: float = 0.1, final_seed: int = 0) -
     class SymbolEmbeddings(TrainerCallback):
         def __init__(self) -> None:
             self.hook = None
+            self.vectors = None
+            self.rng = torch.Generator(device="cpu").manual_seed(seed + 1)
 
         def on_train_begin(self, args, state, control, model=None, **kw):
             if self.hook is None:
                 self.hook = freeze_symbol_rows(model, ids)
+            self.vectors = symbol_vectors(len(ids), model.get_input_embeddings().weight.shape[1], std, seed)
 
         def on_step_begin(self, args, state, control, model=None, **kw):
-            randomize_symbol_rows(model, ids, std)
+            assign_symbol_rows(model, ids, self.vectors, torch.randperm(len(ids), generator=self.rng))
 
         def on_train_end(self, args, state, control, model=None, **kw):
-            randomize_symbol_rows(model, ids, std, final_seed)
+            assign_symbol_rows(model, ids, self.vectors)
+
+        def on_save(self, args, state, control, model=None, **kw):
+            pass  # a checkpoint holds the step's deal; resuming re-deals from on_step_begin
 
     return SymbolEmbeddings()
 
@@ -295,7 +311,7 @@ def write_symbol_marker(folder: str | Path, tok: Any, std: float, seed: int) -> 
     import json
 
     Path(folder).mkdir(parents=True, exist_ok=True)
-    (Path(folder) / SYMBOL_FILE).write_text(json.dumps({"mode": "random", "std": std, "seed": seed,
+    (Path(folder) / SYMBOL_FILE).write_text(json.dumps({"mode": "shuffled", "std": std, "seed": seed,
                                                         "token_ids": symbol_token_ids(tok)}) + "\n")
 
 

@@ -140,10 +140,37 @@ def last_checkpoint(output_dir: str) -> str | None:
     return None
 
 
-def train_resumable(trainer: Any, tok: Any, training_args: Any, stage: str) -> tuple[Any, float]:
-    """Train from the last checkpoint in output_dir (if any), save model + tokenizer there.
-    Returns trl's TrainOutput and the training wall time in seconds."""
+RUN_KEY = "run_key.json"
+
+
+def set_aside_stale_checkpoints(out: Path, key: Any) -> list[Path]:
+    """Checkpoints in `out` left by a run with another stage key are moved aside (`stale-checkpoint-N-<time>`), so
+    a changed config never resumes from them; the current key is recorded for the next resume."""
+    from .artifacts import config_hash, write_json_atomic
+
+    out.mkdir(parents=True, exist_ok=True)
+    h = config_hash(key)
+    f = out / RUN_KEY
+    old = json.loads(f.read_text()).get("config_hash") if f.is_file() else None
+    moved = []
+    if old != h:
+        for c in sorted(out.glob("checkpoint-*")):
+            dst = c.with_name(f"stale-{c.name}-{int(time.time())}")
+            c.rename(dst)
+            moved.append(dst)
+        if moved:
+            logger.warning("%s: %d checkpoint(s) of a run with another config moved aside (%s); training starts "
+                           "fresh", out, len(moved), ", ".join(p.name for p in moved))
+    write_json_atomic(f, {"config_hash": h})
+    return moved
+
+
+def train_resumable(trainer: Any, tok: Any, training_args: Any, stage: str, key: Any = None) -> tuple[Any, float]:
+    """Train from the last complete checkpoint in output_dir made with the same stage key (if any), save model +
+    tokenizer there. Returns trl's TrainOutput and the training wall time in seconds."""
     out = str(training_args.output_dir)
+    if key is not None and trainer.is_world_process_zero():
+        set_aside_stale_checkpoints(Path(out), key)
     resume = last_checkpoint(out) if training_args.resume_from_checkpoint is None else \
         training_args.resume_from_checkpoint
     if resume:

@@ -107,3 +107,54 @@ def test_tokenizer_spells_unit_symbols_letter_by_letter():
         assert tok.tokenize(f"<answer>-{unit}</answer>") == ["<answer>", "-", *unit, "</answer>"]
     # field names and reasoning words stay whole tokens
     assert "shi" in tok.tokenize("\nshi ++ 23 < no")
+
+
+def test_shuffled_symbol_embeddings(tmp_path):
+    """Every step deals the fixed letter vectors anew (no letter keeps its own), no gradient reaches them, and the
+    saved model deals vector i to letter i, so F's row is one of the vectors the model learned to copy."""
+    import torch
+    from transformers import AutoModelForCausalLM, AutoTokenizer
+
+    from pipeline.models import (
+        TinyModelConfig,
+        build_tiny_model,
+        symbol_embedding_callback,
+        symbol_token_ids,
+        symbol_vectors,
+    )
+
+    out = tmp_path / "m"
+    build_tiny_model(TinyModelConfig(out=str(out), hidden_size=32, num_hidden_layers=1, num_attention_heads=2,
+                                     num_key_value_heads=2, intermediate_size=64, corpus_states=200))
+    tok, model = AutoTokenizer.from_pretrained(out), AutoModelForCausalLM.from_pretrained(out)
+    ids = symbol_token_ids(tok)
+    assert len(ids) == 52 and tok.convert_tokens_to_ids("F") in ids
+    cb = symbol_embedding_callback(tok, std=0.1, seed=3)
+    cb.on_train_begin(None, None, None, model=model)
+    w = model.get_input_embeddings().weight
+    V = symbol_vectors(52, 32, 0.1, 3)
+    deals = []
+    for _ in range(3):
+        cb.on_step_begin(None, None, None, model=model)
+        rows = w[ids].detach().clone()
+        # the rows are the fixed vectors in some order
+        match = (rows[:, None, :] - V[None]).abs().sum(-1).argmin(1)
+        assert torch.allclose(rows, V[match]) and len(set(match.tolist())) == 52
+        deals.append(match.tolist())
+    assert deals[0] != deals[1] != deals[2]
+    model(input_ids=torch.tensor([ids[:5] + [1, 2, 3]])).logits.sum().backward()
+    assert w.grad[ids].abs().sum() == 0 and w.grad.abs().sum() > 0  # the letters get no gradient, the rest does
+    cb.on_train_end(None, None, None, model=model)
+    assert torch.allclose(w[ids].detach(), V)
+
+
+def test_changed_config_never_resumes_old_checkpoints(tmp_path):
+    from pipeline.training import last_checkpoint, set_aside_stale_checkpoints
+
+    (tmp_path / "checkpoint-5").mkdir()
+    set_aside_stale_checkpoints(tmp_path, {"lr": 1})  # first run with this key: nothing recorded before
+    assert not (tmp_path / "checkpoint-5").exists() and list(tmp_path.glob("stale-checkpoint-5-*"))
+    (tmp_path / "checkpoint-7").mkdir()
+    assert set_aside_stale_checkpoints(tmp_path, {"lr": 1}) == [] and (tmp_path / "checkpoint-7").exists()
+    set_aside_stale_checkpoints(tmp_path, {"lr": 2})
+    assert not (tmp_path / "checkpoint-7").exists() and last_checkpoint(str(tmp_path)) is None

@@ -155,7 +155,7 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
     train, prompt_stats = build_grpo_prompts(script_args, model, tok, training_args.seed)
     trainer = GRPOTrainer(model=model, reward_funcs=reward_funcs, args=training_args, train_dataset=train,
                           processing_class=tok)
-    _, train_seconds = train_resumable(trainer, tok, training_args, "grpo")
+    _, train_seconds = train_resumable(trainer, tok, training_args, "grpo", key)
     extra: dict[str, Any] = {"train_seconds": round(train_seconds, 1), "global_step": trainer.state.global_step,
                              "prompts": prompt_stats, "log_history": trainer.state.log_history}
     if rows and trainer.is_world_process_zero():

@@ -61,7 +61,7 @@ def run_reprompt(script_args: RepromptScriptArguments, training_args: Any, model
     train = train.select_columns(["prompt", "completion"])
     model, tok = load_model(model_args)
     trainer = SFTTrainer(model=model, args=training_args, train_dataset=train, processing_class=tok)
-    _, seconds = train_resumable(trainer, tok, training_args, "reprompt")
+    _, seconds = train_resumable(trainer, tok, training_args, "reprompt", key)
     extra: dict[str, Any] = {"train_seconds": round(seconds, 1), "train_rows": len(train),
                              "log_history": trainer.state.log_history}
     if trainer.is_world_process_zero():

@@ -54,14 +54,14 @@ class ActionScriptArguments:
         "help": "Generalization families (pipeline.states.FAMILIES) scored after training, per family; [] skips."})
     eval_family_n: int = field(default=500, metadata={"help": "Held-out states per generalization family."})
     symbol_embeddings: str = field(default="learned", metadata={
-        "help": "'learned' (ordinary embeddings) or 'random' (tiny models: the letter tokens of unit symbols get fresh "
-                "random embeddings every step and keep one random draw, so any unseen symbol is copied like a seen "
-                "one; later stages keep those rows frozen)."})
+        "help": "'learned' (ordinary embeddings) or 'shuffled' (tiny models: the 52 letter tokens of unit symbols "
+                "share a fixed set of random vectors, dealt anew every step, so the model copies whatever symbol it "
+                "is shown and an unseen one (F) is copied like a seen one; later stages keep those rows frozen)."})
     symbol_embedding_std: float = field(default=0.1, metadata={"help": "Std of the random letter embeddings."})
 
     def __post_init__(self) -> None:
-        if self.symbol_embeddings not in ("learned", "random"):
-            raise ValueError(f"symbol_embeddings={self.symbol_embeddings!r}; allowed: ['learned', 'random']")
+        if self.symbol_embeddings not in ("learned", "shuffled"):
+            raise ValueError(f"symbol_embeddings={self.symbol_embeddings!r}; allowed: ['learned', 'shuffled']")
         from ..states import FAMILIES
 
         bad = [f for f in self.eval_families if f not in FAMILIES]
@@ -91,7 +91,7 @@ def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: 
     model, tok = load_model(model_args)
     rows = heldout_rows(script_args.eval_states, script_args.eval_n) if script_args.eval_n else []
     callbacks = []
-    if script_args.symbol_embeddings == "random":
+    if script_args.symbol_embeddings == "shuffled":
         from ..models import symbol_embedding_callback
 
         callbacks.append(symbol_embedding_callback(tok, script_args.symbol_embedding_std, training_args.seed))
@@ -104,13 +104,13 @@ def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: 
                                                  script_args.eval_batch_size, script_args.max_new_tokens))
     trainer = SFTTrainer(model=model, args=training_args, train_dataset=train, processing_class=tok,
                          callbacks=callbacks)
-    result, train_seconds = train_resumable(trainer, tok, training_args, "sft")
+    result, train_seconds = train_resumable(trainer, tok, training_args, "sft", key)
     extra: dict[str, Any] = {"train_seconds": round(train_seconds, 1), "train_loss": result.training_loss,
                              "train_rows": len(train), "global_step": trainer.state.global_step,
                              "log_history": trainer.state.log_history}
     if trainer.is_world_process_zero():
         copy_spec_range(script_args.train_data, out)
-        if script_args.symbol_embeddings == "random":
+        if script_args.symbol_embeddings == "shuffled":
             from ..models import write_symbol_marker
 
             write_symbol_marker(out, tok, script_args.symbol_embedding_std, training_args.seed)

@@ -12,8 +12,9 @@ eval_n: 2000
 # held-out accuracy per generalization family (data/generalization)
 eval_families: [like_training, hot_setpoints, negative_setpoints, narrow_bands, wide_bands, unit_F, unseen_units]
 eval_family_n: 500
-# unit symbols as opaque symbols: letter tokens keep random embeddings, so an unseen symbol (F) is copied like any
-symbol_embeddings: random
+# unit symbols as opaque symbols: the letter tokens share fixed random vectors dealt anew every step, so an unseen
+# symbol (F) is copied like any other (docs/method.md §8)
+symbol_embeddings: shuffled
 # Trainer
 output_dir: runs/tiny-cpu/sft
 use_cpu: true
