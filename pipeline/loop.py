@@ -249,7 +249,7 @@ def run_closed_loop(
         for b in range(B):
             records.append(step_record(protocol, sets[b], b, t, rows[b], int(expert[b]), RULES[int(rule_idx[b])],
                                        results[b], int(a_exec[b]), float(T_next[b]),
-                                       bool(th["T_low"][b] <= Tt[b] <= th["T_high"][b])))
+                                       bool(th["T_low"][b] <= Tt[b] <= th["T_high"][b]), batch_size=B))
         T, a_prev = T_next, a_exec
     return records
 
@@ -266,6 +266,6 @@ def run_static(rows: Sequence[dict[str, Any]], agent: Any, cfg: LoopConfig, repr
         for i, (r, res) in enumerate(zip(chunk, results)):
             a_star, rule = expert_of(state_of(r))
             out.append(step_record(protocol, scenario_sets[start + i] if scenario_sets else None, 0, start + i, r,
-                                   a_star, rule, res,
-                                   executed_action(r, res, cfg.fallback)))
+                                   a_star, rule, res, executed_action(r, res, cfg.fallback),
+                                   batch_size=len(chunk)))
     return out

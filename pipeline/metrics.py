@@ -39,6 +39,9 @@ def summarize(records: Sequence[dict[str, Any]], after: int = 100) -> dict[str, 
         "latency_s": {"mean": float(lat.mean()), "p50": _pct(lat, 50), "p95": _pct(lat, 95), "p99": _pct(lat, 99),
                       "max": float(lat.max())},
         "tokens_per_decision": float(tokens.mean()),
+        # decisions per second of wall time, each batched call's time shared by the decisions in it
+        "throughput_per_s": float(n / sum(r["latency_s"] / max(int(r.get("batch_size", 1)), 1) for r in records))
+        if lat.sum() > 0 else float("nan"),
         "leaked_hints": int(sum(r.get("leaked_hints", 0) for r in records)),
     }
     # format consistency: every attempt's completion parses with the prompt's unit

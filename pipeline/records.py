@@ -57,7 +57,8 @@ class StepRecord:
     first_correct: bool = False
     final_correct: bool = False
     fallback: bool = False
-    latency_s: float = 0.0
+    latency_s: float = 0.0  # wall time of every batched call this step took part in (attempts, hints)
+    batch_size: int = 1  # decisions in the batched call(s): latency_s / batch_size is this step's share
     tokens: int = 0
     leaked_hints: int = 0
     # the plant (None for static protocols)
@@ -71,7 +72,7 @@ def is_static(protocol: str) -> bool:
 
 def step_record(protocol: str, scenario_set: str | None, episode: int, step: int, state: dict[str, Any],
                 expert_action: int, rule: str, result: dict[str, Any], executed_action: int,
-                T_next: float | None = None, in_range: bool | None = None) -> dict[str, Any]:
+                T_next: float | None = None, in_range: bool | None = None, batch_size: int = 1) -> dict[str, Any]:
     """The record of one decided step: `state` holds the shown values, `result` is `loop.decide`'s output."""
     attempts = result["attempts"]
     first = attempts[0]["agent_action"] if attempts else None
@@ -88,7 +89,8 @@ def step_record(protocol: str, scenario_set: str | None, episode: int, step: int
         attempts=attempts, n_attempts=len(attempts), outcome=result["outcome"],
         first_action=first, final_action=final, executed_action=int(executed_action),
         first_correct=first == int(expert_action), final_correct=final == int(expert_action),
-        fallback=result["outcome"] == "failure", latency_s=float(result["latency_s"]), tokens=int(result["tokens"]),
+        fallback=result["outcome"] == "failure", latency_s=float(result["latency_s"]), batch_size=int(batch_size),
+        tokens=int(result["tokens"]),
         leaked_hints=int(result["leaked_hints"]), T_next=T_next, in_range=in_range,
     )
     return asdict(rec)

@@ -149,10 +149,31 @@ def run_pipeline(cfg: RunConfig) -> dict[str, Any]:
     return summary
 
 
+def _merge_repeated(argv: list[str], flags: tuple[str, ...]) -> list[str]:
+    """`--set a --set b` -> `--set a b` (argparse keeps only the last occurrence of a list option)."""
+    out: list[str] = []
+    merged: dict[str, list[str]] = {}
+    i = 0
+    while i < len(argv):
+        if argv[i] in flags:
+            vals = merged.setdefault(argv[i], [])
+            i += 1
+            while i < len(argv) and not argv[i].startswith("--"):
+                vals.append(argv[i])
+                i += 1
+        else:
+            out.append(argv[i])
+            i += 1
+    for flag, vals in merged.items():
+        out += [flag, *vals]
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     if argv and not argv[0].startswith("-"):
         argv = ["--recipe", argv[0], *argv[1:]]
+    argv = _merge_repeated(argv, ("--set", "--only"))
     from trl import TrlParser
 
     (cfg,) = TrlParser((RunConfig,)).parse_args_and_config(args=argv)

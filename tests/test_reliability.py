@@ -246,3 +246,13 @@ def test_incomplete_checkpoints_are_skipped(tmp_path):
     assert last_checkpoint(str(tmp_path)) == str(tmp_path / "checkpoint-10")
     assert not (tmp_path / "checkpoint-20").exists() and len(list(tmp_path.glob("incomplete-checkpoint-*"))) == 2
     assert os.path.isdir(tmp_path / "checkpoint-10")
+
+
+def test_repeated_set_flags_all_apply(tmp_path):
+    from datasets import load_from_disk
+    from test_e2e import micro_recipe
+
+    rec = micro_recipe(tmp_path)
+    assert main(["run", str(rec), "--only", "states", "--set", "states.n=123", "--set", "states.n_test=7"]) == 0
+    dd = load_from_disk(str(tmp_path / "runs" / "states"))
+    assert len(dd["train"]) == 123 and len(dd["test"]) == 7

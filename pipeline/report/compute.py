@@ -108,12 +108,23 @@ def training_numbers(dirs: list[str]) -> dict[str, dict[str, Any]]:
 
 
 def trace_episode(records: list[dict[str, Any]], requested: int = -1) -> int:
-    """The protocol (i) episode the execution-trace figure shows: the requested one, else the paper-set episode
-    with the most reprompts (ties: the lowest index)."""
+    """The protocol (i) episode the execution-trace figure shows: the requested one; else the episode with the most
+    reprompts or fallbacks (there is a correction to show); else a feasible-set episode that starts outside the band
+    and then holds it best (reaching and latching), so the figure shows the controller at work."""
     if requested >= 0:
         return requested
-    counts = {r["episode"]: 0 for r in records if (r["scenario_set"] or "paper") == "paper"}
+    by_ep: dict[int, list[dict[str, Any]]] = {}
     for r in records:
-        if r["episode"] in counts:
-            counts[r["episode"]] += r["n_attempts"] - 1
-    return max(counts, key=lambda e: (counts[e], -e))
+        by_ep.setdefault(r["episode"], []).append(r)
+    corrections = {e: sum(r["n_attempts"] - 1 + r["fallback"] for r in rs) for e, rs in by_ep.items()}
+    if max(corrections.values(), default=0) > 0:
+        return max(corrections, key=lambda e: (corrections[e], -e))
+    feasible = {e: sorted(rs, key=lambda r: r["step"]) for e, rs in by_ep.items()
+                if rs[0]["scenario_set"] == "feasible"}
+    pool = feasible or {e: sorted(rs, key=lambda r: r["step"]) for e, rs in by_ep.items()}
+
+    def score(rs: list[dict[str, Any]]) -> tuple[bool, float]:
+        held = [bool(r["in_range"]) for r in rs[len(rs) // 5:]]
+        return (not rs[0]["in_range"], sum(held) / max(len(held), 1))
+
+    return max(pool, key=lambda e: (score(pool[e]), -e))

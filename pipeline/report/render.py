@@ -92,15 +92,22 @@ def benchmark_section(numbers: dict[str, Any]) -> str:
     rows = []
     for c in _controllers(numbers):
         s = numbers[c].get("benchmark")
-        if s:
-            rows.append([c, pct(s["accuracy"]), pct(s["first_attempt_accuracy"]),
-                         f"{1000 * s['latency_s']['mean']:.1f}", f"{s['avg_reprompts']:.3f}",
-                         f"{s['tokens_per_decision']:.1f}"])
+        if not s:
+            continue
+        b1 = numbers[c].get("benchmark_batch1")
+        lat = (f"{1000 * b1['latency_s']['p50']:.1f} / {1000 * b1['latency_s']['p95']:.1f} / "
+               f"{1000 * b1['latency_s']['p99']:.1f} ({b1['n']})") if b1 else "–"
+        rows.append([c, pct(s["accuracy"]), pct(s["first_attempt_accuracy"]), lat,
+                     f"{s['throughput_per_s']:.0f}" if s.get("throughput_per_s") == s.get("throughput_per_s") else "–",
+                     f"{s['avg_reprompts']:.3f}", f"{s['tokens_per_decision']:.1f}"])
     if not rows:
         return ""
     return "\n".join(["## Protocol (ii): cross-model benchmark, the same 1,500 states for every model", "",
-                      table(["controller", "Acc", "first-attempt Acc", "latency mean (ms)", "reprompts/state",
-                             "tokens/decision"], rows), "",
+                      "Latency is per decision at batch 1 (one request at a time, the paper's mode: p50 / p95 / p99 "
+                      "over the first states, all attempts included); throughput is decisions per second when the "
+                      "states are sent in batched calls.", "",
+                      table(["controller", "Acc", "first-attempt Acc", "latency per decision, batch 1 (ms)",
+                             "throughput, batched (decisions/s)", "reprompts/state", "tokens/decision"], rows), "",
                       "Paper (Acc / latency / reprompts): "
                       + "; ".join(f"{k} {v}" for k, v in PAPER["benchmark"].items()), ""])
 

@@ -47,6 +47,9 @@ class EvalConfig:
     remap_steps: int | None = field(default=None, metadata={"help": "Steps for remap (default: steps)."})
     starts_steps: int = field(default=200, metadata={"help": "Steps of the cold/hot-start runs (0: skip)."})
     benchmark_states: int = field(default=1500, metadata={"help": "States of protocol (ii) (the first N of the set)."})
+    latency_states: int = field(default=100, metadata={
+        "help": "Protocol (ii): also decide the first N states one at a time (batch 1, the paper's mode) for the "
+                "latency per decision (p50/p95/p99); the batched run gives the throughput. 0: skip."})
     benchmark_set: str = field(default="benchmark", metadata={
         "help": "Protocol (ii)'s states: a published set of data/ by name ('benchmark'), the path of a states.jsonl, "
                 "or 'generate' (draw benchmark_states from the benchmark seed stream with this config's band/margin)."})
@@ -200,6 +203,9 @@ def run_evaluate(cfg: EvalConfig) -> Path:
         if "benchmark" in protocols:
             runs.append(("benchmark", {"validator": "rules", "fallback": "expert", "unit": "Q",
                                        "reprompt": cfg.reprompt}))
+            if cfg.latency_states and spec != "hrbc":
+                runs.append(("benchmark_batch1", {"validator": "rules", "fallback": "expert", "unit": "Q",
+                                                  "reprompt": cfg.reprompt}))
         if "generalization" in protocols:
             runs.append(("generalization", {"validator": "rules", "fallback": "expert", "unit": "Q",
                                             "reprompt": "none", "n_max": 1}))
@@ -214,7 +220,8 @@ def run_evaluate(cfg: EvalConfig) -> Path:
             key = {"controller": spec, "run": run, "opts": opts, "inputs": input_identity(spec, opts["reprompt"]),
                    "cfg": {
                 k: getattr(cfg, k) for k in ("episodes", "steps", "feasible", "remap_episodes", "remap_steps",
-                                             "benchmark_states", "benchmark_set", "families", "family_n", "seed",
+                                             "benchmark_states", "benchmark_set", "latency_states", "families",
+                                             "family_n", "seed",
                                              "n_max", "starts_steps",
                                              "retry_temperature",
                                              "prompt_style", "max_new_tokens", "band", "safety_margin")}}
@@ -227,14 +234,18 @@ def run_evaluate(cfg: EvalConfig) -> Path:
                                   fallback=opts["fallback"], retry_temperature=cfg.retry_temperature)
             reprompt = make_reprompt(opts["reprompt"], cfg.device, cfg.batch_size)
             t0 = time.perf_counter()
-            if run == "benchmark":
+            if run in ("benchmark", "benchmark_batch1"):
                 if cfg.benchmark_set == "generate":
                     rows = benchmark_rows(cfg.benchmark_states, cfg.seed, cfg.band, cfg.safety_margin)
                 else:
                     from ..data import load_eval_set
 
                     rows = load_eval_set(cfg.benchmark_set)[: cfg.benchmark_states]
-                records = run_static(rows, agent, loop_cfg, reprompt, protocol=run, seed=cfg.seed)
+                if run == "benchmark_batch1":  # one decision per call: the latency a deployed agent sees
+                    records = run_static(rows[: cfg.latency_states], agent, loop_cfg, reprompt, protocol="benchmark",
+                                         seed=cfg.seed, batch=1)
+                else:
+                    records = run_static(rows, agent, loop_cfg, reprompt, protocol=run, seed=cfg.seed)
                 hrbc = None
             elif run == "generalization":
                 from ..data import load_eval_set

@@ -58,6 +58,10 @@ class ActionScriptArguments:
                 "share a fixed set of random vectors, dealt anew every step, so the model copies whatever symbol it "
                 "is shown and an unseen one (F) is copied like a seen one; later stages keep those rows frozen)."})
     symbol_embedding_std: float = field(default=0.1, metadata={"help": "Std of the random letter embeddings."})
+    copy_warmup_steps: int = field(default=0, metadata={
+        "help": "Steps of unit-copy drills (short synthetic rows, pipeline.states.unit_copy_drills) before SFT on the "
+                "traces, so the copy of unseen unit symbols is learned first (0: none)."})
+    copy_warmup_rows: int = field(default=20000, metadata={"help": "Drill rows for the copy warm-up."})
 
     def __post_init__(self) -> None:
         if self.symbol_embeddings not in ("learned", "shuffled"):
@@ -67,6 +71,25 @@ class ActionScriptArguments:
         bad = [f for f in self.eval_families if f not in FAMILIES]
         if bad:
             raise ValueError(f"eval_families entry {bad[0]!r}; allowed: {list(FAMILIES)}")
+
+
+def copy_warmup(model: Any, tok: Any, script_args: ActionScriptArguments, training_args: Any, out: Path,
+                callbacks: list[Any]) -> None:
+    """The unit-copy drills: a short SFT on synthetic rows before the traces (see ActionScriptArguments)."""
+    import dataclasses
+
+    from datasets import Dataset
+    from trl import SFTTrainer
+
+    from ..states import unit_copy_drills
+
+    drills = Dataset.from_list(unit_copy_drills(script_args.copy_warmup_rows, training_args.seed))
+    steps = script_args.copy_warmup_steps
+    args = dataclasses.replace(training_args, output_dir=str(out / "copy_warmup"), max_steps=steps,
+                               warmup_steps=min(50, steps // 10), save_strategy="no", lr_scheduler_type="cosine",
+                               max_length=64)
+    logger.info("sft: %d steps of unit-copy drills first", script_args.copy_warmup_steps)
+    SFTTrainer(model=model, args=args, train_dataset=drills, processing_class=tok, callbacks=callbacks).train()
 
 
 def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: Any) -> Path:
@@ -102,6 +125,9 @@ def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: 
             curve.unlink(missing_ok=True)
         callbacks.append(learning_curve_callback(tok, rows[: script_args.curve_n], script_args.curve_every, curve,
                                                  script_args.eval_batch_size, script_args.max_new_tokens))
+    if script_args.copy_warmup_steps and not last_checkpoint(str(out)):
+        copy_warmup(model, tok, script_args, training_args, out, callbacks[:1] if script_args.symbol_embeddings ==
+                    "shuffled" else [])
     trainer = SFTTrainer(model=model, args=training_args, train_dataset=train, processing_class=tok,
                          callbacks=callbacks)
     result, train_seconds = train_resumable(trainer, tok, training_args, "sft", key)

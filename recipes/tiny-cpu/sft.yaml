@@ -15,6 +15,8 @@ eval_family_n: 500
 # unit symbols as opaque symbols: the letter tokens share fixed random vectors dealt anew every step, so an unseen
 # symbol (F) is copied like any other (docs/method.md §8)
 symbol_embeddings: shuffled
+# 600 steps of unit-copy drills (short synthetic rows) before the traces: copying a symbol is learned first
+copy_warmup_steps: 600
 # Trainer
 output_dir: runs/tiny-cpu/sft
 use_cpu: true
