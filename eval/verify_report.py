@@ -15,6 +15,15 @@ import sys
 from pathlib import Path
 
 
+def _percentile(xs: list[float], q: float) -> float:
+    """Linear interpolation between closest ranks (numpy's default), written out."""
+    xs = sorted(xs)
+    pos = (len(xs) - 1) * q / 100
+    lo = math.floor(pos)
+    hi = min(lo + 1, len(xs) - 1)
+    return xs[lo] + (xs[hi] - xs[lo]) * (pos - lo)
+
+
 def recompute(recs: list[dict]) -> dict[str, float]:
     n = len(recs)
     out = {
@@ -26,7 +35,11 @@ def recompute(recs: list[dict]) -> dict[str, float]:
         "tokens_per_decision": sum(sum(a["tokens"] for a in r["attempts"]) for r in recs) / n,
         "latency_mean": statistics.fmean(r["latency_s"] for r in recs),
         "latency_max": max(r["latency_s"] for r in recs),
+        **{f"latency_p{q}": _percentile([r["latency_s"] for r in recs], q) for q in (50, 95, 99)},
     }
+    shared = sum(r["latency_s"] / max(int(r.get("batch_size", 1)), 1) for r in recs)
+    if shared > 0:
+        out["throughput_per_s"] = n / shared
     if recs[0].get("in_range") is not None:  # trajectories (static protocols carry None)
         inr = [r["T_low"] - 1e-9 <= round(r["T_exact"], 1) <= r["T_high"] + 1e-9 for r in recs]
         out["in_range_rate"] = sum(inr) / n
@@ -52,10 +65,13 @@ def main() -> int:
         for g, rs in groups.items():
             rep = numbers[ctrl][run] if not g else numbers[ctrl][run][g]
             mine = recompute(rs)
-            rep_flat = {**rep, "latency_mean": rep["latency_s"]["mean"], "latency_max": rep["latency_s"]["max"]}
+            rep_flat = {**rep, "latency_mean": rep["latency_s"]["mean"], "latency_max": rep["latency_s"]["max"],
+                        **{f"latency_p{q}": rep["latency_s"][f"p{q}"] for q in (50, 95, 99)}}
             for k, v in mine.items():
                 checked += 1
-                if not math.isclose(v, rep_flat[k], rel_tol=1e-9, abs_tol=1e-12):
+                if k not in rep_flat:
+                    bad.append(f"{ctrl}/{run}/{g or 'all'} {k}: not in the report (records give {v})")
+                elif not math.isclose(v, rep_flat[k], rel_tol=1e-9, abs_tol=1e-12):
                     bad.append(f"{ctrl}/{run}/{g or 'all'} {k}: report {rep_flat[k]} != records {v}")
     # reprompt comparisons: success rate per (failures, controller, arm, retry temperature)
     comp_dirs = sorted(Path(args.eval_dir).glob("*/reprompt_compare/comparison"))

@@ -90,3 +90,17 @@ def test_grpo_missing_sft_checkpoint_names_the_field_and_the_fix(tmp_path):
     missing = str(tmp_path / "runs" / "tiny-cpu" / "sft")
     with pytest.raises(FileNotFoundError, match=r"model_name_or_path=.*does not exist; train it first.*rulealign run"):
         run_grpo(script, grpo_args(tmp_path / "grpo"), ModelConfig(model_name_or_path=missing))
+
+
+def test_near_threshold_prompts_follow_the_recipe_style_and_units():
+    """The GRPO prompt source used to hard-code compact prompts and unit Q."""
+    from pipeline.stages.grpo import build_grpo_prompts
+
+    args = GRPOScriptArguments(prompt_source="near_threshold", prompt_pool=200, pass_rate_filter=False,
+                               prompt_style="full", prompt_spec_fraction=0.5, prompt_pool_unit_share=0.5)
+    ds, stats = build_grpo_prompts(args, None, None, seed=1)
+    assert stats["pool"] == 200 and all(p[0]["role"] == "system" for p in ds["prompt"])
+    assert len(set(ds["unit"])) > 20 and "F" not in "".join(ds["unit"])
+    compact, _ = build_grpo_prompts(GRPOScriptArguments(prompt_source="near_threshold", prompt_pool=50,
+                                                        pass_rate_filter=False), None, None, seed=1)
+    assert all(len(p) == 1 and p[0]["content"].startswith("T=") for p in compact["prompt"])

@@ -6,6 +6,8 @@ use_peft: false
 train_data: runs/qwen2.5-1.5b/states
 eval_states: runs/qwen2.5-1.5b/states
 eval_n: 2000
+# the recipe's one prompt style: held-out scoring and fresh GRPO prompts use it too
+prompt_style: full
 eval_batch_size: 128
 max_new_tokens: 512
 prompt_pool: 20000

@@ -9,6 +9,8 @@ lora_target_modules: [q_proj, k_proj, v_proj, o_proj, gate_proj, up_proj, down_p
 train_data: runs/qwen2.5-1.5b/traces
 eval_states: runs/qwen2.5-1.5b/states
 eval_n: 2000
+# the recipe's one prompt style: held-out scoring and fresh GRPO prompts use it too
+prompt_style: full
 eval_batch_size: 128
 max_new_tokens: 512
 output_dir: runs/qwen2.5-1.5b/sft

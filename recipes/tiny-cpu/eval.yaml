@@ -17,5 +17,5 @@ retry_temperature: 1.0
 reprompt_compare: [runs/tiny-cpu/reprompt, rule, empty]
 reprompt_compare_temperatures: [0.0, 1.0]
 remap_unit: F
-remap_validators: [none]   # add twin for the digital-twin run (slow on CPU: ~3 attempts per step in re-mapping)
+remap_validators: [none, twin]   # protocol (iii) with no validator and with the digital twin
 batch_size: 512
