@@ -254,3 +254,35 @@ def evaluate_families(model: Any, tok: Any, script_args: Any) -> dict[str, dict[
 
 def format_families(fam: dict[str, dict[str, Any]]) -> str:
     return ", ".join(f"{k} {v['accuracy']:.4f} (format {v['format_rate']:.4f})" for k, v in fam.items())
+
+
+def reuse_heldout(model_dir: str, script_args: Any, rows: list[dict[str, Any]],
+                  ) -> tuple[dict[str, Any], dict[str, Any]] | None:
+    """The held-out evaluation a checkpoint's own stage already saved (decisions and per-family numbers), when it
+    scored the same states the same way: (result, per_family). None when anything differs (then re-evaluate)."""
+    import numpy as np
+
+    from .agents import Decision
+    from .artifacts import read_manifest
+    from .rules import RULES
+
+    d = Path(model_dir)
+    m, f, ev = read_manifest(d), d / "heldout_decisions.jsonl", d / "heldout_eval.json"
+    if m is None or not f.is_file() or not ev.is_file():
+        return None
+    old = (m.get("config") or {}).get("script") or {}
+    same = ("eval_states", "eval_n", "prompt_style", "max_new_tokens", "eval_families", "eval_family_n")
+    if any(old.get(k) != getattr(script_args, k, None) for k in same):
+        return None
+    recs = [json.loads(x) for x in f.read_text().splitlines() if x.strip()]
+    keys = HELDOUT_COLUMNS
+    if len(recs) != len(rows) or any(any(r[k] != s[k] for k in keys) for r, s in zip(recs, rows)):
+        return None
+    dec = [Decision(r["completion"], r["agent_action"], int(r["tokens"]), 0.0) for r in recs]
+    ok = np.array([r["agent_action"] == r["expert_action"] for r in recs])
+    rules = np.array([r["rule"] for r in recs])
+    res = {"accuracy": float(ok.mean()), "n": len(recs),
+           "format_rate": float(np.mean([r["agent_action"] is not None for r in recs])),
+           "per_rule": {ru: float(ok[rules == ru].mean()) for ru in RULES if (rules == ru).any()},
+           "errors": int((~ok).sum()), "mean_tokens": float(np.mean([r["tokens"] for r in recs])), "decisions": dec}
+    return res, json.loads(ev.read_text()).get("per_family") or {}

@@ -56,6 +56,7 @@ def test_micro_recipe_end_to_end(tmp_path, capsys):
         if stage not in ("eval", "report"):
             m = json.loads((runs / stage / "manifest.json").read_text())
             assert m["complete"] and "versions" in m
+    assert not list(runs.glob("**/cache-*.arrow"))  # trainer caches never land inside an artifact
     # consistency between stages
     states = load_from_disk(str(runs / "states"))
     traces = load_from_disk(str(runs / "traces"))["train"]

@@ -25,6 +25,7 @@ from ..training import (
     evaluate_heldout,
     format_families,
     heldout_rows,
+    reuse_heldout,
     train_resumable,
     trainer_stage_start,
     write_heldout,
@@ -84,7 +85,7 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
         units = draw_units(n, seed, ["Q"], script_args.prompt_pool_unit_share)
         pool = Dataset.from_dict(states_to_columns(arr, ["Q"], script_args.prompt_style, seed, units))
     elif script_args.prompt_source == "train_data":
-        src = load_from_disk(script_args.train_data)["train"]
+        src = load_from_disk(script_args.train_data, keep_in_memory=True)["train"]
         idx = rng.permutation(len(src))[: min(script_args.prompt_pool, len(src))]
         pool = src.select(idx.tolist())
     else:
@@ -148,10 +149,16 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
     rows = heldout_rows(script_args.eval_states, script_args.eval_n) if script_args.eval_n else []
     before = fam_before = None
     if rows:
-        before = evaluate_heldout(model, tok, rows, script_args.eval_batch_size, script_args.max_new_tokens,
-                                  script_args.prompt_style)
-        fam_before = evaluate_families(model, tok, script_args)
-        print(f"grpo: held-out greedy accuracy before GRPO {before['accuracy']:.4f} on {before['n']} states")
+        # the SFT stage scored these very states with this very checkpoint: reuse its saved decisions
+        reused = reuse_heldout(name, script_args, rows) if local else None
+        if reused is not None:
+            before, fam_before = reused
+        else:
+            before = evaluate_heldout(model, tok, rows, script_args.eval_batch_size, script_args.max_new_tokens,
+                                      script_args.prompt_style)
+            fam_before = evaluate_families(model, tok, script_args)
+        print(f"grpo: held-out greedy accuracy before GRPO {before['accuracy']:.4f} on {before['n']} states"
+              + (" (the SFT stage's saved decisions)" if reused is not None else ""))
     train, prompt_stats = build_grpo_prompts(script_args, model, tok, training_args.seed)
     trainer = GRPOTrainer(model=model, reward_funcs=reward_funcs, args=training_args, train_dataset=train,
                           processing_class=tok)

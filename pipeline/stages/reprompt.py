@@ -54,7 +54,7 @@ def run_reprompt(script_args: RepromptScriptArguments, training_args: Any, model
         return out
     if not Path(script_args.hints).exists():
         raise FileNotFoundError(f"reprompt: hints={script_args.hints!r} does not exist; run `rulealign hints` first")
-    train = load_from_disk(script_args.hints)["train"]
+    train = load_from_disk(script_args.hints, keep_in_memory=True)["train"]
     if len(train) == 0:
         raise ValueError(f"reprompt: {script_args.hints} holds no kept hints (the STaR filter kept none); see its "
                          "card. The action agent cannot use hints zero-shot; consider traces.hinted_fraction.")

@@ -107,7 +107,7 @@ def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: 
     data_path = Path(script_args.train_data)
     if not data_path.exists():
         raise FileNotFoundError(f"sft: train_data={str(data_path)!r} does not exist; run `rulealign traces` first")
-    train = load_from_disk(str(data_path))["train"]
+    train = load_from_disk(str(data_path), keep_in_memory=True)["train"]  # trainer caches stay out of artifacts
     if script_args.max_train_rows:
         train = train.select(range(min(script_args.max_train_rows, len(train))))
     train = train.select_columns(["prompt", "completion"])
