@@ -149,6 +149,8 @@ def set_aside_stale_checkpoints(out: Path, key: Any) -> list[Path]:
     from .artifacts import config_hash, write_json_atomic
 
     out.mkdir(parents=True, exist_ok=True)
+    if isinstance(key, dict) and isinstance(key.get("train"), dict):  # training longer is a resume, not a new run
+        key = {**key, "train": {k: v for k, v in key["train"].items() if k not in ("max_steps", "num_train_epochs")}}
     h = config_hash(key)
     f = out / RUN_KEY
     old = json.loads(f.read_text()).get("config_hash") if f.is_file() else None

@@ -158,3 +158,12 @@ def test_changed_config_never_resumes_old_checkpoints(tmp_path):
     assert set_aside_stale_checkpoints(tmp_path, {"lr": 1}) == [] and (tmp_path / "checkpoint-7").exists()
     set_aside_stale_checkpoints(tmp_path, {"lr": 2})
     assert not (tmp_path / "checkpoint-7").exists() and last_checkpoint(str(tmp_path)) is None
+
+
+def test_training_longer_still_resumes(tmp_path):
+    from pipeline.training import set_aside_stale_checkpoints
+
+    set_aside_stale_checkpoints(tmp_path, {"train": {"max_steps": 2, "learning_rate": 1e-3}})
+    (tmp_path / "checkpoint-2").mkdir()
+    assert set_aside_stale_checkpoints(tmp_path, {"train": {"max_steps": 3, "learning_rate": 1e-3}}) == []
+    assert set_aside_stale_checkpoints(tmp_path, {"train": {"max_steps": 3, "learning_rate": 2e-3}})

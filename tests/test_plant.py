@@ -76,5 +76,6 @@ def test_gym_env():
         assert reward == 1.0 and not terminated
         steps += 1
     assert steps == 50
+    env.reset(seed=1)
     with pytest.raises(ValueError, match="allowed"):
         env.unwrapped.step(3)

@@ -9,7 +9,6 @@ feasible: true
 starts_steps: 150
 remap_steps: 150
 benchmark_states: 1500
-family_n: 500
 seed: 7
 n_max: 3
 reprompt: runs/tiny-cpu/reprompt

@@ -11,12 +11,12 @@ eval_states: runs/tiny-cpu/states
 eval_n: 2000
 # held-out accuracy per generalization family (data/generalization)
 eval_families: [like_training, hot_setpoints, negative_setpoints, narrow_bands, wide_bands, unit_F, unseen_units]
-eval_family_n: 300
+eval_family_n: 500
 # unit symbols as opaque symbols: the letter tokens share fixed random vectors dealt anew every step, so an unseen
 # symbol (F) is copied like any other (docs/method.md §8)
 symbol_embeddings: shuffled
-# 500 steps of unit-copy drills (short synthetic rows) before the traces: copying a symbol is learned first
-copy_warmup_steps: 500
+# 600 steps of unit-copy drills (short synthetic rows) before the traces: copying a symbol is learned first
+copy_warmup_steps: 600
 # Trainer
 output_dir: runs/tiny-cpu/sft
 use_cpu: true
@@ -29,8 +29,8 @@ lr_scheduler_type: cosine
 warmup_steps: 100
 weight_decay: 0.01
 max_steps: 1000
-curve_every: 250
-curve_n: 200
+curve_every: 200
+curve_n: 300
 logging_steps: 25
 save_strategy: steps
 save_steps: 250
