@@ -21,7 +21,7 @@ HELDOUT_COLUMNS = (*PROMPT_KEYS, "expert_action", "rule")
 def heldout_rows(path: str, n: int) -> list[dict[str, Any]]:
     from datasets import load_from_disk
 
-    test = load_from_disk(path)["test"]
+    test = load_from_disk(path, keep_in_memory=True)["test"]
     return test.select(range(min(n, len(test)))).select_columns(list(HELDOUT_COLUMNS)).to_list()
 
 

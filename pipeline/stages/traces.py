@@ -79,7 +79,7 @@ def build_traces(cfg: TracesConfig, api: APITeacherConfig | None = None) -> Path
     else:
         if not Path(cfg.states).exists():
             raise FileNotFoundError(f"traces: states={cfg.states!r} does not exist; run `rulealign states` first")
-        train = load_from_disk(cfg.states)["train"]
+        train = load_from_disk(cfg.states, keep_in_memory=True)["train"]  # no index cache inside the states
         n = min(cfg.n, len(train))
         if n < cfg.n:
             logger.warning("traces: only %d states available (asked for %d)", n, cfg.n)
