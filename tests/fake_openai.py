@@ -37,7 +37,7 @@ def parse_prev(s, unit):
     return mag if s[0] == "+" else -mag
 
 
-FAIL_MODES = ("429", "500", "401", "bad_json", "html", "empty_choices", "null_content", "drop")
+FAIL_MODES = ("429", "500", "401", "bad_json", "html", "empty_choices", "null_content", "drop", "stall")
 
 
 class State:
@@ -117,6 +117,9 @@ def make_handler(st: State):
             self.wfile.write(body)
 
         def _fail(self, mode, req):
+            if mode == "stall":  # answer nothing for longer than the client waits
+                time.sleep(2.5)
+                return True
             if mode == "drop":  # close the connection without an answer
                 self.close_connection = True
                 return True

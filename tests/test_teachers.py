@@ -119,7 +119,8 @@ def test_api_traces_survive_kill_and_resume(tmp_path):
     assert np.isclose(len(ds), sum(1 for _ in ds))
 
 
-@pytest.mark.parametrize("mode", ["429", "500", "bad_json", "html", "empty_choices", "null_content", "drop", "401"])
+@pytest.mark.parametrize("mode", ["429", "500", "bad_json", "html", "empty_choices", "null_content", "drop", "401",
+                                  "stall"])
 def test_api_outage_is_not_a_finished_stage(tmp_path, mode, capsys):
     """D3: a failing endpoint leaves no final artifact; 401 is not retried; after recovery the rerun completes."""
     from fake_openai import State, serve
@@ -130,7 +131,8 @@ def test_api_outage_is_not_a_finished_stage(tmp_path, mode, capsys):
     srv, url = serve(st)
     args = ["traces", "--teacher", "api", "--states", str(states), "--out", str(tmp_path / "traces"), "--n", "5",
             "--base_url", url, "--model", "fake-r1", "--api_key_env", "FAKE_KEY", "--cache",
-            str(tmp_path / "cache.jsonl"), "--max_retries", "2", "--backoff_s", "0.01", "--timeout_s", "5",
+            str(tmp_path / "cache.jsonl"), "--max_retries", "2", "--backoff_s", "0.01",
+            "--timeout_s", "1" if mode == "stall" else "5",
             "--max_concurrency", "1"]
     import os
 
