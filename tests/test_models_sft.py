@@ -54,3 +54,22 @@ def test_sft_changes_parameters_and_lowers_loss(tiny, tmp_path):
         ["safety_high", "safety_low", "upper_band", "lower_band", "latch_heat", "latch_cool", "default"])
     assert (out / "heldout_decisions.jsonl").exists()
     assert losses is not None and losses[-1] < losses[0]
+
+
+def test_sft_is_deterministic_for_a_fixed_thread_count(tiny, tmp_path):
+    """Same config, same thread count: bit-identical weights (a different thread count changes the float
+    reduction order, so the weights differ; README "Decisions")."""
+    states, traces = tmp_path / "states", tmp_path / "traces"
+    main(["states", "--n", "200", "--n_test", "10", "--seed", "1", "--out", str(states)])
+    main(["traces", "--states", str(states), "--out", str(traces), "--n", "200"])
+    weights = []
+    for k in range(2):
+        out = tmp_path / f"sft{k}"
+        args = SFTConfig(output_dir=str(out), use_cpu=True, bf16=False, activation_checkpointing=False, max_steps=6,
+                         per_device_train_batch_size=16, learning_rate=3e-3, warmup_steps=0, logging_steps=3,
+                         report_to="none", save_strategy="no", max_length=256, disable_tqdm=True, seed=42)
+        run_sft(ActionScriptArguments(train_data=str(traces), eval_states=str(states), eval_n=0,
+                                      symbol_embeddings="shuffled", copy_warmup_steps=2, copy_warmup_rows=32), args,
+                ModelConfig(model_name_or_path=str(tiny), dtype="float32"))
+        weights.append(AutoModelForCausalLM.from_pretrained(out).state_dict())
+    assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
