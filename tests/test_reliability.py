@@ -256,3 +256,19 @@ def test_repeated_set_flags_all_apply(tmp_path):
     assert main(["run", str(rec), "--only", "states", "--set", "states.n=123", "--set", "states.n_test=7"]) == 0
     dd = load_from_disk(str(tmp_path / "runs" / "states"))
     assert len(dd["train"]) == 123 and len(dd["test"]) == 7
+
+
+def test_trace_figure_shows_a_correction_or_a_feasible_episode_at_work():
+    from pipeline.report.compute import trace_episode
+
+    def ep(e, sset, in_range, reprompts=0):
+        return [{"episode": e, "step": t, "scenario_set": sset, "in_range": ok, "n_attempts": 1 + (t == 3) * reprompts,
+                 "fallback": False} for t, ok in enumerate(in_range)]
+
+    never = [False] * 10
+    reach_hold = [False, False] + [True] * 8
+    inside_all = [True] * 10
+    recs = ep(0, "paper", never) + ep(1, "feasible", inside_all) + ep(2, "feasible", reach_hold)
+    assert trace_episode(recs) == 2  # not episode 0, where the temperature never reaches the band
+    assert trace_episode(recs + ep(3, "paper", never, reprompts=2)) == 3  # a correction to show wins
+    assert trace_episode(recs, requested=1) == 1
