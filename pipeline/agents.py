@@ -149,9 +149,13 @@ class ActionAgent:
 
 def greedy_accuracy(agent: ActionAgent, rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Accuracy (overall, per rule id), format rate, and the decisions."""
+    return score_decisions(rows, agent.act(rows, do_sample=False))
+
+
+def score_decisions(rows: Sequence[dict[str, Any]], dec: Sequence[Decision]) -> dict[str, Any]:
+    """Accuracy (overall, per rule id), format rate and mean tokens of decisions on labelled rows."""
     from .rules import RULES
 
-    dec = agent.act(rows, do_sample=False)
     pred = np.array([INVALID_ACTION if d.action is None else d.action for d in dec])
     truth = np.array([r["expert_action"] for r in rows])
     rules = np.array([r["rule"] for r in rows])

@@ -27,13 +27,14 @@ def _benchmark() -> list[dict[str, Any]]:
 
 
 FAMILY_SET_SIZE = 1000
+FAMILY_SEED = 7  # root seed of the published families (the `generalization` stream)
 
 
 def _family(name: str) -> Callable[[], list[dict[str, Any]]]:
     def build() -> list[dict[str, Any]]:
         from .states import STATE_KEYS, family_states, rows_from_columns
 
-        return rows_from_columns(family_states(name, FAMILY_SET_SIZE, 7), ("family", "T_set", *STATE_KEYS))
+        return rows_from_columns(family_states(name, FAMILY_SET_SIZE, FAMILY_SEED), ("family", "T_set", *STATE_KEYS))
 
     return build
 

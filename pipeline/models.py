@@ -25,7 +25,6 @@ SPECIAL_TOKENS = ["<|endoftext|>", "<|im_start|>", "<|im_end|>"]
 MIN_VOCAB = 384
 TAG_TOKENS = ["<think>", "</think>", "<answer>", "</answer>"]
 UNIT_LETTER_RE = r"(?<=[=+\-0-9])[A-Za-z]|(?<=[=+\-0-9][A-Za-z])[A-Za-z]|(?<=[=+\-0-9][A-Za-z]{2})[A-Za-z]"
-SYMBOL_LETTERS = [chr(c) for c in range(65, 91)] + [chr(c) for c in range(97, 123)]
 
 
 @dataclass
@@ -241,8 +240,10 @@ SYMBOL_FILE = "symbol_embeddings.json"
 
 def symbol_token_ids(tok: Any) -> list[int]:
     """Ids of the single-letter tokens (A-Z, a-z) a unit symbol is spelled with."""
+    from .states import LETTERS
+
     vocab = tok.get_vocab()
-    return sorted(vocab[c] for c in SYMBOL_LETTERS if c in vocab)
+    return sorted(vocab[c] for c in LETTERS if c in vocab)
 
 
 def symbol_vectors(n: int, dim: int, std: float, seed: int) -> Any:

@@ -41,12 +41,11 @@ def failure_record(row: dict[str, Any], completion: str, action: int | None, sou
 def wrong_answers(rows: Sequence[dict[str, Any]], completions: Sequence[str], actions: Sequence[int | None],
                   source: str) -> list[dict[str, Any]]:
     """Failure records of the answers that differ from the expert's."""
-    return [failure_record(r, c, a, source) for r, c, a in zip(rows, completions, actions)
-            if a != expert_of_row(r)[0]]
+    records = (failure_record(r, c, a, source) for r, c, a in zip(rows, completions, actions))
+    return [f for f in records if f["wrong_action"] != f["expert_action"]]
 
 
-def wrong_decisions(rows: Sequence[dict[str, Any]], decisions: Sequence[Any], source: str,
-                          ) -> list[dict[str, Any]]:
+def wrong_decisions(rows: Sequence[dict[str, Any]], decisions: Sequence[Any], source: str) -> list[dict[str, Any]]:
     return wrong_answers(rows, [d.completion for d in decisions], [d.action for d in decisions], source)
 
 

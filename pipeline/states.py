@@ -297,10 +297,7 @@ def family_states(name: str, n: int, seed: int = 7) -> dict[str, Any]:
     else:
         arr = sample_spec_states(n, rng, **kw)
     units = {"Q": ["Q"] * n, "F": ["F"] * n}.get(unit) or unseen_units(n, rng, unit_pool())
-    cols = states_to_columns(arr, ["Q"], "compact", seed)
-    cols["unit"] = units
-    cols["prompt"] = render_prompts(arr["T"], arr["T_low"], arr["T_high"], arr["T_safe_low"], arr["T_safe_high"],
-                                    arr["a_prev"], units, "compact")
+    cols = states_to_columns(arr, ["Q"], "compact", seed, units)
     cols["family"] = [name] * n
     return cols
 
@@ -335,22 +332,3 @@ def benchmark_rows(n: int, seed: int, band: float, safety_margin: float) -> list
     """Protocol (ii)'s fixed states (the `benchmark` seed stream): the same for every model."""
     arr = sample_states(n, seed, "benchmark", band=band, safety_margin=safety_margin)
     return rows_from_columns(states_to_columns(arr, ["Q"], "compact", seed), ("T_set", *STATE_KEYS))
-
-
-def unit_copy_drills(n: int, seed: int = 0, pool_share: float = 0.7) -> list[dict[str, Any]]:
-    """Short synthetic rows that drill copying a unit symbol (docs/method.md §8): the user turn is the end of a compact
-    prompt (`prev=+2U unit=U`), the completion the latch line and the answer that repeat the previous action. Units
-    come from the training pool (never F) or are Q. No teacher writes them and no state is labelled by them: they
-    only warm the copy mechanism up before SFT on the teacher traces."""
-    from .text import action_text
-
-    rng = np.random.default_rng([seed, 5151])
-    units = draw_units(n, seed + 1, ["Q"], pool_share)
-    prev = rng.choice([-2, -1, 1, 2], n)
-    rows = []
-    for u, a in zip(units, prev):
-        act = action_text(int(a), u)
-        rows.append({"prompt": [{"role": "user", "content": f"prev={act} unit={u}"}],
-                     "completion": [{"role": "assistant",
-                                     "content": f"<think>\nband prev {act}\n</think>\n<answer>{act}</answer>"}]})
-    return rows

@@ -33,7 +33,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from .rules import RULES
-from .states import expert_of, state_of
+from .states import draw_units, expert_of, state_of
 from .text import HINT_PREFIX, action_text, fmt_plain, render_prompt
 
 logger = logging.getLogger(__name__)
@@ -125,6 +125,23 @@ def _words_reasoning(s: dict[str, int], unit: str, variant: int) -> tuple[str, i
 
 def format_completion(reasoning: str, action: int, unit: str) -> str:
     return f"<think>\n{reasoning}\n</think>\n<answer>{action_text(action, unit)}</answer>"
+
+
+def unit_copy_drills(n: int, seed: int = 0, pool_share: float = 0.7) -> list[dict[str, Any]]:
+    """Short synthetic rows that drill copying a unit symbol (docs/method.md §8): the user turn is the end of a compact
+    prompt (`prev=+2U unit=U`), the completion the latch line and the answer that repeat the previous action. Units
+    come from the training pool (never F) or are Q. No teacher writes them and no state is labelled by them: they
+    only warm the copy mechanism up before SFT on the teacher traces."""
+    rng = np.random.default_rng([seed, 5151])
+    units = draw_units(n, seed + 1, ["Q"], pool_share)
+    prev = rng.choice([-2, -1, 1, 2], n)
+    rows = []
+    for u, a in zip(units, prev):
+        act = action_text(int(a), u)
+        completion = format_completion(f"band prev {act}", int(a), u)
+        rows.append({"prompt": [{"role": "user", "content": f"prev={act} unit={u}"}],
+                     "completion": [{"role": "assistant", "content": completion}]})
+    return rows
 
 
 # --------------------------------------------------------------------------------------------

@@ -41,19 +41,19 @@ def evaluate_heldout(model: Any, tok: Any, rows: list[dict[str, Any]], batch_siz
 
 def write_heldout(out_dir: str | Path, res: dict[str, Any], rows: list[dict[str, Any]], extra: dict,
                   name: str = "heldout") -> None:
-    from .artifacts import write_json_atomic
+    from .artifacts import write_json_atomic, write_jsonl_atomic
 
     out_dir = Path(out_dir)
     summary = {k: v for k, v in res.items() if k != "decisions"} | extra
-    with open(out_dir / f"{name}_decisions.jsonl", "w") as f:
-        for r, d in zip(rows, res["decisions"]):
-            f.write(json.dumps({**r, "completion": d.completion, "agent_action": d.action, "tokens": d.tokens}) + "\n")
+    write_jsonl_atomic(out_dir / f"{name}_decisions.jsonl",
+                       ({**r, "completion": d.completion, "agent_action": d.action, "tokens": d.tokens}
+                        for r, d in zip(rows, res["decisions"])))
     if name == "heldout":
         write_json_atomic(out_dir / "heldout_eval.json", summary)
 
 
 def learning_curve_callback(tok: Any, rows: list[dict[str, Any]], every: int, out_file: Path, batch_size: int,
-                            max_new_tokens: int):
+                            max_new_tokens: int, prompt_style: str = "compact"):
     from transformers import TrainerCallback
 
     class LearningCurve(TrainerCallback):
@@ -71,7 +71,7 @@ def learning_curve_callback(tok: Any, rows: list[dict[str, Any]], every: int, ou
                 return
             t = time.perf_counter()
             train_seconds = t - self.t0 - self.eval_time
-            res = evaluate_heldout(model, tok, rows, batch_size, max_new_tokens)
+            res = evaluate_heldout(model, tok, rows, batch_size, max_new_tokens, prompt_style)
             self.eval_time += time.perf_counter() - t
             rec = {"step": state.global_step, "train_seconds": round(train_seconds, 2),
                    "accuracy": res["accuracy"], "format_rate": res["format_rate"]}
@@ -233,11 +233,11 @@ def trainer_stage_start(stage: str, script_args: Any, training_args: Any, model_
 
 def family_rows(name: str, n: int, seed: int = 7) -> list[dict[str, Any]]:
     """Held-out rows of a generalization family (published in data/generalization when it is there)."""
-    from .data import eval_set_path, load_eval_set
+    from .data import FAMILY_SEED, eval_set_path, load_eval_set
     from .states import family_states, rows_from_columns
 
     p = eval_set_path(f"generalization/{name}")
-    if p.is_file() and seed == 7:
+    if p.is_file() and seed == FAMILY_SEED:
         return load_eval_set(str(p))[:n]
     return rows_from_columns(family_states(name, n, seed), (*HELDOUT_COLUMNS, "T_set", "T_out"))
 
@@ -262,11 +262,8 @@ def reuse_heldout(model_dir: str, script_args: Any, rows: list[dict[str, Any]],
                   ) -> tuple[dict[str, Any], dict[str, Any]] | None:
     """The held-out evaluation a checkpoint's own stage already saved (decisions and per-family numbers), when it
     scored the same states the same way: (result, per_family). None when anything differs (then re-evaluate)."""
-    import numpy as np
-
-    from .agents import Decision
+    from .agents import Decision, score_decisions
     from .artifacts import read_manifest
-    from .rules import RULES
 
     d = Path(model_dir)
     m, f, ev = read_manifest(d), d / "heldout_decisions.jsonl", d / "heldout_eval.json"
@@ -281,10 +278,4 @@ def reuse_heldout(model_dir: str, script_args: Any, rows: list[dict[str, Any]],
     if len(recs) != len(rows) or any(any(r[k] != s[k] for k in keys) for r, s in zip(recs, rows)):
         return None
     dec = [Decision(r["completion"], r["agent_action"], int(r["tokens"]), 0.0) for r in recs]
-    ok = np.array([r["agent_action"] == r["expert_action"] for r in recs])
-    rules = np.array([r["rule"] for r in recs])
-    res = {"accuracy": float(ok.mean()), "n": len(recs),
-           "format_rate": float(np.mean([r["agent_action"] is not None for r in recs])),
-           "per_rule": {ru: float(ok[rules == ru].mean()) for ru in RULES if (rules == ru).any()},
-           "errors": int((~ok).sum()), "mean_tokens": float(np.mean([r["tokens"] for r in recs])), "decisions": dec}
-    return res, json.loads(ev.read_text()).get("per_family") or {}
+    return score_decisions(recs, dec), json.loads(ev.read_text()).get("per_family") or {}

@@ -295,7 +295,7 @@ def _reprompt_compare(cfg: EvalConfig, spec: str, name: str, out: Path, agent: A
     """Replay protocol (i)'s wrong first answers with every reprompt agent of cfg.reprompt_compare."""
     from datasets import load_from_disk
 
-    from ..reprompting import compare_reprompters, first_attempt_failures, format_comparison, save_comparison
+    from ..reprompting import compare_reprompters, failure_record, format_comparison, save_comparison
 
     folder = out / name / "reprompt_compare"
     cl = out / name / "closed_loop"
@@ -305,10 +305,10 @@ def _reprompt_compare(cfg: EvalConfig, spec: str, name: str, out: Path, agent: A
     if not cfg.overwrite and is_fresh(folder, key):
         logger.info("evaluate: %s/reprompt_compare is up to date, skipping", name)
         return agent
-    recs = load_from_disk(str(cl / "records")).to_list()
-    wrong = [r for r in recs if r["attempts"][0]["agent_action"] != r["expert_action"]]
-    failures = [{**f, "episode": r["episode"], "step": r["step"], "scenario_set": r["scenario_set"]}
-                for f, r in zip(first_attempt_failures(wrong, "closed_loop"), wrong)]
+    failures = [{**failure_record(r, r["attempts"][0]["completion"], r["attempts"][0]["agent_action"], "closed_loop"),
+                 "episode": r["episode"], "step": r["step"], "scenario_set": r["scenario_set"]}
+                for r in load_from_disk(str(cl / "records")).to_list()
+                if r["attempts"][0]["agent_action"] != r["expert_action"]]
     if agent is None:
         agent = make_agent(spec, cfg)
     arms = {arm_name(s, cfg.reprompt_compare): make_reprompt(s, cfg.device, cfg.batch_size)

@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from ..models import SYMBOL_FILE, freeze_symbol_rows, read_symbol_marker
+from ..models import SYMBOL_FILE, freeze_symbol_rows, looks_local, read_symbol_marker
 from ..spec import copy_spec_range
 from ..states import PROMPT_KEYS
 from ..training import (
@@ -134,7 +134,7 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
     if fresh:
         return out
     name = model_args.model_name_or_path
-    local = name.startswith((".", "/", "runs/")) or name.count("/") != 1  # hub ids are exactly "org/name"
+    local = looks_local(name)
     if local and not Path(name).exists():
         raise FileNotFoundError(f"grpo: model_name_or_path={name!r} does not exist; train it first, e.g. "
                                 "`rulealign run recipes/tiny-cpu --only states traces sft` (about 6 minutes on CPU)")

@@ -59,8 +59,8 @@ class ActionScriptArguments:
                 "is shown and an unseen one (F) is copied like a seen one; later stages keep those rows frozen)."})
     symbol_embedding_std: float = field(default=0.1, metadata={"help": "Std of the random letter embeddings."})
     copy_warmup_steps: int = field(default=0, metadata={
-        "help": "Steps of unit-copy drills (short synthetic rows, pipeline.states.unit_copy_drills) before SFT on the "
-                "traces, so the copy of unseen unit symbols is learned first (0: none)."})
+        "help": "Steps of unit-copy drills (short synthetic rows, pipeline.teachers.unit_copy_drills) before SFT on "
+                "the traces, so the copy of unseen unit symbols is learned first (0: none)."})
     copy_warmup_rows: int = field(default=20000, metadata={"help": "Drill rows for the copy warm-up."})
 
     def __post_init__(self) -> None:
@@ -81,7 +81,7 @@ def copy_warmup(model: Any, tok: Any, script_args: ActionScriptArguments, traini
     from datasets import Dataset
     from trl import SFTTrainer
 
-    from ..states import unit_copy_drills
+    from ..teachers import unit_copy_drills
 
     drills = Dataset.from_list(unit_copy_drills(script_args.copy_warmup_rows, training_args.seed))
     steps = script_args.copy_warmup_steps
@@ -124,7 +124,8 @@ def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: 
         if not last_checkpoint(str(out)):
             curve.unlink(missing_ok=True)
         callbacks.append(learning_curve_callback(tok, rows[: script_args.curve_n], script_args.curve_every, curve,
-                                                 script_args.eval_batch_size, script_args.max_new_tokens))
+                                                 script_args.eval_batch_size, script_args.max_new_tokens,
+                                                 script_args.prompt_style))
     if script_args.copy_warmup_steps and not last_checkpoint(str(out)):
         copy_warmup(model, tok, script_args, training_args, out, callbacks[:1] if script_args.symbol_embeddings ==
                     "shuffled" else [])
