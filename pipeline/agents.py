@@ -7,10 +7,11 @@ Backends turn chat prompts into completions, batched:
 
 from __future__ import annotations
 
+import json
 import logging
 import time
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from typing import Any
 
 import numpy as np
@@ -90,17 +91,24 @@ class Decision:
     completion: str
     action: int | None
     tokens: int
-    latency_s: float
+    latency_s: float  # wall time of the generate call that produced it (the whole batch)
+    cached: bool = False  # answered from the agent's greedy decision cache (latency_s: the producing call's)
 
 
 class ActionAgent:
     """LM(state prompt [+ hint]) -> completion -> action."""
 
     def __init__(self, backend: Any, prompt_style: str = "compact", spec_range: Any = None,
-                 strict: bool = False) -> None:
+                 strict: bool = False, decision_cache: bool = False) -> None:
         """`spec_range`: the range the model was trained on (default: the checkpoint's spec_range.json, if any).
-        States outside it are counted and warned about once; `strict` makes them an error."""
+        States outside it are counted and warned about once; `strict` makes them an error.
+
+        `decision_cache`: greedy decoding is a function of the prompt, so a greedy, hint-free call answers a prompt
+        it has answered before from a cache instead of generating again (closed loops revisit the same states
+        thousands of times). The cached Decision keeps the latency of the call that computed it and says
+        `cached=True`. Sampled calls and calls with hints always generate."""
         self.backend, self.prompt_style, self.strict = backend, prompt_style, strict
+        self.cache: dict[str, Decision] | None = {} if decision_cache else None
         if spec_range is None and getattr(backend, "path", None):
             from .spec import read_spec_range
 
@@ -140,9 +148,32 @@ class ActionAgent:
 
     def act(self, rows: Sequence[dict[str, Any]], hints: Sequence[str | None] | None = None,
             do_sample: bool | None = None, seed: int | None = None) -> list[Decision]:
-        if hints is None or not any(hints):  # retries with hints re-ask the same states: count them once
+        plain = hints is None or not any(hints)
+        if plain:  # retries with hints re-ask the same states: count them once
             self.check_range(rows)
-        gens = self.backend.generate(self.prompts(rows, hints), do_sample=do_sample, seed=seed)
+        prompts = self.prompts(rows, hints)
+        sample = getattr(self.backend, "do_sample", False) if do_sample is None else do_sample
+        if self.cache is None or not plain or sample:
+            return self._generate(rows, prompts, do_sample, seed)
+        keys = [json.dumps(p, sort_keys=True) for p in prompts]
+        todo: dict[str, int] = {}
+        for i, k in enumerate(keys):
+            if k not in self.cache and k not in todo:
+                todo[k] = i
+        if todo:
+            idx = list(todo.values())
+            for k, d in zip(todo, self._generate([rows[i] for i in idx], [prompts[i] for i in idx], False, seed)):
+                self.cache[k] = d
+        fresh = set(todo)
+        out = []
+        for k in keys:
+            d = self.cache[k]
+            out.append(d if k in fresh else replace(d, cached=True))
+            fresh.discard(k)  # a prompt twice in one call: the second is answered from the first
+        return out
+
+    def _generate(self, rows, prompts, do_sample, seed) -> list[Decision]:
+        gens = self.backend.generate(prompts, do_sample=do_sample, seed=seed)
         return [Decision(g.text, parse_completion(g.text, r.get("unit", "Q")).action, g.tokens, g.latency_s)
                 for g, r in zip(gens, rows)]
 

@@ -152,7 +152,7 @@ def decide(
 ) -> list[dict[str, Any]]:
     """Attempts for every row at once; returns one result per row (attempts, outcome, latency)."""
     n = len(rows)
-    res = [{"attempts": [], "outcome": "failure", "latency_s": 0.0, "tokens": 0, "leaked_hints": 0}
+    res = [{"attempts": [], "outcome": "failure", "latency_s": 0.0, "tokens": 0, "leaked_hints": 0, "cached": False}
            for _ in range(n)]
     hints: list[str | None] = [None] * n
     active = list(range(n))
@@ -170,7 +170,10 @@ def decide(
             d = dec[j]
             res[i]["attempts"].append({"completion": d.completion, "agent_action": d.action, "hint": hints[i],
                                        "valid": bool(ok[j]), "tokens": int(d.tokens)})
-            res[i]["latency_s"] += dt
+            cached = bool(getattr(d, "cached", False))
+            # a cached answer costs what its producing call cost, not this call's (near-zero) wall time
+            res[i]["latency_s"] += d.latency_s if cached else dt
+            res[i]["cached"] |= cached and k == 0
             res[i]["tokens"] += int(d.tokens)
             if ok[j]:
                 res[i]["outcome"] = "pass" if k == 0 else "reprompt_success"

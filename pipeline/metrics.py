@@ -43,6 +43,7 @@ def summarize(records: Sequence[dict[str, Any]], after: int = 100) -> dict[str, 
         "throughput_per_s": float(n / sum(r["latency_s"] / max(int(r.get("batch_size", 1)), 1) for r in records))
         if lat.sum() > 0 else float("nan"),
         "leaked_hints": int(sum(r.get("leaked_hints", 0) for r in records)),
+        "cached_share": float(np.mean([bool(r.get("cached", False)) for r in records])),
     }
     # format consistency: every attempt's completion parses with the prompt's unit
     total = ok = 0

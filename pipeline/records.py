@@ -61,6 +61,7 @@ class StepRecord:
     batch_size: int = 1  # decisions in the batched call(s): latency_s / batch_size is this step's share
     tokens: int = 0
     leaked_hints: int = 0
+    cached: bool = False  # the first answer came from the greedy decision cache (agents.ActionAgent)
     # the plant (None for static protocols)
     T_next: float | None = None
     in_range: bool | None = None
@@ -91,6 +92,7 @@ def step_record(protocol: str, scenario_set: str | None, episode: int, step: int
         first_correct=first == int(expert_action), final_correct=final == int(expert_action),
         fallback=result["outcome"] == "failure", latency_s=float(result["latency_s"]), batch_size=int(batch_size),
         tokens=int(result["tokens"]),
-        leaked_hints=int(result["leaked_hints"]), T_next=T_next, in_range=in_range,
+        leaked_hints=int(result["leaked_hints"]), cached=bool(result.get("cached", False)), T_next=T_next,
+        in_range=in_range,
     )
     return asdict(rec)

@@ -152,3 +152,54 @@ def test_comparison_with_no_failures_saves_and_reports(tmp_path):
     assert load_comparisons(tmp_path) == ([], ["grpo"])
     results, md = reprompt_table([], ["grpo"])
     assert results == [] and "none to replay" in md
+
+
+class CountingBackend:
+    """Answers with an action that depends on the prompt only; counts the prompts it had to generate for."""
+
+    def __init__(self):
+        self.generated = 0
+        self.calls = 0
+
+    def generate(self, prompts, do_sample=None, seed=None):
+        import zlib
+
+        from pipeline.agents import Generation
+
+        self.calls += 1
+        self.generated += len(prompts)
+        out = []
+        for p in prompts:
+            a = zlib.crc32(p[-1]["content"].encode()) % 3 - 1  # a function of the prompt, like greedy decoding
+            text = f"<think>x {seed if do_sample else ''}</think><answer>{action_text(a)}</answer>"
+            out.append(Generation(text, 5, 0.25))
+        return out
+
+
+def test_decision_cache_answers_repeated_greedy_prompts_once():
+    from pipeline.agents import ActionAgent
+
+    scn = sample_scenarios(4, 60, seed=3, kind="feasible")
+    plain = CountingBackend()
+    recs_plain = run_closed_loop(scn, ActionAgent(plain), LoopConfig(n_max=1), progress=False)
+    cached = CountingBackend()
+    agent = ActionAgent(cached, decision_cache=True)
+    recs = run_closed_loop(scn, agent, LoopConfig(n_max=1), progress=False)
+    unique = {(r["T"], r["T_low"], r["T_high"], r["T_safe_low"], r["T_safe_high"], r["a_prev"]) for r in recs}
+    assert plain.generated == len(recs_plain) == 240
+    assert cached.generated == len(unique) < 240  # each distinct prompt generated exactly once
+    # the loop itself is unchanged: the same actions, the same trajectory
+    assert [r["executed_action"] for r in recs] == [r["executed_action"] for r in recs_plain]
+    assert [r["T_next"] for r in recs] == [r["T_next"] for r in recs_plain]
+    hits = [r for r in recs if r["cached"]]
+    assert len(hits) == 240 - len(unique) and not any(r["cached"] for r in recs_plain)
+    assert all(r["latency_s"] == 0.25 for r in hits)  # the producing call's latency, not ~0
+    assert summarize(recs)["cached_share"] == pytest.approx(len(hits) / 240)
+    # sampled and hinted calls always generate
+    rows = recs[:3]
+    before = cached.generated
+    agent.act(rows, do_sample=True, seed=1)
+    agent.act(rows, hints=["Wait... look again."] * 3)
+    assert cached.generated == before + 6
+    agent.act(rows)
+    assert cached.generated == before + 6

@@ -80,6 +80,10 @@ class EvalConfig:
     band: float = field(default=2.0, metadata={"help": "Spec band."})
     safety_margin: float = field(default=5.0, metadata={"help": "Spec safety margin."})
     device: str | None = field(default=None, metadata={"help": "cpu / cuda."})
+    decision_cache: bool = field(default=True, metadata={
+        "help": "Local models answer a greedy, hint-free prompt they answered before from a cache (closed loops "
+                "revisit states; the record keeps the producing call's latency and says cached). Never used for "
+                "the batch-1 latency run, sampled retries or hinted retries."})
     strict_spec_range: bool = field(default=False, metadata={
         "help": "Stop when a state lies outside the spec range a checkpoint was trained on (default: warn, count)."})
     overwrite: bool = field(default=False, metadata={"help": "Rerun finished runs."})
@@ -126,12 +130,13 @@ def make_agent(spec: str, cfg: EvalConfig) -> Any:
     if spec.startswith("vllm:"):
         from ..agents import VLLMBackend
 
-        return ActionAgent(VLLMBackend(spec.split(":", 1)[1], cfg.max_new_tokens), cfg.prompt_style)
+        return ActionAgent(VLLMBackend(spec.split(":", 1)[1], cfg.max_new_tokens), cfg.prompt_style,
+                           decision_cache=cfg.decision_cache)
     if not Path(spec).exists():
         raise FileNotFoundError(f"controllers entry {spec!r}: no such checkpoint (or use 'hrbc' / 'openai:<model>')")
     return ActionAgent(TransformersBackend.from_path(spec, cfg.device, max_new_tokens=cfg.max_new_tokens,
                                                      batch_size=cfg.batch_size), cfg.prompt_style,
-                       strict=cfg.strict_spec_range)
+                       strict=cfg.strict_spec_range, decision_cache=cfg.decision_cache)
 
 
 def scenario_sets(cfg: EvalConfig, episodes: int, steps: int) -> tuple[Scenarios, list[str]]:
@@ -224,7 +229,8 @@ def run_evaluate(cfg: EvalConfig) -> Path:
                                              "family_n", "seed",
                                              "n_max", "starts_steps",
                                              "retry_temperature",
-                                             "prompt_style", "max_new_tokens", "band", "safety_margin")}}
+                                             "prompt_style", "max_new_tokens", "band", "safety_margin",
+                                             "decision_cache")}}
             if not cfg.overwrite and is_fresh(folder, key):
                 logger.info("evaluate: %s/%s is up to date, skipping", name, run)
                 continue
@@ -242,8 +248,12 @@ def run_evaluate(cfg: EvalConfig) -> Path:
 
                     rows = load_eval_set(cfg.benchmark_set)[: cfg.benchmark_states]
                 if run == "benchmark_batch1":  # one decision per call: the latency a deployed agent sees
-                    records = run_static(rows[: cfg.latency_states], agent, loop_cfg, reprompt, protocol="benchmark",
-                                         seed=cfg.seed, batch=1)
+                    cache, agent.cache = getattr(agent, "cache", None), None  # every decision generated
+                    try:
+                        records = run_static(rows[: cfg.latency_states], agent, loop_cfg, reprompt,
+                                             protocol="benchmark", seed=cfg.seed, batch=1)
+                    finally:
+                        agent.cache = cache
                 else:
                     records = run_static(rows, agent, loop_cfg, reprompt, protocol=run, seed=cfg.seed)
                 hrbc = None

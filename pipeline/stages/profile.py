@@ -59,7 +59,7 @@ def run_profile(cfg: ProfileConfig) -> Path:
         return out
     backend = TransformersBackend.from_path(cfg.model, cfg.device, max_new_tokens=cfg.max_new_tokens,
                                             batch_size=cfg.batch_size, temperature=cfg.temperature)
-    agent = ActionAgent(backend, cfg.prompt_style)
+    agent = ActionAgent(backend, cfg.prompt_style, decision_cache=True)  # greedy repeats of the loop: cached
     t0 = time.perf_counter()
     fails: list[dict[str, Any]] = []
     # 1) closed loop on hard scenarios (the agent's own actions; expert fallback keeps it on track)
