@@ -5,6 +5,7 @@
 - states: generating + labelling 1,000,000 states (no prompts); rendering prompts for 100,000.
 - lockstep: the protocol (i) loop with all 30 episodes advanced together vs one episode at a time.
 - latency: per-decision latency (p50/p95/p99) of the tiny model at batch 1.
+- decision_cache: the protocol (i) loop with and without the greedy decision cache (same actions).
 The model sections need a trained checkpoint (default runs/tiny-cpu/grpo; `make demo` makes it).
 """
 
@@ -98,7 +99,29 @@ def bench_latency(model: str = "runs/tiny-cpu/grpo", n: int = 200):
              f"p50 {p50:.1f} ms, p95 {p95:.1f} ms, p99 {p99:.1f} ms, {np.mean(toks):.1f} tokens")]
 
 
-SECTIONS = {"states": bench_states, "lockstep": bench_lockstep, "latency": bench_latency}
+def bench_decision_cache(model: str = "runs/tiny-cpu/grpo", episodes: int = 30, steps: int = 100):
+    """Protocol (i) loop (greedy, rule validator, no reprompts) with and without the decision cache."""
+    from pipeline.agents import ActionAgent, TransformersBackend
+    from pipeline.loop import LoopConfig, run_closed_loop
+    from pipeline.plant import sample_scenarios
+
+    scn = sample_scenarios(episodes, steps, seed=7, stream="eval")
+    res = {}
+    for cache in (False, True):
+        agent = ActionAgent(TransformersBackend.from_path(model, "cpu", batch_size=512), decision_cache=cache)
+        t = time.perf_counter()
+        recs = run_closed_loop(scn, agent, LoopConfig(n_max=1), None, progress=False)
+        res[cache] = (time.perf_counter() - t, [r["executed_action"] for r in recs],
+                      float(np.mean([r["cached"] for r in recs])))
+    same = sum(a == b for a, b in zip(res[False][1], res[True][1]))
+    return [(f"loop {episodes} x {steps}, no decision cache", res[False][0], ""),
+            (f"loop {episodes} x {steps}, decision cache", res[True][0],
+             f"{res[False][0] / res[True][0]:.2f}x faster; {100 * res[True][2]:.1f} % of steps cached; same actions "
+             f"{same}/{len(res[True][1])}")]
+
+
+SECTIONS = {"states": bench_states, "lockstep": bench_lockstep, "latency": bench_latency,
+            "decision_cache": bench_decision_cache}
 
 
 def main() -> None:

@@ -241,14 +241,25 @@ def sample_spec_states(n: int, rng: np.random.Generator, spec_range: Any = None,
             "on_threshold": on_threshold}
 
 
-def unit_pool(n: int = 400, seed: int = 0, exclude: str = NEVER_IN_POOL) -> list[str]:
-    """The unit symbols training data draws from: every single letter but the excluded ones, then 2- and
-    3-letter symbols that contain none of them (a fixed list for a seed)."""
+UNIT_POOL_SIZE = 1000
+
+
+def unit_pool(n: int = UNIT_POOL_SIZE, seed: int = 0, exclude: str = NEVER_IN_POOL,
+              three_share: float = 0.6, repeat_share: float = 0.3) -> list[str]:
+    """The unit symbols training data draws from (a fixed list for a seed): every single letter but the excluded
+    ones, then 2- and 3-letter symbols that contain none of them. Of the multi-letter symbols, `three_share` have
+    three letters and `repeat_share` repeat a letter (`mm`, `kWk`, `ddj`): a copy that only follows "the letter
+    after the one just written" fails on those, so the pool makes the model track positions too."""
     letters = [c for c in LETTERS if c not in exclude]
     rng = np.random.default_rng([seed, 4242])
     pool, seen = list(letters), set(letters)
     while len(pool) < n:
-        u = "".join(rng.choice(letters, int(rng.integers(2, 4))))
+        k = 3 if rng.random() < three_share else 2
+        u = list(rng.choice(letters, k))
+        if rng.random() < repeat_share:
+            i, j = rng.choice(k, 2, replace=False)
+            u[j] = u[i]
+        u = "".join(u)
         if u not in seen:
             pool.append(u)
             seen.add(u)
@@ -318,7 +329,7 @@ def mixed_states(n: int, seed: int, stream: str, spec_fraction: float = 0.0, **g
 
 
 def draw_units(n: int, seed: int, units: Sequence[str] = ("Q",), pool_share: float = 0.0,
-               pool_size: int = 400) -> list[str]:
+               pool_size: int = UNIT_POOL_SIZE) -> list[str]:
     """One unit symbol per row: from the training pool (never F) with probability pool_share, else from `units`."""
     rng = np.random.default_rng([seed, 31337])
     pool = unit_pool(pool_size)

@@ -8,6 +8,7 @@ from pipeline.rules import RULES, expert_action_tenths
 from pipeline.spec import PAPER_GRID, SUPPORTED_RANGE, SpecRange, read_spec_range, write_spec_range
 from pipeline.states import (
     FAMILIES,
+    UNIT_POOL_SIZE,
     NEVER_IN_POOL,
     draw_units,
     family_states,
@@ -50,7 +51,11 @@ def test_mixed_states_without_spec_rows_are_the_grid_states():
 
 def test_unit_pool_never_holds_F_and_unseen_units_are_not_in_it():
     pool = unit_pool()
-    assert len(pool) == len(set(pool)) == 400
+    assert len(pool) == len(set(pool)) == UNIT_POOL_SIZE
+    assert pool == unit_pool(2 * UNIT_POOL_SIZE)[:UNIT_POOL_SIZE]  # a smaller pool is a prefix of a larger one
+    multi = [u for u in pool if len(u) > 1]
+    assert 0.2 < np.mean([len(set(u)) < len(u) for u in multi]) < 0.4  # repeated letters well represented
+    assert 0.5 < np.mean([len(u) == 3 for u in multi]) < 0.7
     assert not any(NEVER_IN_POOL in u for u in pool)
     assert all(1 <= len(u) <= 3 and u.isascii() and u.isalpha() for u in pool)
     unseen = unseen_units(2000, np.random.default_rng(1), pool)

@@ -14,7 +14,7 @@ from pathlib import Path
 from ..artifacts import check_replaceable, dataset_card, is_fresh, push_dataset, save_dataset_dir
 from ..rules import RULES
 from ..spec import PAPER_GRID, SUPPORTED_RANGE, RequirementSpec, SpecRange, validate_unit, write_spec_range
-from ..states import draw_units, mixed_states, rule_shares, states_to_columns
+from ..states import UNIT_POOL_SIZE, draw_units, mixed_states, rule_shares, states_to_columns
 from ..text import PROMPT_STYLES
 
 logger = logging.getLogger(__name__)
@@ -48,13 +48,17 @@ class StatesConfig:
     pool_unit_share: float = field(default=0.0, metadata={
         "help": "Share of rows whose unit symbol comes from the training pool (1-3 letters, never F) instead of "
                 "`units`."})
-    unit_pool_size: int = field(default=400, metadata={"help": "Symbols in the training unit pool."})
+    unit_pool_size: int = field(default=UNIT_POOL_SIZE, metadata={
+        "help": f"Symbols of the training unit pool used (the first N of pipeline.states.unit_pool; at most "
+                f"{UNIT_POOL_SIZE}, the pool the generalization families' unseen symbols are drawn outside of)."})
     prompt_style: str = field(default="compact", metadata={"help": f"One of {list(PROMPT_STYLES)}."})
     episode_steps: int = field(default=500, metadata={"help": "Steps per simulated episode."})
     push_to_hub: str | None = field(default=None, metadata={"help": "Hub dataset repo id to push to."})
     overwrite: bool = field(default=False, metadata={"help": "Rebuild even if a fresh artifact exists."})
 
     def __post_init__(self) -> None:
+        if not 1 <= self.unit_pool_size <= UNIT_POOL_SIZE:
+            raise ValueError(f"unit_pool_size={self.unit_pool_size}; allowed: 1..{UNIT_POOL_SIZE}")
         if self.episode_steps < 1:
             raise ValueError(f"episode_steps={self.episode_steps}; allowed: an integer >= 1")
         if self.n < 1 or self.n_test < 0:
