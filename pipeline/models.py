@@ -149,11 +149,30 @@ def build_tiny_model(cfg: TinyModelConfig) -> Path:
     return out
 
 
-def load_tokenizer(name_or_path: str, revision: str | None = None, trust_remote_code: bool = False) -> Any:
-    from transformers import AutoTokenizer
+GENERIC_TOKENIZER_CLASSES = ("TokenizersBackend", "PreTrainedTokenizerFast")
 
-    tok = AutoTokenizer.from_pretrained(name_or_path, revision=revision, trust_remote_code=trust_remote_code,
-                                        padding_side="left")
+
+def load_tokenizer(name_or_path: str, revision: str | None = None, trust_remote_code: bool = False) -> Any:
+    """AutoTokenizer, except for a folder whose tokenizer is a generic `tokenizer.json` (the tiny model's): that one
+    is loaded as saved. AutoTokenizer would pick the model type's class (Qwen2Tokenizer for a Qwen2 config), which
+    rebuilds the pre-tokenizer from Qwen's pattern and so drops the tiny tokenizer's own rules (one token per
+    unit-symbol letter): `le` in `+2le` became one learned token instead of two opaque letters."""
+    import json
+
+    from transformers import AutoTokenizer, PreTrainedTokenizerFast
+
+    cfg = Path(name_or_path) / "tokenizer_config.json"
+    generic = False
+    if cfg.is_file() and (Path(name_or_path) / "tokenizer.json").is_file():
+        try:
+            generic = json.loads(cfg.read_text()).get("tokenizer_class") in GENERIC_TOKENIZER_CLASSES
+        except ValueError:
+            generic = False
+    if generic:
+        tok = PreTrainedTokenizerFast.from_pretrained(name_or_path, padding_side="left")
+    else:
+        tok = AutoTokenizer.from_pretrained(name_or_path, revision=revision, trust_remote_code=trust_remote_code,
+                                            padding_side="left")
     if tok.pad_token is None:
         tok.pad_token = tok.eos_token
     return tok

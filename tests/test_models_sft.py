@@ -34,6 +34,20 @@ def test_tiny_model_round_trips(tiny):
     assert tok.decode(tok("unit=F")["input_ids"]) == "unit=F"  # unseen symbols still encode
 
 
+def test_tiny_tokenizer_keeps_its_pre_tokenizer_through_save_and_load(tiny, tmp_path):
+    """AutoTokenizer alone would load a Qwen2Tokenizer that rebuilds Qwen's pre-tokenizer, so a unit such as `le`
+    (a merge of the task's words) became one learned token: unseen symbols then failed where pool ones did not."""
+    from pipeline.models import load_tokenizer
+
+    tok = load_tokenizer(str(tiny))
+    tok.save_pretrained(tmp_path / "ckpt")  # what every trainer stage does with the tokenizer it was given
+    for t in (tok, load_tokenizer(str(tmp_path / "ckpt"))):
+        for unit in ("le", "ee", "Ea", "ty", "no", "hi", "lo", "shi", "kWh", "F"):
+            assert t.tokenize(f"prev=-2{unit} unit={unit}")[-len(unit):] == list(unit), (unit, type(t).__name__)
+            assert t.tokenize(f"<answer>+{unit}</answer>") == ["<answer>", "+", *unit, "</answer>"]
+        assert t.padding_side == "left" and t.chat_template and t.eos_token == "<|im_end|>"
+
+
 def test_sft_changes_parameters_and_lowers_loss(tiny, tmp_path):
     states, traces = tmp_path / "states", tmp_path / "traces"
     main(["states", "--n", "400", "--n_test", "20", "--seed", "1", "--out", str(states)])

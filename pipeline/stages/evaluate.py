@@ -221,6 +221,9 @@ def run_evaluate(cfg: EvalConfig) -> Path:
                                             "reprompt": cfg.reprompt if v != "none" else "none",
                                             "n_max": cfg.n_max if v != "none" else 1}))
         for run, opts in runs:
+            if spec == "hrbc" and opts["reprompt"] != "none":
+                # hints cannot change a rule controller's answer: writing them would only cost time
+                opts = {**opts, "reprompt": "none"}
             folder = out / name / run
             key = {"controller": spec, "run": run, "opts": opts, "inputs": input_identity(spec, opts["reprompt"]),
                    "cfg": {
