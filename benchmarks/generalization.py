@@ -5,7 +5,11 @@ like training, hot and negative setpoints, narrow and wide bands/margins, the un
 symbols never in the training pool; their states come from the `generalization` seed stream, which no
 stage trains on. `--fresh SEED` draws new states of every family from that stream instead (another root
 seed than the published one), and `--states FILE.jsonl` scores any state file (e.g. from your own
-generator) as one more family. The states and every decision are saved under --out.
+generator) as one more family. `--uniform N` adds a family from a deliberately plain generator written
+apart from the package's samplers: setpoint, band and margin uniform over the whole supported range,
+T uniform around the safety envelope (a fifth exactly on a threshold, a fifth within 0.3 degC of one),
+any a_prev, and a unit of 1-3 random ASCII letters outside the training pool. The states and every
+decision are saved under --out.
 
     python benchmarks/generalization.py --model runs/tiny-cpu/sft runs/tiny-cpu/grpo
 """
@@ -30,6 +34,33 @@ def family_states(name: str, n: int, fresh: int | None) -> list[dict]:
     return rows_from_columns(draw(name, n, fresh), STATE_FIELDS)
 
 
+def uniform_states(n: int, seed: int) -> list[dict]:
+    """States from anywhere in the supported range, drawn without the package's samplers (see the module doc)."""
+    import random
+
+    from pipeline.states import LETTERS, unit_pool
+
+    rnd, pool, out = random.Random(seed), set(unit_pool()), []
+    while len(out) < n:
+        s = rnd.randint(-300, 1200)  # tenths: T_set in [-30, 120]
+        b = rnd.randint(5, 50)  # band in [0.5, 5]
+        m = rnd.randint(b + 1, 150)  # margin in (band, 15]
+        th = [s - b, s + b, s - m, s + m]
+        x = rnd.random()
+        if x < 0.2:
+            T = rnd.choice(th)
+        elif x < 0.4:
+            T = rnd.choice(th) + rnd.choice([-3, -2, -1, 1, 2, 3])
+        else:
+            T = rnd.randint(s - m - 100, s + m + 100)
+        unit = "".join(rnd.choice(LETTERS) for _ in range(rnd.randint(1, 3)))
+        if unit in pool:
+            continue
+        out.append({"T": T / 10, "T_low": th[0] / 10, "T_high": th[1] / 10, "T_safe_low": th[2] / 10,
+                    "T_safe_high": th[3] / 10, "a_prev": rnd.randint(-2, 2), "unit": unit})
+    return out
+
+
 def main() -> None:
     from pipeline.cli import main as cli
     from pipeline.states import FAMILIES
@@ -41,11 +72,15 @@ def main() -> None:
     ap.add_argument("--families", nargs="+", default=list(FAMILIES))
     ap.add_argument("--fresh", type=int, default=None, help="draw the families anew with this root seed")
     ap.add_argument("--states", nargs="*", default=[], help="extra JSONL state files, each scored as a family")
+    ap.add_argument("--uniform", type=int, default=0, help="add N states of the plain uniform generator")
+    ap.add_argument("--uniform_seed", type=int, default=2026)
     ap.add_argument("--batch_size", type=int, default=512)
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
     sets = {f: family_states(f, args.n, args.fresh) for f in args.families}
+    if args.uniform:
+        sets["uniform_any_spec"] = uniform_states(args.uniform, args.uniform_seed)
     for p in args.states:
         sets[Path(p).stem] = [json.loads(x) for x in Path(p).read_text().splitlines() if x.strip()]
     results = []

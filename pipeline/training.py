@@ -242,15 +242,55 @@ def family_rows(name: str, n: int, seed: int = 7) -> list[dict[str, Any]]:
     return rows_from_columns(family_states(name, n, seed), (*HELDOUT_COLUMNS, "T_set", "T_out"))
 
 
-def evaluate_families(model: Any, tok: Any, script_args: Any) -> dict[str, dict[str, Any]]:
-    """Greedy accuracy and format rate per generalization family (script_args.eval_families)."""
-    out = {}
+FAMILY_DECISIONS = "family_decisions.jsonl"
+
+
+def evaluate_families(model: Any, tok: Any, script_args: Any, out_dir: str | Path | None = None,
+                      ) -> dict[str, dict[str, Any]]:
+    """Greedy accuracy and format rate per generalization family (script_args.eval_families). With `out_dir`, the
+    per-state decisions go to its family_decisions.jsonl (the eval stage's generalization protocol reuses them)."""
+    out, saved = {}, []
     for name in getattr(script_args, "eval_families", []) or []:
         rows = family_rows(name, script_args.eval_family_n)
         res = evaluate_heldout(model, tok, rows, script_args.eval_batch_size, script_args.max_new_tokens,
                                getattr(script_args, "prompt_style", "compact"))
         out[name] = {"n": res["n"], "accuracy": res["accuracy"], "format_rate": res["format_rate"],
                      "errors": res["errors"], "mean_tokens": res["mean_tokens"]}
+        saved += [{**r, "family": name, "completion": d.completion, "agent_action": d.action, "tokens": d.tokens,
+                   "latency_s": d.latency_s, "batch_size": min(len(rows), script_args.eval_batch_size)}
+                  for r, d in zip(rows, res["decisions"])]
+    if out_dir is not None and out:
+        from .artifacts import write_jsonl_atomic
+
+        write_jsonl_atomic(Path(out_dir) / FAMILY_DECISIONS, saved)
+    return out
+
+
+def saved_family_decisions(model_dir: str, families: list[str], n: int, prompt_style: str, max_new_tokens: int,
+                           ) -> dict[str, list[dict[str, Any]]] | None:
+    """The greedy decisions a checkpoint's own stage saved on the first n states of each family, when it scored
+    them the same way (prompt style, completion budget) and the states are today's published ones; else None."""
+    from .artifacts import read_manifest
+
+    d = Path(model_dir)
+    m, f = read_manifest(d), d / FAMILY_DECISIONS
+    if m is None or not f.is_file():
+        return None
+    old = (m.get("config") or {}).get("script") or {}
+    if (old.get("prompt_style", "compact") != prompt_style or old.get("max_new_tokens") != max_new_tokens
+            or int(old.get("eval_family_n") or 0) < n or not set(families) <= set(old.get("eval_families") or [])):
+        return None
+    by: dict[str, list[dict[str, Any]]] = {}
+    for line in f.read_text().splitlines():
+        if line.strip():
+            r = json.loads(line)
+            by.setdefault(r["family"], []).append(r)
+    out = {}
+    for name in families:
+        recs, rows = by.get(name, [])[:n], family_rows(name, n)
+        if len(recs) != len(rows) or any(any(r[k] != s[k] for k in HELDOUT_COLUMNS) for r, s in zip(recs, rows)):
+            return None
+        out[name] = recs
     return out
 
 

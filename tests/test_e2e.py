@@ -94,6 +94,17 @@ def test_micro_recipe_end_to_end(tmp_path, capsys):
                   for r in load_from_disk(str(runs / "eval" / "grpo" / "closed_loop" / "records")))
     assert all(r["wrong_first"] == n_wrong for r in comp if r["source"] == "closed_loop")
     assert "Reprompt agents on the same wrong first answers" in md
+    # the generalization protocol reuses the decisions the SFT and GRPO stages saved on the same family states
+    for ctrl in ("sft", "grpo"):
+        summ = json.loads((runs / "eval" / ctrl / "generalization" / "summary.json").read_text())
+        assert summ["decisions_from"] == str(runs / ctrl / "family_decisions.jsonl")
+        by: dict = {}
+        for line in (runs / ctrl / "family_decisions.jsonl").read_text().splitlines():
+            r = json.loads(line)
+            by.setdefault(r["family"], []).append(r)
+        recs = load_from_disk(str(runs / "eval" / ctrl / "generalization" / "records"))
+        assert [r["attempts"][0]["completion"] for r in recs] == [r["completion"] for f in by.values() for r in f[:6]]
+        assert all(r["cached"] for r in recs)
     v = subprocess.run([sys.executable, str(REPO / "eval" / "verify_report.py"), "--eval_dir", str(runs / "eval"),
                         "--report", str(runs / "report"), "--reprompt_dir", str(runs / "reprompt")],
                        capture_output=True, text=True)

@@ -1,3 +1,4 @@
+import json
 """The supported spec range: sampling over it, unit pools, families, range checks, unit-letter tokens."""
 
 import numpy as np
@@ -172,3 +173,25 @@ def test_training_longer_still_resumes(tmp_path):
     (tmp_path / "checkpoint-2").mkdir()
     assert set_aside_stale_checkpoints(tmp_path, {"train": {"max_steps": 3, "learning_rate": 1e-3}}) == []
     assert set_aside_stale_checkpoints(tmp_path, {"train": {"max_steps": 3, "learning_rate": 2e-3}})
+
+
+def test_saved_family_decisions_are_reused_only_when_they_score_the_same_states_the_same_way(tmp_path):
+    from pipeline.artifacts import write_manifest
+    from pipeline.training import FAMILY_DECISIONS, family_rows, saved_family_decisions
+
+    fams = ["hot_setpoints", "unit_F"]
+    script = {"prompt_style": "compact", "max_new_tokens": 96, "eval_family_n": 10, "eval_families": fams}
+    write_manifest(tmp_path, {"script": script}, "sft")
+    saved = [{**r, "family": f, "completion": "<answer>+Q</answer>", "agent_action": 1, "tokens": 3}
+             for f in fams for r in family_rows(f, 10)]
+    (tmp_path / FAMILY_DECISIONS).write_text("\n".join(json.dumps(r) for r in saved) + "\n")
+    got = saved_family_decisions(str(tmp_path), fams, 6, "compact", 96)
+    assert got is not None and [len(v) for v in got.values()] == [6, 6]
+    assert got["unit_F"][0]["T"] == family_rows("unit_F", 1)[0]["T"]
+    assert saved_family_decisions(str(tmp_path), fams, 11, "compact", 96) is None  # more states than were scored
+    assert saved_family_decisions(str(tmp_path), fams, 6, "full", 96) is None  # another prompt style
+    assert saved_family_decisions(str(tmp_path), fams, 6, "compact", 160) is None  # another completion budget
+    assert saved_family_decisions(str(tmp_path), ["wide_bands"], 6, "compact", 96) is None  # a family not scored
+    saved[0]["T"] += 0.1  # the published states changed since
+    (tmp_path / FAMILY_DECISIONS).write_text("\n".join(json.dumps(r) for r in saved) + "\n")
+    assert saved_family_decisions(str(tmp_path), fams, 6, "compact", 96) is None

@@ -183,6 +183,44 @@ def _hrbc_reference(scn: Scenarios, names: list[str], cfg: EvalConfig) -> dict[s
     return out
 
 
+def _generalization_records(spec: str, agent: Any, loop_cfg: LoopConfig, reprompt: Any, cfg: EvalConfig,
+                            ) -> tuple[list[dict[str, Any]], str | None]:
+    """Greedy first answers per family, and where they came from (None: generated now). A local checkpoint whose
+    own stage saved its decisions on these very states, scored the same way, is not asked again (with
+    decision_cache): its records are built from those decisions, marked cached."""
+    from ..data import load_eval_set
+    from ..records import step_record
+    from ..training import FAMILY_DECISIONS, saved_family_decisions
+
+    saved = None
+    if Path(spec).is_dir() and cfg.decision_cache:
+        saved = saved_family_decisions(spec, list(cfg.families), cfg.family_n, cfg.prompt_style, cfg.max_new_tokens)
+    if saved is None:
+        rows, names = [], []
+        for fam in cfg.families:
+            part = load_eval_set(f"generalization/{fam}")[: cfg.family_n]
+            rows += part
+            names += [fam] * len(part)
+        return run_static(rows, agent, loop_cfg, reprompt, protocol="generalization", seed=cfg.seed,
+                          scenario_sets=names), None
+    logger.info("evaluate: generalization of %s from its stage's saved decisions (%s)", spec, FAMILY_DECISIONS)
+    records, i = [], 0
+    for fam in cfg.families:
+        for r in saved[fam]:
+            a = r["agent_action"]
+            ok = a is not None and a == r["expert_action"]
+            res = {"attempts": [{"completion": r["completion"], "agent_action": a, "hint": None, "valid": ok,
+                                 "tokens": int(r["tokens"])}],
+                   "outcome": "pass" if ok else "failure", "latency_s": float(r.get("latency_s", 0.0)),
+                   "tokens": int(r["tokens"]), "leaked_hints": 0, "cached": True}
+            a_star = r["expert_action"]
+            executed = a if ok else a_star  # expert fallback, as the generated run does
+            records.append(step_record("generalization", fam, 0, i, r, a_star, r["rule"], res, executed,
+                                       batch_size=int(r.get("batch_size", 1))))
+            i += 1
+    return records, str(Path(spec) / FAMILY_DECISIONS)
+
+
 def run_evaluate(cfg: EvalConfig) -> Path:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -261,15 +299,8 @@ def run_evaluate(cfg: EvalConfig) -> Path:
                     records = run_static(rows, agent, loop_cfg, reprompt, protocol=run, seed=cfg.seed)
                 hrbc = None
             elif run == "generalization":
-                from ..data import load_eval_set
-
-                rows, names = [], []
-                for fam in cfg.families:
-                    part = load_eval_set(f"generalization/{fam}")[: cfg.family_n]
-                    rows += part
-                    names += [fam] * len(part)
-                records = run_static(rows, agent, loop_cfg, reprompt, protocol=run, seed=cfg.seed,
-                                     scenario_sets=names)
+                records, source = _generalization_records(spec, agent, loop_cfg, reprompt, cfg)
+                opts = {**opts, "decisions_from": source}
                 hrbc = None
             elif run == "starts":
                 scn = start_scenarios(cfg.starts_steps, cfg.seed)

@@ -170,7 +170,7 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
                                script_args.prompt_style)
         err_b, err_a = 1 - before["accuracy"], 1 - res["accuracy"]
         rel = (err_b - err_a) / err_b if err_b > 0 else None  # undefined: no error to reduce
-        fam = evaluate_families(trainer.model, tok, script_args)
+        fam = evaluate_families(trainer.model, tok, script_args, out)
         summary = {"stage": "grpo", "checkpoint": str(out), "accuracy_before": before["accuracy"],
                    "error_rate_before": err_b, "error_rate_after": err_a, "relative_error_reduction": rel,
                    "per_rule_before": before["per_rule"], "per_family": fam, "per_family_before": fam_before}

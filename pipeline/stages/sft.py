@@ -144,7 +144,7 @@ def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: 
     if rows and trainer.is_world_process_zero():
         res = evaluate_heldout(trainer.model, tok, rows, script_args.eval_batch_size, script_args.max_new_tokens,
                                script_args.prompt_style)
-        fam = evaluate_families(trainer.model, tok, script_args)
+        fam = evaluate_families(trainer.model, tok, script_args, out)
         write_heldout(out, res, rows, {"stage": "sft", "checkpoint": str(out), "per_family": fam})
         extra["heldout_accuracy"] = res["accuracy"]
         if fam:

@@ -19,3 +19,5 @@ reprompt_compare_temperatures: [0.0, 1.0]
 remap_unit: F
 remap_validators: [none, twin]   # protocol (iii) with no validator and with the digital twin
 batch_size: 512
+# states per generalization family: the SFT and GRPO stages scored the same 500 (their saved decisions are reused)
+family_n: 500

@@ -4,9 +4,9 @@ out: runs/tiny-cpu/profile
 seed: 7
 episodes: 20
 steps: 150
-threshold_states: 4000
+threshold_states: 2000
 sample_passes: 2
 temperature: 1.0
-heldout_states: 4000
+heldout_states: 2000
 target_failures: 5000
 batch_size: 500

@@ -15,6 +15,9 @@ eval_family_n: 500
 # unit symbols as opaque symbols: the letter tokens share fixed random vectors dealt anew every step, so an unseen
 # symbol (F) is copied like any other (docs/method.md §8)
 symbol_embeddings: shuffled
+# std of the fixed letter vectors: 0.05 learned the copy fastest (drills alone, 300 steps: 0.02 and 0.01 never
+# learned it, 0.05 94.5 %, 0.1 87.7 %, 0.2 62.7 %, 0.5 never)
+symbol_embedding_std: 0.05
 # 600 steps of unit-copy drills (short synthetic rows) before the traces: copying a symbol is learned first
 copy_warmup_steps: 600
 # Trainer
