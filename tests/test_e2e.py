@@ -17,7 +17,7 @@ MICRO = {
     "sft.yaml": {"max_steps": 60, "tiny_hidden_size": 32, "tiny_layers": 2, "eval_n": 40, "curve_every": 30,
                  "curve_n": 20, "save_steps": 30, "per_device_train_batch_size": 32, "warmup_steps": 5,
                  "learning_rate": 3.0e-3, "logging_steps": 10, "eval_family_n": 8,
-                 "copy_warmup_steps": 4, "copy_warmup_rows": 64},
+                 "copy_warmup_steps": 4, "copy_warmup_rows": 64, "max_new_tokens": 96},
     "grpo.yaml": {"max_steps": 2, "prompt_pool": 32, "min_prompts": 16, "pass_rate_samples": 1, "eval_n": 40,
                   "per_device_train_batch_size": 16, "generation_batch_size": 16, "max_completion_length": 96,
                   "save_steps": 1, "logging_steps": 1, "max_new_tokens": 96, "eval_family_n": 8},
@@ -60,16 +60,19 @@ def test_micro_recipe_end_to_end(tmp_path, capsys):
     # consistency between stages
     states = load_from_disk(str(runs / "states"))
     traces = load_from_disk(str(runs / "traces"))["train"]
-    assert len(traces) == 3000 and set(traces["rule"]) <= set(states["train"]["rule"])
+    assert set(traces["rule"]) <= set(states["train"]["rule"])
     sft_eval = json.loads((runs / "sft" / "heldout_eval.json").read_text())
     grpo_eval = json.loads((runs / "grpo" / "heldout_eval.json").read_text())
     assert sft_eval["n"] == grpo_eval["n"] == 40
     assert grpo_eval["accuracy_before"] == pytest.approx(sft_eval["accuracy"])  # same states, same checkpoint
     assert len((runs / "sft" / "learning_curve.jsonl").read_text().splitlines()) == 2
-    # the action agent never trains on hints: neither SFT traces nor GRPO prompts carry one
-    assert not any(traces["hinted"])
-    for split in (traces, states["train"]):
-        assert not any("Hint:" in m["content"] or "Wait..." in m["content"] for p in split["prompt"] for m in p)
+    # the recipe's extra hinted rows (hinted_fraction) are the only ones with a hint: a rule-teacher "Wait..." at the
+    # end of the user turn, the completion of the same state unchanged; the states (and so GRPO prompts) carry none
+    hinted = traces.filter(lambda r: r["hinted"])
+    assert len(traces) == 3300 and len(hinted) == 300
+    assert all(p[-1]["content"].split("Hint: ")[1].startswith("Wait...") for p in hinted["prompt"])
+    assert not any("Hint:" in m["content"] for p in traces.filter(lambda r: not r["hinted"])["prompt"] for m in p)
+    assert not any("Hint:" in m["content"] or "Wait..." in m["content"] for p in states["train"]["prompt"] for m in p)
     hints = load_from_disk(str(runs / "hints"))["train"]
     assert all(h.startswith("Wait...") for h in hints["hint"])
     # evaluation records and the report agree (independent recomputation)

@@ -12,7 +12,9 @@ benchmark_states: 1500
 seed: 7
 n_max: 3
 reprompt: runs/tiny-cpu/reprompt
-retry_temperature: 1.0
+# greedy retries: the agent reads hints (traces.hinted_fraction), and sampling only added errors to hinted retries
+# (recipes/tiny-cpu-hinted, README); the reprompt comparison below runs both decodings
+retry_temperature: 0.0
 # protocol (i)'s wrong first answers replayed with each reprompt agent, greedy and sampled retries
 reprompt_compare: [runs/tiny-cpu/reprompt, rule, empty]
 reprompt_compare_temperatures: [0.0, 1.0]

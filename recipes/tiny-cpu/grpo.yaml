@@ -6,7 +6,7 @@ dtype: float32
 train_data: runs/tiny-cpu/states
 eval_states: runs/tiny-cpu/states
 eval_n: 2000
-prompt_pool: 4000
+prompt_pool: 3000
 prompt_source: near_threshold
 prompt_spec_fraction: 0.6
 prompt_pool_unit_share: 0.5
@@ -40,11 +40,11 @@ learning_rate: 1.0e-5
 lr_scheduler_type: constant_with_warmup
 warmup_steps: 10
 beta: 0.0
-max_steps: 200
+max_steps: 80
 logging_steps: 10
 log_completions: false
 save_strategy: steps
-save_steps: 50
+save_steps: 40
 save_total_limit: 1
 report_to: none
 seed: 42

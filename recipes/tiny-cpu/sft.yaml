@@ -18,8 +18,8 @@ symbol_embeddings: shuffled
 # std of the fixed letter vectors: 0.05 learned the copy fastest (drills alone, 300 steps: 0.02 and 0.01 never
 # learned it, 0.05 94.5 %, 0.1 87.7 %, 0.2 62.7 %, 0.5 never)
 symbol_embedding_std: 0.05
-# 600 steps of unit-copy drills (short synthetic rows) before the traces: copying a symbol is learned first
-copy_warmup_steps: 600
+# 400 steps of unit-copy drills (short synthetic rows) before the traces: copying a symbol is learned first
+copy_warmup_steps: 400
 # Trainer
 output_dir: runs/tiny-cpu/sft
 use_cpu: true
@@ -31,7 +31,7 @@ learning_rate: 2.0e-3
 lr_scheduler_type: cosine
 warmup_steps: 100
 weight_decay: 0.01
-max_steps: 1000
+max_steps: 800
 curve_every: 200
 curve_n: 300
 logging_steps: 25

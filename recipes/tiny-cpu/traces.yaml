@@ -5,3 +5,6 @@ n: 60000
 teacher: rule
 reasoning_style: digits
 seed: 7
+# 10 % extra rows whose prompt ends with a rule-teacher "Hint: Wait..." (same completion): the agent keeps its
+# format and reads hints when the validator sends it back (protocol iii with the twin, reprompting)
+hinted_fraction: 0.1
