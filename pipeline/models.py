@@ -39,9 +39,14 @@ class TinyModelConfig:
     vocab_size: int = field(default=1024, metadata={"help": "BPE vocabulary size (upper bound)."})
     corpus_states: int = field(default=4000, metadata={"help": "States whose text trains the tokenizer."})
     seed: int = field(default=0, metadata={"help": "Init and corpus seed."})
+    tokenizer: str = field(default="task", metadata={
+        "help": "'task': a small BPE trained on the task's text (vocab_size); 'qwen2.5': the real Qwen2.5 tokenizer "
+                "(pipeline.qwen_tokenizer, 151,936 embedding rows as Qwen2.5-1.5B: its code path with tiny weights)."})
     overwrite: bool = field(default=False, metadata={"help": "Rebuild even if the folder exists."})
 
     def __post_init__(self) -> None:
+        if self.tokenizer not in ("task", "qwen2.5"):
+            raise ValueError(f"tokenizer={self.tokenizer!r}; allowed: ['task', 'qwen2.5']")
         for name in ("hidden_size", "num_hidden_layers", "num_attention_heads", "num_key_value_heads",
                      "intermediate_size", "max_position_embeddings", "corpus_states"):
             if getattr(self, name) < 1:
@@ -123,9 +128,15 @@ def build_tiny_model(cfg: TinyModelConfig) -> Path:
         logger.info("tiny-model: %s is up to date, skipping", out)
         return out
     torch.manual_seed(cfg.seed)
-    tok = build_tokenizer(task_corpus(cfg.corpus_states, cfg.seed), cfg.vocab_size)
+    if cfg.tokenizer == "qwen2.5":
+        from .qwen_tokenizer import VOCAB_ROWS, build_qwen25_tokenizer
+
+        tok, rows = build_qwen25_tokenizer(), VOCAB_ROWS
+    else:
+        tok = build_tokenizer(task_corpus(cfg.corpus_states, cfg.seed), cfg.vocab_size)
+        rows = len(tok)
     mcfg = Qwen2Config(
-        vocab_size=len(tok),
+        vocab_size=rows,
         hidden_size=cfg.hidden_size,
         intermediate_size=cfg.intermediate_size,
         num_hidden_layers=cfg.num_hidden_layers,

@@ -191,7 +191,8 @@ def ensure_tiny_model(script_args: Any, model_args: Any) -> None:
         from .models import TinyModelConfig, build_tiny_model
 
         build_tiny_model(TinyModelConfig(out=model_args.model_name_or_path, hidden_size=script_args.tiny_hidden_size,
-                                         num_hidden_layers=script_args.tiny_layers))
+                                         num_hidden_layers=script_args.tiny_layers,
+                                         tokenizer=getattr(script_args, "tiny_tokenizer", "task")))
 
 
 def train_key(training_args: Any) -> dict[str, Any]:
@@ -199,7 +200,7 @@ def train_key(training_args: Any) -> dict[str, Any]:
     keep = ("learning_rate", "num_train_epochs", "max_steps", "per_device_train_batch_size",
             "gradient_accumulation_steps", "lr_scheduler_type", "warmup_steps", "warmup_ratio", "weight_decay",
             "seed", "max_length", "bf16", "beta", "num_generations", "temperature", "max_completion_length",
-            "loss_type", "epsilon", "scale_rewards", "reward_weights")
+            "loss_type", "epsilon", "scale_rewards", "reward_weights", "train_sampling_strategy")
     return {k: getattr(training_args, k, None) for k in keep}
 
 

@@ -43,6 +43,9 @@ class ActionScriptArguments:
                                                                      "when it does not exist (CPU recipe)."})
     tiny_hidden_size: int = field(default=128, metadata={"help": "Tiny model width (build_tiny_model)."})
     tiny_layers: int = field(default=4, metadata={"help": "Tiny model depth (build_tiny_model)."})
+    tiny_tokenizer: str = field(default="task", metadata={
+        "help": "Tokenizer of the built tiny model: 'task' (trained on the task's text) or 'qwen2.5' (the real one, "
+                "offline; needs the qwen extra)."})
     curve_every: int = field(default=0, metadata={"help": "Every N steps, score curve_n held-out states and "
                                                            "log accuracy against wall time (0: off)."})
     curve_n: int = field(default=300, metadata={"help": "Held-out states per learning-curve point."})

@@ -18,8 +18,8 @@ symbol_embeddings: shuffled
 # std of the fixed letter vectors: 0.05 learned the copy fastest (drills alone, 300 steps: 0.02 and 0.01 never
 # learned it, 0.05 94.5 %, 0.1 87.7 %, 0.2 62.7 %, 0.5 never)
 symbol_embedding_std: 0.05
-# 400 steps of unit-copy drills (short synthetic rows) before the traces: copying a symbol is learned first
-copy_warmup_steps: 400
+# 600 steps of unit-copy drills (short synthetic rows) before the traces: copying a symbol is learned first
+copy_warmup_steps: 600
 # Trainer
 output_dir: runs/tiny-cpu/sft
 use_cpu: true
@@ -27,11 +27,13 @@ bf16: false
 activation_checkpointing: false
 max_length: 256
 per_device_train_batch_size: 64
+# batches of similar lengths: random batches were padded to their longest row, 29 % of the tokens
+train_sampling_strategy: group_by_length
 learning_rate: 2.0e-3
 lr_scheduler_type: cosine
 warmup_steps: 100
 weight_decay: 0.01
-max_steps: 800
+max_steps: 1000
 curve_every: 200
 curve_n: 300
 logging_steps: 25
