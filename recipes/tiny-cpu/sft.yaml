@@ -27,8 +27,6 @@ bf16: false
 activation_checkpointing: false
 max_length: 256
 per_device_train_batch_size: 64
-# batches of similar lengths: random batches were padded to their longest row, 29 % of the tokens
-train_sampling_strategy: group_by_length
 learning_rate: 2.0e-3
 lr_scheduler_type: cosine
 warmup_steps: 100
