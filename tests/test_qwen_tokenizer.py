@@ -38,7 +38,8 @@ def test_layout_and_specials(qwen):
     assert qwen.convert_tokens_to_ids("<|file_sep|>") == 151664
     assert qwen.eos_token == "<|im_end|>" and qwen.pad_token == "<|endoftext|>" and qwen.padding_side == "left"
     assert qwen("Hello world")["input_ids"] == [9707, 1879]  # Qwen2.5's ids for this text
-    assert [len(t) for t in qwen.tokenize("T=+25.3")[2:]] == [1] * 4  # one token per digit
+    digits = [t for t in qwen.tokenize("T=+125.3 shi=-07.0") if any(c.isdigit() for c in t)]
+    assert digits and all(len(t) == 1 for t in digits)  # one token per digit
 
 
 def test_agrees_with_the_package_encoder_and_round_trips(qwen):

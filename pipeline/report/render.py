@@ -46,8 +46,9 @@ def header_section() -> str:
     return ("# rulealign report\n\n"
             "Every number below is recomputed from the per-step records saved under the evaluation folder "
             "(`report.json` holds them all). Latency is per control step, all attempts and hint writing included "
-            "(mean / p50 / p95 / p99 / max, ms). IRR: share of steps with T_low <= T <= T_high (all steps / after "
-            "step 100), beside HRBC on the same scenarios.\n")
+            "(mean / p50 / p95 / p99 / max, ms); a step answered from the greedy decision cache (a prompt seen before) "
+            "keeps the latency of the call that computed its answer. IRR: share of steps with T_low <= T <= T_high "
+            "(all steps / after step 100), beside HRBC on the same scenarios.\n")
 
 
 def _controllers(numbers: dict[str, Any]) -> list[str]:
