@@ -246,6 +246,11 @@ def family_rows(name: str, n: int, seed: int = 7) -> list[dict[str, Any]]:
 FAMILY_DECISIONS = "family_decisions.jsonl"
 
 
+def same_states(saved: list[dict[str, Any]], rows: list[dict[str, Any]]) -> bool:
+    """Saved decision records are of exactly these labelled states, in this order (what a reuse requires)."""
+    return len(saved) == len(rows) and all(all(r[k] == s[k] for k in HELDOUT_COLUMNS) for r, s in zip(saved, rows))
+
+
 def evaluate_families(model: Any, tok: Any, script_args: Any, out_dir: str | Path | None = None,
                       ) -> dict[str, dict[str, Any]]:
     """Greedy accuracy and format rate per generalization family (script_args.eval_families). With `out_dir`, the
@@ -289,7 +294,7 @@ def saved_family_decisions(model_dir: str, families: list[str], n: int, prompt_s
     out = {}
     for name in families:
         recs, rows = by.get(name, [])[:n], family_rows(name, n)
-        if len(recs) != len(rows) or any(any(r[k] != s[k] for k in HELDOUT_COLUMNS) for r, s in zip(recs, rows)):
+        if not same_states(recs, rows):
             return None
         out[name] = recs
     return out
@@ -315,8 +320,7 @@ def reuse_heldout(model_dir: str, script_args: Any, rows: list[dict[str, Any]],
     if any(old.get(k) != getattr(script_args, k, None) for k in same):
         return None
     recs = [json.loads(x) for x in f.read_text().splitlines() if x.strip()]
-    keys = HELDOUT_COLUMNS
-    if len(recs) != len(rows) or any(any(r[k] != s[k] for k in keys) for r, s in zip(recs, rows)):
+    if not same_states(recs, rows):
         return None
     dec = [Decision(r["completion"], r["agent_action"], int(r["tokens"]), 0.0) for r in recs]
     return score_decisions(recs, dec), json.loads(ev.read_text()).get("per_family") or {}
