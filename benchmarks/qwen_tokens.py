@@ -1,9 +1,9 @@
 """Prompt and completion tokens per decision under the real Qwen2.5 tokenizer (offline, pipeline.qwen_tokenizer).
 
 The Qwen recipe's prompts (`full`: the system turn with the rules in words, the user turn with the state, the
-chat template around them) and the rule teacher's traces in both reasoning styles (`words`, the Qwen recipe's
-offline stand-in for an API teacher, and `digits`, the tiny recipe's), on states drawn like the recipes' (the
-paper grid and the supported spec range, unit Q and pool symbols), with and without a `Wait...` hint.
+chat template around them) and the rule teacher's traces in each reasoning style (`brief`, the Qwen recipe's;
+`words`; `digits`, the tiny recipe's), on states drawn like the recipes' (the paper grid and the supported spec
+range, unit Q and pool symbols), with and without a `Wait...` hint.
 
     python benchmarks/qwen_tokens.py [--n 2000]
 """
@@ -45,7 +45,8 @@ def main() -> None:
         ("prompt, full style (chat template, system rules)", n_tokens(prompt_texts("full", False))),
         ("prompt, full style + Wait... hint", n_tokens(prompt_texts("full", True))),
         ("prompt, compact style", n_tokens(prompt_texts("compact", False))),
-        ("completion, words reasoning (Qwen recipe)", n_tokens(RuleTeacher("words").traces(rows, 0))),
+        ("completion, brief reasoning (Qwen recipe)", n_tokens(RuleTeacher("brief").traces(rows, 0))),
+        ("completion, words reasoning", n_tokens(RuleTeacher("words").traces(rows, 0))),
         ("completion, digits reasoning (tiny recipe)", n_tokens(RuleTeacher("digits").traces(rows, 0))),
     ]
     print(f"Qwen2.5 tokenizer ({len(tok)} tokens), {args.n} states")

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-import gymnasium as _gym
+try:  # the Gymnasium environment is optional: the plant, rules, agents and loop need only numpy
+    import gymnasium as _gym
+except ImportError:  # pragma: no cover - a bare GPU box (benchmarks/gpu_check.py)
+    _gym = None
 
-if "rulealign/ThermalZone-v0" not in _gym.registry:
-    _gym.register(id="rulealign/ThermalZone-v0", entry_point="pipeline.plant:ThermalZoneEnv")
+if _gym is not None and "rulealign/ThermalZone-v0" not in _gym.registry:
+    _gym.register(id="rulealign/ThermalZone-v0", entry_point="pipeline.env:ThermalZoneEnv")

@@ -31,9 +31,12 @@ class Generation:
 
 class TransformersBackend:
     def __init__(self, model: Any, tokenizer: Any, max_new_tokens: int = 160, batch_size: int = 256,
-                 do_sample: bool = False, temperature: float = 1.0, top_p: float = 1.0) -> None:
+                 do_sample: bool = False, temperature: float = 1.0, top_p: float = 1.0,
+                 min_new_tokens: int | None = None) -> None:
+        """`min_new_tokens`: generate at least this many tokens (benchmarks force a decision's length with
+        min_new_tokens = max_new_tokens; None: stop at the end-of-turn token)."""
         self.model, self.tok = model, tokenizer
-        self.max_new_tokens, self.batch_size = max_new_tokens, batch_size
+        self.max_new_tokens, self.batch_size, self.min_new_tokens = max_new_tokens, batch_size, min_new_tokens
         self.do_sample, self.temperature, self.top_p = do_sample, temperature, top_p
         self.tok.padding_side = "left"
         eos = {self.tok.eos_token_id}
@@ -71,7 +74,7 @@ class TransformersBackend:
             t0 = time.perf_counter()
             with torch.no_grad():
                 gen = self.model.generate(
-                    **enc, max_new_tokens=self.max_new_tokens, do_sample=do_sample,
+                    **enc, max_new_tokens=self.max_new_tokens, min_new_tokens=self.min_new_tokens, do_sample=do_sample,
                     temperature=self.temperature if do_sample else None, top_p=self.top_p if do_sample else None,
                     top_k=None, eos_token_id=self.eos_ids, pad_token_id=self.tok.pad_token_id,
                 )
@@ -81,7 +84,8 @@ class TransformersBackend:
             new = gen[:, enc["input_ids"].shape[1]:]
             for row in new:
                 ids = row.tolist()
-                n = next((i + 1 for i, t in enumerate(ids) if t in self.eos_ids), len(ids))
+                floor = self.min_new_tokens or 0  # no end-of-turn is generated before min_new_tokens
+                n = next((i + 1 for i, t in enumerate(ids) if t in self.eos_ids and i + 1 > floor), len(ids))
                 out.append(Generation(self.tok.decode(ids[:n], skip_special_tokens=True), n, dt))
         return out
 

@@ -13,6 +13,10 @@ Reasoning styles:
   written, not by a long-range comparison (see the README for the measurements behind this choice).
 - `words` (for pretrained models): the same checks in plain language, in a few phrasings chosen by
   seed so the student does not learn one string.
+- `brief` (for pretrained models under a token budget: the Qwen recipe): T once, then each threshold in
+  rule order with its comparison and yes/no, up to the rule that decides, e.g.
+  `T=16.4: >=25.6 no, <=15.6 no, >22.6 no, <18.6 yes -> lower_band`. Under the real Qwen2.5 tokenizer a
+  whole completion is about 40 tokens (words: about 95; benchmarks/qwen_tokens.py).
 """
 
 from __future__ import annotations
@@ -37,7 +41,7 @@ from .states import draw_units, expert_of, state_of
 from .text import HINT_PREFIX, action_text, fmt_plain, render_prompt
 
 logger = logging.getLogger(__name__)
-REASONING_STYLES = ("digits", "words")
+REASONING_STYLES = ("digits", "words", "brief")
 # (threshold key, short name, comparison, rule it decides)
 CHECKS = (
     ("T_safe_high", "shi", ">=", "safety_high"),
@@ -121,6 +125,19 @@ def _words_reasoning(s: dict[str, int], unit: str, variant: int) -> tuple[str, i
     sign = "positive" if prev > 0 else ("negative" if prev < 0 else "zero")
     lines.append(latch_t.format(prev=action_text(prev, unit), sign=sign, rule=rule))
     return " ".join(lines), expert_of(s)[0]
+
+
+def _brief_reasoning(s: dict[str, int], unit: str) -> tuple[str, int]:
+    parts = []
+    for key, _, op, rule in CHECKS:
+        fires = _holds(_relation(s["T"], s[key]), op)
+        parts.append(f"{op}{fmt_plain(s[key])} {'yes' if fires else 'no'}")
+        if fires:
+            return f"T={fmt_plain(s['T'])}: {', '.join(parts)} -> {rule}", expert_of(s)[0]
+    prev = s["a_prev"]
+    rule = "latch_heat" if prev > 0 else ("latch_cool" if prev < 0 else "default")
+    return (f"T={fmt_plain(s['T'])}: {', '.join(parts)} -> in band, previous {action_text(prev, unit)} -> {rule}",
+            expert_of(s)[0])
 
 
 def format_completion(reasoning: str, action: int, unit: str) -> str:
@@ -212,6 +229,8 @@ class RuleTeacher:
         s, unit = state_of(row), row.get("unit", "Q")
         if self.style == "digits":
             reasoning, a = _digits_reasoning(s, unit)
+        elif self.style == "brief":
+            reasoning, a = _brief_reasoning(s, unit)
         else:
             reasoning, a = _words_reasoning(s, unit, variant)
         return format_completion(reasoning, a, unit)
@@ -241,6 +260,13 @@ AUDITOR_SYSTEM = (
 )
 
 
+API_TRACE_STYLES = ("model", "brief")
+BRIEF_INSTRUCTION = (
+    "\nInside <think> </think> write one line only: T=<T>: then each threshold in rule order with its comparison "
+    "and yes/no, stopping at the rule that decides, e.g. `T=16.4: >=25.6 no, <=15.6 no, >22.6 no, <18.6 yes -> "
+    "lower_band` (inside the band: `-> in band, previous +Q -> latch_heat`).")
+
+
 @dataclass
 class APITeacherConfig:
     base_url: str = field(default="https://api.deepseek.com", metadata={"help": "OpenAI-compatible endpoint."})
@@ -253,8 +279,14 @@ class APITeacherConfig:
     temperature: float = field(default=0.6, metadata={"help": "Sampling temperature."})
     max_tokens: int = field(default=2048, metadata={"help": "Completion budget per request."})
     cache: str = field(default="runs/teacher_cache.jsonl", metadata={"help": "Append-only request cache."})
+    trace_style: str = field(default="model", metadata={
+        "help": "'model': the teacher reasons its own way (a reasoning model's chain of thought becomes the <think> "
+                "part: long); 'brief': the teacher is told to write the `brief` format inside <think> (about 40 "
+                "Qwen2.5 tokens a decision) and a reasoning model's separate chain of thought is dropped."})
 
     def __post_init__(self) -> None:
+        if self.trace_style not in API_TRACE_STYLES:
+            raise ValueError(f"trace_style={self.trace_style!r}; allowed: {list(API_TRACE_STYLES)}")
         if self.max_concurrency < 1 or self.max_retries < 0 or self.timeout_s <= 0:
             raise ValueError(f"APITeacherConfig: max_concurrency={self.max_concurrency} (>= 1), max_retries="
                              f"{self.max_retries} (>= 0), timeout_s={self.timeout_s} (> 0)")
@@ -388,6 +420,8 @@ class APITeacher:
             s = state_of(r)
             msgs = render_prompt(s["T"], s["T_low"], s["T_high"], s["T_safe_low"], s["T_safe_high"], s["a_prev"],
                                  r.get("unit", "Q"), "full")
+            if self.cfg.trace_style == "brief":
+                msgs[0] = {**msgs[0], "content": msgs[0]["content"] + BRIEF_INSTRUCTION}
             reqs.append(self._request(msgs))
         out = []
         for r in self._map(reqs):
@@ -395,6 +429,8 @@ class APITeacher:
                 out.append(None)
                 continue
             content, reasoning = r["content"].strip(), r["reasoning"].strip()
+            if self.cfg.trace_style == "brief":
+                reasoning = ""  # the brief line inside the answer is the trace; the model's own thinking is not
             if reasoning and "<think>" not in content:  # reasoning models return the chain of thought apart
                 content = f"<think>\n{reasoning}\n</think>\n{content}"
             out.append(content)

@@ -171,23 +171,37 @@ def train_resumable(trainer: Any, tok: Any, training_args: Any, stage: str, key:
     """Train from the last complete checkpoint in output_dir made with the same stage key (if any), save model +
     tokenizer there. Returns trl's TrainOutput and the training wall time in seconds."""
     out = str(training_args.output_dir)
-    if key is not None and trainer.is_world_process_zero():
-        set_aside_stale_checkpoints(Path(out), key)
-    resume = last_checkpoint(out) if training_args.resume_from_checkpoint is None else \
-        training_args.resume_from_checkpoint
+    resume = resume_checkpoint(out, key, training_args.resume_from_checkpoint)
     if resume:
         logger.info("%s: resuming from %s", stage, resume)
     t0 = time.perf_counter()
     result = trainer.train(resume_from_checkpoint=resume)
     seconds = time.perf_counter() - t0
-    trainer.save_model(out)
-    tok.save_pretrained(out)
+    trainer.save_model(out)  # the main process writes (trainer.save_model knows the ranks)
+    if trainer.is_world_process_zero():
+        tok.save_pretrained(out)
     return result, seconds
+
+
+def resume_checkpoint(out: str, key: Any = None, explicit: str | None = None) -> str | None:
+    """The checkpoint a (possibly multi-process) run resumes from. The main process sets stale checkpoints aside and
+    moves incomplete ones away first; the other ranks look after it has, so every rank sees the same folder."""
+    from accelerate import PartialState
+
+    state = PartialState()
+    with state.main_process_first():
+        if key is not None and state.is_main_process:
+            set_aside_stale_checkpoints(Path(out), key)
+        return last_checkpoint(out) if explicit is None else explicit
 
 
 def ensure_tiny_model(script_args: Any, model_args: Any) -> None:
     """Build the tiny model at model_name_or_path when the recipe asks for it and it is not there yet."""
-    if script_args.build_tiny_model and not Path(model_args.model_name_or_path).exists():
+    from accelerate import PartialState
+
+    with PartialState().main_process_first():  # one process builds it, the others load what it wrote
+        if not (script_args.build_tiny_model and not Path(model_args.model_name_or_path).exists()):
+            return
         from .models import TinyModelConfig, build_tiny_model
 
         build_tiny_model(TinyModelConfig(out=model_args.model_name_or_path, hidden_size=script_args.tiny_hidden_size,
@@ -200,7 +214,8 @@ def train_key(training_args: Any) -> dict[str, Any]:
     keep = ("learning_rate", "num_train_epochs", "max_steps", "per_device_train_batch_size",
             "gradient_accumulation_steps", "lr_scheduler_type", "warmup_steps", "warmup_ratio", "weight_decay",
             "seed", "max_length", "bf16", "beta", "num_generations", "temperature", "max_completion_length",
-            "loss_type", "epsilon", "scale_rewards", "reward_weights", "train_sampling_strategy")
+            "loss_type", "epsilon", "scale_rewards", "reward_weights", "train_sampling_strategy", "packing",
+            "packing_strategy", "padding_free")
     return {k: getattr(training_args, k, None) for k in keep}
 
 
@@ -219,6 +234,9 @@ def trainer_stage_start(stage: str, script_args: Any, training_args: Any, model_
     from .artifacts import is_fresh
 
     out = Path(training_args.output_dir)
+    # set up the (possibly distributed) process state first, the trainer's way (use_cpu included), so the helpers
+    # that ask accelerate's PartialState which rank they are see the same state the trainer will
+    _ = training_args.device
     steps, epochs = getattr(training_args, "max_steps", -1), getattr(training_args, "num_train_epochs", 1)
     if steps == 0 or (steps < 0 and not epochs > 0):
         raise ValueError(f"{stage}: max_steps={steps}, num_train_epochs={epochs}; allowed: max_steps >= 1, or "

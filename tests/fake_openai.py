@@ -90,6 +90,9 @@ def make_handler(st: State):
                     a = -a if a != 0 else 1
                 reasoning = f"The rule {rule} applies."
                 content = f"<answer>{action_text(a, unit)}</answer>"
+                if "write one line only: T=" in text:  # the brief trace format was asked for
+                    reasoning = "Let me think about every rule at length. " * 40
+                    content = f"<think>\nT={T}: ... -> {rule}\n</think>\n{content}"
             resp = {"id": "x", "object": "chat.completion", "created": 0, "model": req["model"],
                     "choices": [{"index": 0, "finish_reason": "stop",
                                  "message": {"role": "assistant", "content": content,

@@ -1,5 +1,6 @@
-import json
 """The supported spec range: sampling over it, unit pools, families, range checks, unit-letter tokens."""
+
+import json
 
 import numpy as np
 import pytest
@@ -9,8 +10,8 @@ from pipeline.rules import RULES, expert_action_tenths
 from pipeline.spec import PAPER_GRID, SUPPORTED_RANGE, SpecRange, read_spec_range, write_spec_range
 from pipeline.states import (
     FAMILIES,
-    UNIT_POOL_SIZE,
     NEVER_IN_POOL,
+    UNIT_POOL_SIZE,
     draw_units,
     family_states,
     mixed_states,

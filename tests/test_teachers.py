@@ -20,13 +20,32 @@ def rows(n=400, seed=0):
     return [{k: cols[k][i] for k in keys} for i in range(n)]
 
 
-@pytest.mark.parametrize("style", ["digits", "words"])
+@pytest.mark.parametrize("style", ["digits", "words", "brief"])
 def test_rule_teacher_is_right_and_grammatical(style):
     rs = rows()
     for r, c in zip(rs, RuleTeacher(style).traces(rs, seed=1)):
         p = parse_completion(c, r["unit"])
         assert p.has_think and p.action == reference_rule(r["T"], r["T_low"], r["T_high"], r["T_safe_low"],
                                                            r["T_safe_high"], r["a_prev"])[0]
+
+
+def test_brief_style_states_every_comparison_in_rule_order_up_to_the_deciding_one():
+    import re
+
+    rs = rows(400)
+    ops = {">=": lambda a, b: a >= b, "<=": lambda a, b: a <= b, ">": lambda a, b: a > b, "<": lambda a, b: a < b}
+    for r, c in zip(rs, RuleTeacher("brief").traces(rs)):
+        body = c.split("<think>\n")[1].split("\n</think>")[0]
+        T, checks = body.split(": ", 1)
+        assert T == f"T={r['T']:.1f}"
+        pairs = re.findall(r"(>=|<=|>|<)(-?\d+\.\d) (yes|no)", checks)
+        keys = ("T_safe_high", "T_safe_low", "T_high", "T_low")
+        assert [p[0] for p in pairs] == [">=", "<=", ">", "<"][:len(pairs)]
+        for (op, thr, ans), key in zip(pairs, keys):
+            assert float(thr) == pytest.approx(r[key])
+            assert (ans == "yes") == ops[op](round(r["T"] * 10), round(r[key] * 10))
+        assert all(a == "no" for _, _, a in pairs[:-1])
+        assert body.endswith(r["rule"])
 
 
 def test_word_phrasings_vary():
@@ -70,6 +89,24 @@ def test_api_teacher_in_process(tmp_path):
         assert again == out and st.answered == sent == 40
         hints = t.hints([{**r, "completion": "<answer>0</answer>"} for r in rs[:3]])
         assert all(h.startswith("Wait...") for h in hints)
+    finally:
+        srv.shutdown()
+
+
+def test_api_teacher_brief_traces_drop_the_models_own_chain_of_thought(tmp_path, monkeypatch):
+    st = State(tmp_path / "served.log", wrong_every=0)
+    srv, url = serve(st)
+    try:
+        monkeypatch.setenv("FAKE_KEY", "k")
+        rs = rows(10)
+        common = dict(base_url=url, model="fake-r1", api_key_env="FAKE_KEY", cache=str(tmp_path / "c.jsonl"))
+        brief = APITeacher(APITeacherConfig(**common, trace_style="brief")).traces(rs)
+        assert all(c.startswith("<think>\nT=") and "at length" not in c for c in brief)
+        assert all(parse_completion(c, r["unit"]).action == r["expert_action"] for c, r in zip(brief, rs))
+        own = APITeacher(APITeacherConfig(**common)).traces(rs)  # another request: not answered from the cache
+        assert all("The rule" in c for c in own) and st.answered == 20
+        with pytest.raises(ValueError, match="trace_style"):
+            APITeacherConfig(trace_style="short")
     finally:
         srv.shutdown()
 

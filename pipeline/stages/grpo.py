@@ -67,6 +67,29 @@ def _table(script_args: GRPOScriptArguments) -> dict[str, float] | None:
     return t
 
 
+def _sampled_hits(agent: Any, rows: list[dict[str, Any]], samples: int, seed: int) -> np.ndarray:
+    """Correct sampled answers per row. Under `accelerate launch` each process samples its own share of the rows
+    and the counts are gathered, so every rank filters to the same prompts (and N processes take 1/N the time)."""
+    from accelerate import PartialState
+    from accelerate.utils import gather_object
+
+    state = PartialState()
+    idx = np.array_split(np.arange(len(rows)), state.num_processes)[state.process_index]
+    mine = [rows[i] for i in idx]
+    hits = np.zeros(len(mine))
+    for k in range(samples):
+        if mine:
+            dec = agent.act(mine, do_sample=True, seed=seed + k + 1009 * state.process_index)
+            hits += np.array([d.action == r["expert_action"] for d, r in zip(dec, mine)])
+    if state.num_processes == 1:
+        return hits
+    pairs = gather_object([(int(i), float(h)) for i, h in zip(idx, hits)])
+    out = np.zeros(len(rows))
+    for i, h in pairs:
+        out[i] = h
+    return out
+
+
 def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, seed: int) -> tuple[Any, dict]:
     """GRPO prompts from the training states (never the held-out split)."""
     from datasets import load_from_disk
@@ -100,10 +123,7 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
         t0 = time.perf_counter()
         was_training = model.training
         model.eval()
-        hits = np.zeros(len(rows))
-        for k in range(script_args.pass_rate_samples):
-            dec = agent.act(rows, do_sample=True, seed=seed + k)
-            hits += np.array([d.action == r["expert_action"] for d, r in zip(dec, rows)])
+        hits = _sampled_hits(agent, rows, script_args.pass_rate_samples, seed)
         if was_training:
             model.train()
         rate = hits / script_args.pass_rate_samples
@@ -148,7 +168,7 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
         freeze_symbol_rows(model, symbols["token_ids"])
     rows = heldout_rows(script_args.eval_states, script_args.eval_n) if script_args.eval_n else []
     before = fam_before = None
-    if rows:
+    if rows and training_args.process_index == 0:  # the main process scores; the others only train
         # the SFT stage scored these very states with this very checkpoint: reuse its saved decisions
         reused = reuse_heldout(name, script_args, rows) if local else None
         if reused is not None:

@@ -19,8 +19,8 @@ from ..training import (
     evaluate_heldout,
     format_families,
     heldout_rows,
-    last_checkpoint,
     learning_curve_callback,
+    resume_checkpoint,
     train_resumable,
     trainer_stage_start,
     write_heldout,
@@ -65,6 +65,8 @@ class ActionScriptArguments:
         "help": "Steps of unit-copy drills (short synthetic rows, pipeline.teachers.unit_copy_drills) before SFT on "
                 "the traces, so the copy of unseen unit symbols is learned first (0: none)."})
     copy_warmup_rows: int = field(default=20000, metadata={"help": "Drill rows for the copy warm-up."})
+    copy_warmup_batch_size: int = field(default=64, metadata={
+        "help": "Drill rows per step (the drills are never packed, whatever `packing` says for the traces)."})
 
     def __post_init__(self) -> None:
         if self.symbol_embeddings not in ("learned", "shuffled"):
@@ -90,7 +92,8 @@ def copy_warmup(model: Any, tok: Any, script_args: ActionScriptArguments, traini
     steps = script_args.copy_warmup_steps
     args = dataclasses.replace(training_args, output_dir=str(out / "copy_warmup"), max_steps=steps,
                                warmup_steps=min(50, steps // 10), save_strategy="no", lr_scheduler_type="cosine",
-                               max_length=64)
+                               max_length=64, packing=False, padding_free=False,
+                               per_device_train_batch_size=script_args.copy_warmup_batch_size)
     logger.info("sft: %d steps of unit-copy drills first", script_args.copy_warmup_steps)
     SFTTrainer(model=model, args=args, train_dataset=drills, processing_class=tok, callbacks=callbacks).train()
 
@@ -116,6 +119,7 @@ def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: 
     train = train.select_columns(["prompt", "completion"])
     model, tok = load_model(model_args)
     rows = heldout_rows(script_args.eval_states, script_args.eval_n) if script_args.eval_n else []
+    resuming = resume_checkpoint(str(out), key, training_args.resume_from_checkpoint) is not None
     callbacks = []
     if script_args.symbol_embeddings == "shuffled":
         from ..models import symbol_embedding_callback
@@ -124,12 +128,12 @@ def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: 
     if script_args.curve_every and rows:
         out.mkdir(parents=True, exist_ok=True)
         curve = out / "learning_curve.jsonl"
-        if not last_checkpoint(str(out)):
+        if not resuming and training_args.process_index == 0:
             curve.unlink(missing_ok=True)
         callbacks.append(learning_curve_callback(tok, rows[: script_args.curve_n], script_args.curve_every, curve,
                                                  script_args.eval_batch_size, script_args.max_new_tokens,
                                                  script_args.prompt_style))
-    if script_args.copy_warmup_steps and not last_checkpoint(str(out)):
+    if script_args.copy_warmup_steps and not resuming:
         copy_warmup(model, tok, script_args, training_args, out, callbacks[:1] if script_args.symbol_embeddings ==
                     "shuffled" else [])
     trainer = SFTTrainer(model=model, args=training_args, train_dataset=train, processing_class=tok,
