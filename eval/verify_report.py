@@ -94,6 +94,46 @@ def main() -> int:
                 if rep is None or not math.isclose(v, rep[name], rel_tol=1e-9, abs_tol=1e-12):
                     bad.append(f"reprompt_compare {k} {name}: report {None if rep is None else rep[name]} "
                                f"!= records {v}")
+    # the stage ablation: stage rows from their protocol (i) and generalization records, arm rows from the main
+    # controller's protocol (i) records and the replays of its wrong first answers
+    if numbers.get("_ablation"):
+        def recs_of(ctrl: str, run: str) -> list[dict]:
+            d = Path(args.eval_dir) / ctrl / run / "records"
+            return load_from_disk(str(d)).to_list() if d.is_dir() else []
+
+        replays = []
+        d = Path(args.eval_dir) / numbers["_main"] / "reprompt_compare" / "comparison"
+        if d.is_dir():
+            replays = load_from_disk(str(d)).to_list()
+        for row in numbers["_ablation"]:
+            cl = recs_of(row["controller"], "closed_loop")
+            mine: dict[str, float] = {}
+            if cl:
+                n = len(cl)
+                first = sum(r["attempts"][0]["agent_action"] == r["expert_action"] for r in cl)
+                mine = {"n": n, "first_attempt_accuracy": first / n}
+                if "arm" not in row:
+                    mine.update(accuracy=sum(r["final_action"] == r["expert_action"] for r in cl) / n,
+                                avg_reprompts=sum(len(r["attempts"]) - 1 for r in cl) / n,
+                                fallback_rate=sum(r["outcome"] == "failure" for r in cl) / n)
+                else:
+                    rs = [r for r in replays if r["source"] == "closed_loop" and r["arm"] == row["arm"]
+                          and float(r["retry_temperature"]) == row["retry_temperature"]]
+                    fixed = sum(bool(r["fixed"]) for r in rs)
+                    mine.update(accuracy=(first + fixed) / n, avg_reprompts=sum(int(r["attempts"]) - 1 for r in rs) / n,
+                                fallback_rate=(n - first - fixed) / n, wrong_first=n - first, fixed=fixed)
+            if "arm" not in row:
+                gen = recs_of(row["controller"], "generalization")
+                for fam in {r["scenario_set"] for r in gen if r.get("scenario_set")}:
+                    fr = [r for r in gen if r["scenario_set"] == fam]
+                    mine[f"family:{fam}"] = sum(r["final_action"] == r["expert_action"] for r in fr) / len(fr)
+            rep = {**{k: v for k, v in row.items() if isinstance(v, (int, float)) and not isinstance(v, bool)},
+                   **{f"family:{f}": v for f, v in row.get("families", {}).items()}}
+            rep.pop("retry_temperature", None)
+            for k in set(mine) | set(rep):
+                checked += 1
+                if k not in mine or k not in rep or not math.isclose(mine[k], rep[k], rel_tol=1e-9, abs_tol=1e-12):
+                    bad.append(f"ablation {row['row']!r} {k}: report {rep.get(k)} != records {mine.get(k)}")
     print(f"verify_report: {checked} numbers checked, {len(bad)} differences")
     for b in bad:
         print("  " + b)

@@ -197,12 +197,3 @@ def in_range(T: np.ndarray, T_low_tenths: np.ndarray, T_high_tenths: np.ndarray)
     lo = np.asarray(T_low_tenths)[..., None] if np.ndim(T) > np.ndim(T_low_tenths) else T_low_tenths
     hi = np.asarray(T_high_tenths)[..., None] if np.ndim(T) > np.ndim(T_high_tenths) else T_high_tenths
     return (t >= lo) & (t <= hi)
-
-
-def __getattr__(name: str):
-    """`pipeline.plant.ThermalZoneEnv` still works; the environment lives in pipeline.env (needs gymnasium)."""
-    if name in ("ThermalZoneEnv", "OBS_FIELDS"):
-        from . import env
-
-        return getattr(env, name)
-    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

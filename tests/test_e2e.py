@@ -27,7 +27,7 @@ MICRO = {
     "reprompt.yaml": {"max_steps": 4, "save_steps": 2, "logging_steps": 2, "compare_n": 8},
     "eval.yaml": {"episodes": 2, "steps": 8, "starts_steps": 4, "benchmark_states": 12, "max_new_tokens": 96,
                   "n_max": 2, "remap_validators": ["none", "twin"], "family_n": 6, "remap_steps": 12},
-    "report.yaml": {},
+    "report.yaml": {"ablation": ["SFT warm-up=sft", "+ GRPO=grpo"]},
 }
 
 
@@ -97,6 +97,17 @@ def test_micro_recipe_end_to_end(tmp_path, capsys):
                   for r in load_from_disk(str(runs / "eval" / "grpo" / "closed_loop" / "records")))
     assert all(r["wrong_first"] == n_wrong for r in comp if r["source"] == "closed_loop")
     assert "Reprompt agents on the same wrong first answers" in md
+    # the stage ablation: the stage rows, then protocol (i)'s wrong first answers replayed with every arm
+    abl = rep["_ablation"]
+    assert [r["row"] for r in abl[:2]] == ["SFT warm-up", "+ GRPO"] and "## Stage ablation" in md
+    assert set(abl[0]["families"]) == set(abl[1]["families"]) and "first_attempt_accuracy" not in abl[0]
+    arms = [r for r in abl if "arm" in r]
+    if n_wrong:
+        assert {(r["arm"], r["retry_temperature"]) for r in arms} == {
+            (a, t) for a in ("distilled", "rule_teacher", "empty") for t in (0.0, 1.0)}
+        for r in arms:
+            assert r["accuracy"] == pytest.approx(abl[1]["first_attempt_accuracy"] + r["fixed"] / r["n"])
+            assert r["fallback_rate"] == pytest.approx((n_wrong - r["fixed"]) / r["n"])
     # the generalization protocol reuses the decisions the SFT and GRPO stages saved on the same family states
     for ctrl in ("sft", "grpo"):
         summ = json.loads((runs / "eval" / ctrl / "generalization" / "summary.json").read_text())

@@ -87,3 +87,39 @@ def test_sft_is_deterministic_for_a_fixed_thread_count(tiny, tmp_path):
                 ModelConfig(model_name_or_path=str(tiny), dtype="float32"))
         weights.append(AutoModelForCausalLM.from_pretrained(out).state_dict())
     assert all(torch.equal(weights[0][k], weights[1][k]) for k in weights[0])
+
+
+def test_packed_batches_score_every_trace_as_alone(tiny, tmp_path):
+    """BFD packing (the demo's SFT): several traces share a row with their own position ids and a block-diagonal
+    mask, so the completion loss of a packed batch equals that of the same traces padded one per row."""
+    from datasets import Dataset
+    from trl import SFTTrainer
+
+    from pipeline.models import load_tokenizer
+
+    states, traces = tmp_path / "states", tmp_path / "traces"
+    main(["states", "--n", "200", "--n_test", "4", "--seed", "2", "--out", str(states)])
+    main(["traces", "--states", str(states), "--out", str(traces), "--n", "40", "--hinted_fraction", "0.25"])
+    from datasets import load_from_disk
+
+    ds = Dataset.from_list(load_from_disk(str(traces))["train"].select_columns(["prompt", "completion"]).to_list())
+    tok = load_tokenizer(str(tiny))
+    model = AutoModelForCausalLM.from_pretrained(tiny).eval()
+    out = {}
+    for pack in (False, True):
+        args = SFTConfig(output_dir=str(tmp_path / f"o{pack}"), use_cpu=True, packing=pack, packing_strategy="bfd",
+                         max_length=256, per_device_train_batch_size=len(ds), report_to="none", max_steps=1)
+        batch = next(iter(SFTTrainer(model=model, args=args, train_dataset=ds, processing_class=tok)
+                          .get_train_dataloader()))
+        assert ("position_ids" in batch and "attention_mask" not in batch) == pack
+        if pack:
+            assert batch["input_ids"].shape[0] < len(ds)  # several traces per row
+        with torch.no_grad():
+            logits = model(**{k: v for k, v in batch.items() if k in ("input_ids", "attention_mask",
+                                                                       "position_ids")}).logits[:, :-1]
+        labels = batch["labels"][:, 1:]
+        nll = torch.nn.functional.cross_entropy(logits.reshape(-1, logits.shape[-1]), labels.reshape(-1),
+                                                reduction="sum", ignore_index=-100)
+        out[pack] = (float(nll), int((labels != -100).sum()))
+    assert out[True][1] == out[False][1]  # the same completion tokens carry the loss
+    assert out[True][0] == pytest.approx(out[False][0], rel=1e-4)

@@ -108,7 +108,7 @@ def test_env_conventions():
     import gymnasium as gym
     from gymnasium.utils.env_checker import check_env
 
-    from pipeline.plant import ThermalZoneEnv
+    from pipeline.env import ThermalZoneEnv
 
     env = gym.make("rulealign/ThermalZone-v0", steps=3).unwrapped
     check_env(env, skip_render_check=True)

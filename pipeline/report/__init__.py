@@ -13,9 +13,10 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .compute import compute, load_comparisons, load_runs, reprompt_results, trace_episode, training_numbers
+from .compute import ablation, compute, load_comparisons, load_runs, reprompt_results, trace_episode, training_numbers
 from .plots import plot_confusion, plot_latency, plot_learning_curves, plot_starts, plot_trace, plot_vs_hrbc
 from .render import (
+    ablation_section,
     benchmark_section,
     closed_loop_section,
     figures_section,
@@ -45,6 +46,14 @@ class ReportConfig:
         "help": "Checkpoint folders whose learning_curve.jsonl / heldout_eval.json go into the report."})
     reprompt_dir: str | None = field(default=None, metadata={
         "help": "Reprompt-stage folder whose comparison_heldout (held-out failures) goes into the report."})
+    ablation: list[str] = field(default_factory=list, metadata={
+        "help": "Stage ablation rows, in order, as 'label=controller' (e.g. 'untrained=tiny-model', 'SFT warm-up=sft', "
+                "'+ GRPO=grpo'); the main controller's reprompt-arm replays follow. []: no ablation table."})
+
+    def __post_init__(self) -> None:
+        bad = [a for a in self.ablation if "=" not in a or not a.split("=", 1)[0] or not a.split("=", 1)[1]]
+        if bad:
+            raise ValueError(f"ablation entry {bad[0]!r}; allowed: 'label=controller', e.g. 'SFT warm-up=sft'")
 
 
 def reprompt_table(records: list[dict[str, Any]], empty: list[str] = ()) -> tuple[list[dict[str, Any]], str]:
@@ -98,7 +107,16 @@ def build_report(cfg: ReportConfig) -> Path:
         comparison = ""
         if comp or empty:
             numbers["_reprompt_compare"], comparison = reprompt_table(comp, empty)
-        sections = [header_section(), closed_loop_section(numbers, main, cfg.base), benchmark_section(numbers),
+        abl = ""
+        if cfg.ablation:
+            stages = [tuple(a.split("=", 1)) for a in cfg.ablation]
+            missing = [c for _, c in stages if c not in runs]
+            if missing:
+                raise ValueError(f"report: ablation controller {missing[0]!r} has no records under {cfg.eval_dir}; "
+                                 f"allowed: {ctrls}")
+            numbers["_ablation"] = ablation(numbers, comp, stages, main)
+            abl = ablation_section(numbers["_ablation"])
+        sections = [header_section(), closed_loop_section(numbers, main, cfg.base), abl, benchmark_section(numbers),
                     remap_section(numbers), generalization_section(numbers), comparison, training]
         (tmp / "report.md").write_text(render_markdown([*sections, figures_section(figures)]))
         (tmp / "report.html").write_text(render_html(sections, figures, tmp))

@@ -89,6 +89,50 @@ def compute(runs: dict[str, dict[str, list[dict[str, Any]]]]) -> dict[str, Any]:
 
 
 
+ABLATION_ARMS = (("distilled", 0.0, "+ distilled reprompting"), ("distilled", 1.0, "+ distilled reprompting, sampled"),
+                 ("rule_teacher", 0.0, "rule-teacher hints"), ("rule_teacher", 1.0, "rule-teacher hints, sampled"),
+                 ("empty", 0.0, "plain retry, greedy"), ("empty", 1.0, "plain retry, sampled"))
+
+
+def families_of(numbers: dict[str, Any], ctrl: str) -> dict[str, float]:
+    gen = numbers.get(ctrl, {}).get("generalization", {})
+    return {k[4:]: v["accuracy"] for k, v in gen.items() if k.startswith("set:")}
+
+
+def ablation(numbers: dict[str, Any], comparisons: list[dict[str, Any]], stages: list[tuple[str, str]],
+             main: str) -> list[dict[str, Any]]:
+    """The stage ablation on the same scenarios and seeds: one row per stage controller (its protocol (i) run and
+    generalization families), then `main`'s protocol (i) wrong first answers replayed with each reprompt arm:
+    Acc after reprompting = (first-attempt passes + fixed) / steps, reprompts per step = retries / steps, fallback
+    rate = unfixed / steps (all from the saved records)."""
+    rows = []
+    for label, ctrl in stages:
+        cl = numbers.get(ctrl, {}).get("closed_loop")
+        if cl is None and ctrl not in numbers:
+            continue
+        rows.append({"row": label, "controller": ctrl, "families": families_of(numbers, ctrl),
+                     **({"n": cl["n"], "first_attempt_accuracy": cl["first_attempt_accuracy"],
+                         "accuracy": cl["accuracy"], "avg_reprompts": cl["avg_reprompts"],
+                         "fallback_rate": cl["fallback_rate"]} if cl else {})})
+    cl = numbers.get(main, {}).get("closed_loop")
+    if cl is None:
+        return rows
+    n = cl["n"]
+    passes = round(cl["first_attempt_accuracy"] * n)
+    for arm, temp, label in ABLATION_ARMS:
+        recs = [r for r in comparisons if str(r.get("controller")) == main and r["source"] == "closed_loop"
+                and r["arm"] == arm and float(r["retry_temperature"]) == temp]
+        wrong = n - passes
+        if wrong and len(recs) != wrong:
+            continue  # this arm was not replayed (or not on every wrong first answer)
+        fixed = sum(bool(r["fixed"]) for r in recs)
+        rows.append({"row": label, "controller": main, "arm": arm, "retry_temperature": temp, "n": n,
+                     "first_attempt_accuracy": cl["first_attempt_accuracy"], "accuracy": (passes + fixed) / n,
+                     "avg_reprompts": sum(int(r["attempts"]) - 1 for r in recs) / n,
+                     "fallback_rate": (wrong - fixed) / n, "wrong_first": wrong, "fixed": fixed})
+    return rows
+
+
 def training_numbers(dirs: list[str]) -> dict[str, dict[str, Any]]:
     """Held-out greedy accuracy before/after each training stage, from its saved per-state decisions."""
     out: dict[str, dict[str, Any]] = {}

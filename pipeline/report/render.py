@@ -153,6 +153,31 @@ def generalization_section(numbers: dict[str, Any]) -> str:
                       table(["family", *ctrls], [*rows, allrow]), ""])
 
 
+def ablation_section(rows: list[dict[str, Any]]) -> str:
+    """The stage ablation table (pipeline.report.compute.ablation)."""
+    if not rows:
+        return ""
+    fams = sorted({f for r in rows for f in r.get("families", {})},
+                  key=lambda f: FAMILY_ORDER.index(f) if f in FAMILY_ORDER else 99)
+    body = []
+    for r in rows:
+        fam = [pct(r["families"][f]) if f in r.get("families", {}) else "" for f in fams]
+        if "n" in r:
+            rest = [pct(r["first_attempt_accuracy"]), pct(r["accuracy"]), f"{r['avg_reprompts']:.3f}",
+                    pct(r["fallback_rate"])]
+        else:
+            rest = ["–"] * 4
+        body.append([r["row"], *fam, *rest])
+    return "\n".join(["## Stage ablation: what each stage adds", "",
+                      "Same scenarios and seeds in every row. Families: greedy first answer on the published "
+                      "held-out states of each family. Protocol (i): the stage's own closed-loop run (with the "
+                      "eval's reprompt agent and validator); the reprompt rows replay the main agent's wrong first "
+                      "answers of that run with each arm (N_max as in the eval): Acc after reprompting = (first-"
+                      "attempt passes + fixed) / steps, fallback = unfixed / steps.", "",
+                      table(["row", *fams, "(i) first attempt", "(i) after reprompting", "reprompts / step",
+                             "fallback"], body), ""])
+
+
 def training_section(numbers: dict[str, dict[str, Any]]) -> str:
     rows = [[name, str(t["n"]), pct(t["accuracy_before"]) if t["accuracy_before"] is not None else "–",
              pct(t["accuracy"]), str(t["errors"])] for name, t in numbers.items()]

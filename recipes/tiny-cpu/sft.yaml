@@ -26,13 +26,7 @@ use_cpu: true
 bf16: false
 activation_checkpointing: false
 max_length: 256
-# BFD packing (trl): a row of 256 tokens holds 2-3 traces with their own position ids and a block-diagonal mask
-# (the loss is the same as unpacked, tests/test_models_sft.py); 28 rows carry about the 64 traces an unpacked batch
-# did, in ~20 % fewer tokens (no padding to the longest trace of the batch). Fewer traces a step learned worse:
-# 14 rows (~32 traces) x 1,800 steps gave 96.9 % held-out against 99.75 % (docs/method.md §8)
-packing: true
-packing_strategy: bfd
-per_device_train_batch_size: 28
+per_device_train_batch_size: 64
 learning_rate: 2.0e-3
 lr_scheduler_type: cosine
 warmup_steps: 100

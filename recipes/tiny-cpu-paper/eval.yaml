@@ -1,0 +1,27 @@
+# Stage 8: the three protocols for the GRPO action agent; the SFT checkpoint on the benchmark
+# (base vs trained); HRBC beside as the reference of every in-range rate.
+out: runs/tiny-cpu-paper/eval
+# the stage ablation (report.yaml): the untrained model on the families, the SFT warm-up and GRPO on protocol (i)
+controllers: [hrbc, runs/tiny-cpu-paper/grpo, "runs/tiny-cpu-paper/sft@closed_loop,benchmark,generalization",
+              "runs/tiny-cpu-paper/tiny-model@generalization"]
+protocols: [closed_loop, benchmark, remap, generalization]
+episodes: 30
+steps: 500
+feasible: true
+starts_steps: 150
+remap_steps: 150
+benchmark_states: 1500
+seed: 7
+n_max: 3
+reprompt: runs/tiny-cpu-paper/reprompt
+# greedy retries: the agent reads hints (traces.hinted_fraction), and sampling only added errors to hinted retries
+# (recipes/tiny-cpu-hinted, README); the reprompt comparison below runs both decodings
+retry_temperature: 0.0
+# protocol (i)'s wrong first answers replayed with each reprompt agent, greedy and sampled retries
+reprompt_compare: [runs/tiny-cpu-paper/reprompt, rule, empty]
+reprompt_compare_temperatures: [0.0, 1.0]
+remap_unit: F
+remap_validators: [none, twin]   # protocol (iii) with no validator and with the digital twin
+batch_size: 512
+# states per generalization family: the SFT and GRPO stages scored the same 500 (their saved decisions are reused)
+family_n: 500
