@@ -37,7 +37,7 @@ per_device_train_batch_size: 64
 generation_batch_size: 64
 max_completion_length: 128
 temperature: 1.0
-learning_rate: 2.0e-5
+learning_rate: 1.0e-5
 lr_scheduler_type: constant_with_warmup
 warmup_steps: 10
 beta: 0.0

@@ -29,15 +29,16 @@ max_length: 256
 per_device_train_batch_size: 64
 learning_rate: 2.0e-3
 lr_scheduler_type: cosine
-warmup_steps: 30
+warmup_steps: 80
 weight_decay: 0.01
-# a warm-up: ~3.8 epochs of the 5,000 rows (64 a step)
-max_steps: 300
-curve_every: 100
+# the warm-up: ~10 passes over the 5,000 rows (64 a step); the budget counts teacher rows, not steps (300 steps:
+# 30.45 % held-out, and GRPO from there drifted to unpenalised wrong answers, README)
+max_steps: 800
+curve_every: 200
 curve_n: 300
 logging_steps: 25
 save_strategy: steps
-save_steps: 150
+save_steps: 200
 save_total_limit: 1
 report_to: none
 seed: 42

@@ -1,0 +1,150 @@
+"""When does GRPO beat more teacher data? Teacher-trace budgets x {SFT only; SFT + GRPO; SFT + more SFT}.
+
+For each budget B (teacher-written rows, hinted rows included) the tiny recipe's stages run with their own configs
+(`--recipe`, default recipes/tiny-cpu) and these changes only:
+
+- traces: B rows (B / (1 + hinted_fraction) traces + their hinted copies), from one shared states dataset;
+- SFT warm-up: from one shared untrained tiny model, `--sft_epochs` passes over the B rows (steps = epochs x B /
+  batch, clipped to [--min_sft_steps, --max_sft_steps]);
+- + GRPO: `--grpo_steps` steps with the reward table from the warm-up (its prompts are fresh states over the
+  supported range: no teacher);
+- + more SFT: the same warm-up trained on for the *same minutes* GRPO took (pass-rate filter and training), at
+  the warm-up's measured seconds per step, with a fresh cosine schedule from a tenth of the warm-up's peak rate
+  (a converged model restarted at the peak rate unlearns first).
+
+Every checkpoint is scored by its stage on the same held-out states and generalization families (per-state
+decisions saved beside it). The table (held-out, all families together and per family, minutes) is printed and
+saved to `<out>/budget.json` and `<out>/budget.md`. Stages are resumable: a rerun skips what is finished.
+
+    python benchmarks/budget.py                                  # 1k, 5k, 20k, 60k: hours on a 2-core CPU
+    python benchmarks/budget.py --budgets 1000 5000 --grpo_steps 80
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import math
+import os
+import sys
+from pathlib import Path
+
+import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def stage(argv: list[str]) -> None:
+    from pipeline.cli import main
+
+    rc = main(argv)
+    if rc:
+        raise SystemExit(f"budget: `rulealign {' '.join(argv)}` failed ({rc})")
+
+
+def manifest(folder: Path) -> dict:
+    return json.loads((folder / "manifest.json").read_text())
+
+
+def scores(folder: Path) -> dict:
+    ev = json.loads((folder / "heldout_eval.json").read_text())
+    fam = ev.get("per_family") or {}
+    n = sum(f["n"] for f in fam.values())
+    allfam = sum(f["accuracy"] * f["n"] for f in fam.values()) / n if n else None
+    return {"heldout": ev["accuracy"], "families": allfam, "per_family": {k: v["accuracy"] for k, v in fam.items()}}
+
+
+def run(args) -> list[dict]:
+    rec, out = Path(args.recipe), Path(args.out)
+    out.mkdir(parents=True, exist_ok=True)
+    cfg = {f.stem: yaml.safe_load(f.read_text()) for f in rec.glob("*.yaml")}
+    hinted = float(cfg["traces"].get("hinted_fraction", 0.0))
+    sft_batch = int(cfg["sft"]["per_device_train_batch_size"])
+    lr = float(cfg["sft"]["learning_rate"])
+    sft_over, grpo_over = flags(args.sft), flags(args.grpo)
+    states = out / "states"
+    stage(["states", "--config", str(rec / "states.yaml"), "--out", str(states),
+           "--n", str(max(int(math.ceil(max(args.budgets) / (1 + hinted))), 1000)), *flags(args.states)])
+    tiny = out / "tiny-model"
+    rows = []
+    for b in args.budgets:
+        d = out / f"b{b}"
+        n = int(math.floor(b / (1 + hinted)))  # the traces stage adds round(hinted_fraction * n) hinted copies
+        stage(["traces", "--config", str(rec / "traces.yaml"), "--states", str(states), "--out", str(d / "traces"),
+               "--n", str(n)])
+        steps = min(max(int(math.ceil(args.sft_epochs * b / sft_batch)), args.min_sft_steps), args.max_sft_steps)
+        common = ["--train_data", str(d / "traces"), "--eval_states", str(states), *sft_over]
+        stage(["sft", "--config", str(rec / "sft.yaml"), "--model_name_or_path", str(tiny), "--output_dir",
+               str(d / "sft"), "--max_steps", str(steps), *common])
+        sft_m = manifest(d / "sft")
+        sec_per_step = sft_m["train_seconds"] / max(sft_m["global_step"], 1)
+        stage(["grpo", "--config", str(rec / "grpo.yaml"), "--model_name_or_path", str(d / "sft"), "--output_dir",
+               str(d / "grpo"), "--train_data", str(states), "--eval_states", str(states),
+               "--max_steps", str(args.grpo_steps), *grpo_over])
+        g = manifest(d / "grpo")
+        grpo_s = g["train_seconds"] + g.get("prompts", {}).get("filter_seconds", 0.0)
+        more = max(int(round(grpo_s / sec_per_step)), 1)
+        stage(["sft", "--config", str(rec / "sft.yaml"), "--model_name_or_path", str(d / "sft"), "--output_dir",
+               str(d / "sft_more"), "--max_steps", str(more), "--build_tiny_model", "false",
+               "--copy_warmup_steps", "0", "--warmup_steps", "0", "--learning_rate", str(lr / 10),
+               "--curve_every", "0", *common])
+        row = {"budget": b, "traces": n, "hinted_rows": int(round(hinted * n)), "sft_steps": steps,
+               "sft_minutes": round(sft_m["train_seconds"] / 60, 2), "grpo_minutes": round(grpo_s / 60, 2),
+               "more_sft_steps": more, "sft": scores(d / "sft"), "grpo": scores(d / "grpo"),
+               "more_sft": scores(d / "sft_more")}
+        rows.append(row)
+        tmp = out / "budget.json.tmp"
+        tmp.write_text(json.dumps(rows, indent=2) + "\n")
+        os.replace(tmp, out / "budget.json")
+    (out / "budget.md").write_text(table(rows) + "\n")
+    return rows
+
+
+def flags(pairs: list[str] | None) -> list[str]:
+    return [x for kv in (pairs or []) for x in ("--" + kv.split("=", 1)[0], kv.split("=", 1)[1])]
+
+
+def pct(x) -> str:
+    return "–" if x is None else f"{100 * x:.2f} %"
+
+
+def table(rows: list[dict]) -> str:
+    head = ("| teacher rows | SFT steps (min) | SFT only: held-out / families | + GRPO (min) "
+            "| + same minutes of SFT |\n|---|---|---|---|---|")
+    body = [f"| {r['budget']:,} | {r['sft_steps']} ({r['sft_minutes']}) | {pct(r['sft']['heldout'])} / "
+            f"{pct(r['sft']['families'])} | {pct(r['grpo']['heldout'])} / {pct(r['grpo']['families'])} "
+            f"({r['grpo_minutes']}) | {pct(r['more_sft']['heldout'])} / {pct(r['more_sft']['families'])} "
+            f"({r['more_sft_steps']} steps) |" for r in rows]
+    return "\n".join([head, *body])
+
+
+def main(argv: list[str] | None = None) -> list[dict]:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--budgets", type=int, nargs="+", default=[1000, 5000, 20000, 60000])
+    ap.add_argument("--recipe", default="recipes/tiny-cpu")
+    ap.add_argument("--out", default="runs/budget")
+    ap.add_argument("--sft_epochs", type=float, default=4.0)
+    ap.add_argument("--min_sft_steps", type=int, default=200)
+    ap.add_argument("--max_sft_steps", type=int, default=1000)
+    ap.add_argument("--grpo_steps", type=int, default=80)
+    ap.add_argument("--sft", nargs="*", metavar="KEY=VALUE", help="overrides of every SFT run (e.g. eval_n=500)")
+    ap.add_argument("--grpo", nargs="*", metavar="KEY=VALUE", help="overrides of every GRPO run")
+    ap.add_argument("--states", nargs="*", metavar="KEY=VALUE", help="overrides of the states stage (e.g. n_test=500)")
+    args = ap.parse_args(argv)
+    if not args.budgets or min(args.budgets) < 1:
+        ap.error(f"--budgets={args.budgets}; allowed: integers >= 1")
+    for name in ("sft_epochs", "min_sft_steps", "max_sft_steps", "grpo_steps"):
+        if getattr(args, name) <= 0:
+            ap.error(f"--{name}={getattr(args, name)}; allowed: a number > 0")
+    if args.min_sft_steps > args.max_sft_steps:
+        ap.error(f"--min_sft_steps={args.min_sft_steps} > --max_sft_steps={args.max_sft_steps}")
+    bad = [kv for kv in (args.sft or []) + (args.grpo or []) + (args.states or []) if "=" not in kv]
+    if bad:
+        ap.error(f"--states/--sft/--grpo entry {bad[0]!r}; allowed: KEY=VALUE")
+    rows = run(args)
+    print(table(rows))
+    return rows
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,44 @@
+"""benchmarks/budget.py at micro size: every budget gets SFT, + GRPO and + the same minutes of SFT, one table."""
+
+import json
+import sys
+from pathlib import Path
+
+import pytest
+
+ROOT = Path(__file__).resolve().parents[1]
+sys.path.insert(0, str(ROOT / "benchmarks"))
+
+SFT = ["tiny_hidden_size=32", "tiny_layers=2", "eval_n=16", "curve_every=0", "eval_family_n=8",
+       "copy_warmup_steps=2", "copy_warmup_rows=32", "per_device_train_batch_size=16", "max_new_tokens=64",
+       "save_steps=4", "logging_steps=1"]
+GRPO = ["prompt_pool=32", "min_prompts=8", "pass_rate_samples=1", "eval_n=16", "per_device_train_batch_size=8",
+        "generation_batch_size=8", "num_generations=4", "max_completion_length=64", "max_new_tokens=64",
+        "eval_family_n=8", "save_steps=2", "logging_steps=1"]
+
+
+@pytest.mark.slow
+def test_budget_benchmark_micro(tmp_path, monkeypatch):
+    import budget
+
+    monkeypatch.chdir(ROOT)
+    out = tmp_path / "budget"
+    rows = budget.main(["--budgets", "60", "120", "--out", str(out), "--min_sft_steps", "3", "--max_sft_steps", "6",
+                        "--grpo_steps", "2", "--sft", *SFT, "--grpo", *GRPO, "--states", "n_test=16"])
+    assert [r["budget"] for r in rows] == [60, 120]
+    for r in rows:
+        # the teacher budget counts the hinted rows (the recipe adds 10 %)
+        from datasets import load_from_disk
+
+        traces = load_from_disk(str(out / f"b{r['budget']}" / "traces"))["train"]
+        assert len(traces) == r["traces"] + r["hinted_rows"] <= r["budget"]
+        assert sum(traces["hinted"]) == r["hinted_rows"] > 0
+        assert 3 <= r["sft_steps"] <= 6 and r["more_sft_steps"] >= 1
+        for arm in ("sft", "grpo", "more_sft"):
+            assert 0.0 <= r[arm]["heldout"] <= 1.0 and set(r[arm]["per_family"]) >= {"unit_F"}
+        more = json.loads((out / f"b{r['budget']}" / "sft_more" / "manifest.json").read_text())
+        assert more["global_step"] == r["more_sft_steps"]  # the same minutes GRPO took, in SFT steps
+    saved = json.loads((out / "budget.json").read_text())
+    assert saved == rows and "| 120 |" in (out / "budget.md").read_text()
+    with pytest.raises(SystemExit):
+        budget.main(["--budgets", "0"])
