@@ -104,3 +104,44 @@ def test_near_threshold_prompts_follow_the_recipe_style_and_units():
     compact, _ = build_grpo_prompts(GRPOScriptArguments(prompt_source="near_threshold", prompt_pool=50,
                                                         pass_rate_filter=False), None, None, seed=1)
     assert all(len(p) == 1 and p[0]["content"].startswith("T=") for p in compact["prompt"])
+
+
+def test_pass_rate_filter_splits_the_pool_across_ranks_and_gathers_every_count(monkeypatch):
+    """Under `accelerate launch` each rank samples its own slice of the prompt pool; the gathered counts are those
+    of every row, so all ranks keep the same prompts (as one process would, with its own seeds per slice)."""
+    from types import SimpleNamespace
+
+    import accelerate
+    import accelerate.utils
+
+    from pipeline.agents import Decision
+    from pipeline.stages.grpo import _sampled_hits
+
+    rows = [{"i": i, "expert_action": i % 5 - 2} for i in range(11)]
+    seen: dict[int, list[int]] = {}
+
+    class Agent:  # right on rows whose index is not a multiple of 3, and records which rows each rank sampled
+        def __init__(self, rank):
+            self.rank = rank
+
+        def act(self, rs, do_sample, seed):
+            seen.setdefault(self.rank, []).extend(r["i"] for r in rs)
+            return [Decision("", r["expert_action"] if r["i"] % 3 else 9, 1, 0.0) for r in rs]
+
+    one = _sampled_hits(Agent(-1), rows, 2, seed=0)  # one process
+    assert one.tolist() == [0.0 if i % 3 == 0 else 2.0 for i in range(11)]
+    local: dict[int, list] = {}
+    for stage in ("local", "gathered"):
+        out = {}
+        for rank in (0, 1):
+            monkeypatch.setattr(accelerate, "PartialState", lambda rank=rank: SimpleNamespace(num_processes=2,
+                                                                                             process_index=rank))
+            if stage == "local":
+                monkeypatch.setattr(accelerate.utils, "gather_object", lambda pairs, rank=rank: local.setdefault(
+                    rank, list(pairs)))
+            else:
+                monkeypatch.setattr(accelerate.utils, "gather_object", lambda pairs: local[0] + local[1])
+            out[rank] = _sampled_hits(Agent(rank), rows, 2, seed=0)
+    assert sorted(seen[0][:6] + seen[1][:5]) == list(range(11))  # disjoint slices that cover the pool
+    assert set(seen[0]) & set(seen[1]) == set()
+    assert out[0].tolist() == out[1].tolist() == one.tolist()  # every rank sees every row's count
