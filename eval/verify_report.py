@@ -56,9 +56,10 @@ def main() -> int:
 
     numbers = json.loads((Path(args.report) / "report.json").read_text())
     bad, checked = [], 0
+    loaded: dict[tuple[str, str], list[dict]] = {}  # (controller, run) -> records, read once
     for rec_dir in sorted(Path(args.eval_dir).glob("*/*/records")):
         ctrl, run = rec_dir.parent.parent.name, rec_dir.parent.name
-        recs = load_from_disk(str(rec_dir)).to_list()
+        recs = loaded[(ctrl, run)] = load_from_disk(str(rec_dir)).to_list()
         groups = {"": recs}
         for s in sorted({r.get("scenario_set") for r in recs if r.get("scenario_set")}):
             groups[f"set:{s}"] = [r for r in recs if r.get("scenario_set") == s]
@@ -79,10 +80,14 @@ def main() -> int:
         comp_dirs.append(Path(args.reprompt_dir) / "comparison_heldout" / "comparison")
     reported = {(r["source"], r["controller"], r["arm"], r["retry_temperature"]): r
                 for r in numbers.get("_reprompt_compare", [])}
+    replays_of: dict[str, list[dict]] = {}  # controller -> its protocol (i) replays, read once
     for d in comp_dirs:
         ctrl = d.parent.parent.name if d.parent.name == "reprompt_compare" else None
         groups: dict[tuple, list[dict]] = {}
-        for r in load_from_disk(str(d)).to_list():
+        comp = load_from_disk(str(d)).to_list()
+        if ctrl is not None:
+            replays_of[ctrl] = comp
+        for r in comp:
             groups.setdefault((r["source"], ctrl, r["arm"], r["retry_temperature"]), []).append(r)
         for k, rs in groups.items():
             rep = reported.get(k)
@@ -97,16 +102,9 @@ def main() -> int:
     # the stage ablation: stage rows from their protocol (i) and generalization records, arm rows from the main
     # controller's protocol (i) records and the replays of its wrong first answers
     if numbers.get("_ablation"):
-        def recs_of(ctrl: str, run: str) -> list[dict]:
-            d = Path(args.eval_dir) / ctrl / run / "records"
-            return load_from_disk(str(d)).to_list() if d.is_dir() else []
-
-        replays = []
-        d = Path(args.eval_dir) / numbers["_main"] / "reprompt_compare" / "comparison"
-        if d.is_dir():
-            replays = load_from_disk(str(d)).to_list()
+        replays = replays_of.get(numbers["_main"], [])
         for row in numbers["_ablation"]:
-            cl = recs_of(row["controller"], "closed_loop")
+            cl = loaded.get((row["controller"], "closed_loop"), [])
             mine: dict[str, float] = {}
             if cl:
                 n = len(cl)
@@ -123,7 +121,7 @@ def main() -> int:
                     mine.update(accuracy=(first + fixed) / n, avg_reprompts=sum(int(r["attempts"]) - 1 for r in rs) / n,
                                 fallback_rate=(n - first - fixed) / n, wrong_first=n - first, fixed=fixed)
             if "arm" not in row:
-                gen = recs_of(row["controller"], "generalization")
+                gen = loaded.get((row["controller"], "generalization"), [])
                 for fam in {r["scenario_set"] for r in gen if r.get("scenario_set")}:
                     fr = [r for r in gen if r["scenario_set"] == fam]
                     mine[f"family:{fam}"] = sum(r["final_action"] == r["expert_action"] for r in fr) / len(fr)

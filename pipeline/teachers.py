@@ -16,7 +16,7 @@ Reasoning styles:
 - `brief` (for pretrained models under a token budget: the Qwen recipe): T once, then each threshold in
   rule order with its comparison and yes/no, up to the rule that decides, e.g.
   `T=16.4: >=25.6 no, <=15.6 no, >22.6 no, <18.6 yes -> lower_band`. Under the real Qwen2.5 tokenizer a
-  whole completion is about 40 tokens (words: about 95; benchmarks/qwen_tokens.py).
+  whole completion is about 47 tokens (words: about 95; benchmarks/qwen_tokens.py).
 """
 
 from __future__ import annotations
@@ -281,7 +281,7 @@ class APITeacherConfig:
     cache: str = field(default="runs/teacher_cache.jsonl", metadata={"help": "Append-only request cache."})
     trace_style: str = field(default="model", metadata={
         "help": "'model': the teacher reasons its own way (a reasoning model's chain of thought becomes the <think> "
-                "part: long); 'brief': the teacher is told to write the `brief` format inside <think> (about 40 "
+                "part: long); 'brief': the teacher is told to write the `brief` format inside <think> (about 47 "
                 "Qwen2.5 tokens a decision) and a reasoning model's separate chain of thought is dropped."})
 
     def __post_init__(self) -> None:

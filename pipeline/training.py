@@ -167,11 +167,17 @@ def set_aside_stale_checkpoints(out: Path, key: Any) -> list[Path]:
     return moved
 
 
-def train_resumable(trainer: Any, tok: Any, training_args: Any, stage: str, key: Any = None) -> tuple[Any, float]:
+_FIND = object()
+
+
+def train_resumable(trainer: Any, tok: Any, training_args: Any, stage: str, key: Any = None,
+                    resume: Any = _FIND) -> tuple[Any, float]:
     """Train from the last complete checkpoint in output_dir made with the same stage key (if any), save model +
-    tokenizer there. Returns trl's TrainOutput and the training wall time in seconds."""
+    tokenizer there. Returns trl's TrainOutput and the training wall time in seconds. `resume`: the checkpoint
+    `resume_checkpoint` already chose for this run (None: start fresh); by default it is looked up here."""
     out = str(training_args.output_dir)
-    resume = resume_checkpoint(out, key, training_args.resume_from_checkpoint)
+    if resume is _FIND:
+        resume = resume_checkpoint(out, key, training_args.resume_from_checkpoint)
     if resume:
         logger.info("%s: resuming from %s", stage, resume)
     t0 = time.perf_counter()
@@ -206,7 +212,7 @@ def ensure_tiny_model(script_args: Any, model_args: Any) -> None:
 
         build_tiny_model(TinyModelConfig(out=model_args.model_name_or_path, hidden_size=script_args.tiny_hidden_size,
                                          num_hidden_layers=script_args.tiny_layers,
-                                         tokenizer=getattr(script_args, "tiny_tokenizer", "task")))
+                                         tokenizer=script_args.tiny_tokenizer))
 
 
 def train_key(training_args: Any) -> dict[str, Any]:

@@ -107,9 +107,9 @@ def ablation(numbers: dict[str, Any], comparisons: list[dict[str, Any]], stages:
     rate = unfixed / steps (all from the saved records)."""
     rows = []
     for label, ctrl in stages:
-        cl = numbers.get(ctrl, {}).get("closed_loop")
-        if cl is None and ctrl not in numbers:
+        if ctrl not in numbers:
             continue
+        cl = numbers[ctrl].get("closed_loop")
         rows.append({"row": label, "controller": ctrl, "families": families_of(numbers, ctrl),
                      **({"n": cl["n"], "first_attempt_accuracy": cl["first_attempt_accuracy"],
                          "accuracy": cl["accuracy"], "avg_reprompts": cl["avg_reprompts"],
@@ -119,10 +119,10 @@ def ablation(numbers: dict[str, Any], comparisons: list[dict[str, Any]], stages:
         return rows
     n = cl["n"]
     passes = round(cl["first_attempt_accuracy"] * n)
+    wrong = n - passes
     for arm, temp, label in ABLATION_ARMS:
         recs = [r for r in comparisons if str(r.get("controller")) == main and r["source"] == "closed_loop"
                 and r["arm"] == arm and float(r["retry_temperature"]) == temp]
-        wrong = n - passes
         if wrong and len(recs) != wrong:
             continue  # this arm was not replayed (or not on every wrong first answer)
         fixed = sum(bool(r["fixed"]) for r in recs)

@@ -65,10 +65,13 @@ class ActionScriptArguments:
         "help": "Steps of unit-copy drills (short synthetic rows, pipeline.teachers.unit_copy_drills) before SFT on "
                 "the traces, so the copy of unseen unit symbols is learned first (0: none)."})
     copy_warmup_rows: int = field(default=20000, metadata={"help": "Drill rows for the copy warm-up."})
-    copy_warmup_batch_size: int = field(default=64, metadata={
-        "help": "Drill rows per step (the drills are never packed, whatever `packing` says for the traces)."})
+    copy_warmup_batch_size: int | None = field(default=None, metadata={
+        "help": "Drill rows per step (default: per_device_train_batch_size). The drills are never packed, whatever "
+                "`packing` says for the traces, so with packing set this to the traces a packed batch carries."})
 
     def __post_init__(self) -> None:
+        if self.copy_warmup_batch_size is not None and self.copy_warmup_batch_size < 1:
+            raise ValueError(f"copy_warmup_batch_size={self.copy_warmup_batch_size}; allowed: an integer >= 1 or None")
         if self.symbol_embeddings not in ("learned", "shuffled"):
             raise ValueError(f"symbol_embeddings={self.symbol_embeddings!r}; allowed: ['learned', 'shuffled']")
         from ..states import FAMILIES
@@ -93,7 +96,8 @@ def copy_warmup(model: Any, tok: Any, script_args: ActionScriptArguments, traini
     args = dataclasses.replace(training_args, output_dir=str(out / "copy_warmup"), max_steps=steps,
                                warmup_steps=min(50, steps // 10), save_strategy="no", lr_scheduler_type="cosine",
                                max_length=64, packing=False, padding_free=False,
-                               per_device_train_batch_size=script_args.copy_warmup_batch_size)
+                               per_device_train_batch_size=script_args.copy_warmup_batch_size
+                               or training_args.per_device_train_batch_size)
     logger.info("sft: %d steps of unit-copy drills first", script_args.copy_warmup_steps)
     SFTTrainer(model=model, args=args, train_dataset=drills, processing_class=tok, callbacks=callbacks).train()
 
@@ -119,7 +123,8 @@ def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: 
     train = train.select_columns(["prompt", "completion"])
     model, tok = load_model(model_args)
     rows = heldout_rows(script_args.eval_states, script_args.eval_n) if script_args.eval_n else []
-    resuming = resume_checkpoint(str(out), key, training_args.resume_from_checkpoint) is not None
+    resume = resume_checkpoint(str(out), key, training_args.resume_from_checkpoint)
+    resuming = resume is not None
     callbacks = []
     if script_args.symbol_embeddings == "shuffled":
         from ..models import symbol_embedding_callback
@@ -138,7 +143,7 @@ def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: 
                     "shuffled" else [])
     trainer = SFTTrainer(model=model, args=training_args, train_dataset=train, processing_class=tok,
                          callbacks=callbacks)
-    result, train_seconds = train_resumable(trainer, tok, training_args, "sft", key)
+    result, train_seconds = train_resumable(trainer, tok, training_args, "sft", key, resume=resume)
     extra: dict[str, Any] = {"train_seconds": round(train_seconds, 1), "train_loss": result.training_loss,
                              "train_rows": len(train), "global_step": trainer.state.global_step,
                              "log_history": trainer.state.log_history}
