@@ -10,6 +10,7 @@ from __future__ import annotations
 import logging
 import time
 from collections.abc import Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass, field
 from typing import Any, Protocol
 
@@ -151,47 +152,91 @@ def decide(
     seed: int = 0,
 ) -> list[dict[str, Any]]:
     """Attempts for every row at once; returns one result per row (attempts, outcome, latency)."""
-    n = len(rows)
-    res = [{"attempts": [], "outcome": "failure", "latency_s": 0.0, "tokens": 0, "leaked_hints": 0, "cached": False}
-           for _ in range(n)]
-    hints: list[str | None] = [None] * n
-    active = list(range(n))
-    for k in range(cfg.n_max):
+    return decide_parts([(rows, validator, reprompt, cfg)], agent, seed)[0]
+
+
+def _new_result() -> dict[str, Any]:
+    return {"attempts": [], "outcome": "failure", "latency_s": 0.0, "tokens": 0, "leaked_hints": 0, "cached": False}
+
+
+@contextmanager
+def _sampling_temperature(agent: Any, temperature: float):
+    """Sample at `temperature` (the backend's own setting is restored after)."""
+    backend = getattr(agent, "backend", None)
+    old = getattr(backend, "temperature", None)
+    if old is None or temperature <= 0:
+        yield
+        return
+    backend.temperature = float(temperature)
+    try:
+        yield
+    finally:
+        backend.temperature = old
+
+
+def decide_parts(
+    parts: Sequence[tuple[Sequence[dict[str, Any]], Validator, RepromptAgent | None, LoopConfig]],
+    agent: Any,
+    seed: int = 0,
+) -> list[list[dict[str, Any]]]:
+    """Algorithm 1 for several groups of rows at once, each with its own validator, reprompt agent and loop
+    settings (the runs of one lockstep pool). Attempt k of every row still needing one goes into one batched
+    `agent.act` per retry temperature, and the hints of every row with the same reprompt agent into one batched
+    `hints` call; a row's latency is the wall time of the calls it took part in. First attempts are greedy;
+    retries sample at the part's `retry_temperature` (0: greedy)."""
+    res = [[_new_result() for _ in rows] for rows, *_ in parts]
+    hints: list[list[str | None]] = [[None] * len(rows) for rows, *_ in parts]
+    active = [(p, i) for p, (rows, *_) in enumerate(parts) for i in range(len(rows))]
+    for k in range(max((c.n_max for *_, c in parts), default=0)):
         if not active:
             break
-        sub = [rows[i] for i in active]
-        sample = k > 0 and cfg.retry_temperature > 0
-        t0 = time.perf_counter()
-        dec = agent.act(sub, [hints[i] for i in active], do_sample=sample, seed=seed + k if sample else None)
-        dt = time.perf_counter() - t0
-        ok = validator.check(sub, [d.action for d in dec])
-        still = []
-        for j, i in enumerate(active):
-            d = dec[j]
-            res[i]["attempts"].append({"completion": d.completion, "agent_action": d.action, "hint": hints[i],
-                                       "valid": bool(ok[j]), "tokens": int(d.tokens)})
-            cached = bool(getattr(d, "cached", False))
-            # a cached answer costs what its producing call cost, not this call's (near-zero) wall time
-            res[i]["latency_s"] += d.latency_s if cached else dt
-            res[i]["cached"] |= cached and k == 0
-            res[i]["tokens"] += int(d.tokens)
-            if ok[j]:
-                res[i]["outcome"] = "pass" if k == 0 else "reprompt_success"
-            else:
-                still.append(j)
-        active = [active[j] for j in still]
-        if active and k + 1 < cfg.n_max and reprompt is not None:
-            fails = [failure_record(rows[i], res[i]["attempts"][-1]["completion"],
-                                    res[i]["attempts"][-1]["agent_action"]) for i in active]
+        by_temp: dict[float, list[tuple[int, int]]] = {}
+        for p, i in active:
+            by_temp.setdefault(parts[p][3].retry_temperature if k > 0 else 0.0, []).append((p, i))
+        failed: list[tuple[int, int]] = []
+        for temp, items in by_temp.items():
+            sub = [parts[p][0][i] for p, i in items]
+            sample = temp > 0
             t0 = time.perf_counter()
-            new = reprompt.hints(fails, seed + k)
+            with _sampling_temperature(agent, temp):
+                dec = agent.act(sub, [hints[p][i] for p, i in items], do_sample=sample,
+                                seed=seed + k if sample else None)
             dt = time.perf_counter() - t0
-            for i, h, f in zip(active, new, fails):
+            ok = np.zeros(len(items), bool)
+            for p in sorted({p for p, _ in items}):  # each part's own validator
+                js = [j for j, (q, _) in enumerate(items) if q == p]
+                ok[js] = parts[p][1].check([sub[j] for j in js], [dec[j].action for j in js])
+            for j, (p, i) in enumerate(items):
+                d, r = dec[j], res[p][i]
+                r["attempts"].append({"completion": d.completion, "agent_action": d.action, "hint": hints[p][i],
+                                      "valid": bool(ok[j]), "tokens": int(d.tokens)})
+                cached = bool(getattr(d, "cached", False))
+                # a cached answer costs what its producing call cost, not this call's (near-zero) wall time
+                r["latency_s"] += d.latency_s if cached else dt
+                r["cached"] |= cached and k == 0
+                r["tokens"] += int(d.tokens)
+                if ok[j]:
+                    r["outcome"] = "pass" if k == 0 else "reprompt_success"
+                elif k + 1 < parts[p][3].n_max:
+                    failed.append((p, i))
+        active = failed
+        by_agent: dict[int, list[tuple[int, int]]] = {}
+        for p, i in active:
+            if parts[p][2] is not None:
+                by_agent.setdefault(id(parts[p][2]), []).append((p, i))
+        for items in by_agent.values():
+            rp = parts[items[0][0]][2]
+            fails = [failure_record(parts[p][0][i], res[p][i]["attempts"][-1]["completion"],
+                                    res[p][i]["attempts"][-1]["agent_action"]) for p, i in items]
+            t0 = time.perf_counter()
+            new = rp.hints(fails, seed + k)
+            dt = time.perf_counter() - t0
+            for (p, i), h, f in zip(items, new, fails):
                 if h is not None and not hint_ok(h, f["expert_action"], f.get("unit", "Q")):
-                    res[i]["leaked_hints"] += 1
+                    res[p][i]["leaked_hints"] += 1
                     h = None
-                hints[i] = h
-                res[i]["latency_s"] += dt
+                hints[p][i] = h
+                res[p][i]["latency_s"] += dt
     return res
 
 
@@ -207,6 +252,20 @@ def executed_action(row: dict[str, Any], r: dict[str, Any], fallback: str) -> in
 def step_seed(seed: int, t: int) -> int:
     """Sampling seed of step t's retries (a fixed stride keeps every step's draws apart)."""
     return seed + 7919 * t
+
+
+@dataclass
+class LoopRun:
+    """One closed-loop run (one protocol) of a lockstep pool: its scenarios, spec and Algorithm 1 settings."""
+
+    scenarios: Scenarios
+    cfg: LoopConfig = field(default_factory=LoopConfig)
+    reprompt: RepromptAgent | None = None
+    band: float = 2.0
+    safety_margin: float = 5.0
+    unit: str = "Q"
+    protocol: str = "closed_loop"
+    scenario_sets: Sequence[str] | str | None = None
 
 
 def run_closed_loop(
@@ -225,35 +284,65 @@ def run_closed_loop(
 ) -> list[dict[str, Any]]:
     """All episodes in lockstep. Returns one step record (`pipeline.records`) per (episode, step);
     `scenario_sets` names each episode's scenario set (one name for all, or one per episode)."""
+    run = LoopRun(scenarios, cfg, reprompt, band, safety_margin, unit, protocol, scenario_sets)
+    return run_closed_loops([run], agent, plant, progress, seed)[0]
+
+
+def run_closed_loops(runs: Sequence[LoopRun], agent: Any, plant: PlantParams | None = None, progress: bool = True,
+                     seed: int = 0) -> list[list[dict[str, Any]]]:
+    """Several closed-loop runs of one agent in one lockstep pool: at every step the episodes of every run still
+    going are decided together (`decide_parts`), so a small model's per-call overhead is paid once per step for
+    all of them. Each run keeps its own scenarios, validator, fallback, reprompt agent, unit and records; the
+    records are exactly what the runs would give one at a time, except `latency_s` and `batch_size`, which are
+    those of the shared calls. Returns one record list per run."""
     from tqdm.auto import tqdm
 
     pl = ThermalPlant(plant)
-    validator = make_validator(cfg.validator, pl.p, cfg.twin_horizon)
-    B, S = len(scenarios), scenarios.steps
-    sets = [scenario_sets] * B if scenario_sets is None or isinstance(scenario_sets, str) else list(scenario_sets)
-    th = thresholds_tenths(scenarios.T_set, band, safety_margin)
-    T = scenarios.T0.astype(np.float64).copy()
-    a_prev = np.zeros(B, dtype=np.int64)
-    records: list[dict[str, Any]] = []
-    for t in tqdm(range(S), desc=f"{protocol} ({B} episodes)", disable=not progress, mininterval=2.0):
-        Tt = to_tenths(T)
-        expert, rule_idx = expert_action_tenths(Tt, th["T_low"], th["T_high"], th["T_safe_low"], th["T_safe_high"],
-                                                a_prev)
-        rows = [
-            {"episode": b, "step": t, "T": Tt[b] / 10, "T_exact": float(T[b]), "T_set": float(scenarios.T_set[b]),
-             "T_low": th["T_low"][b] / 10, "T_high": th["T_high"][b] / 10, "T_safe_low": th["T_safe_low"][b] / 10,
-             "T_safe_high": th["T_safe_high"][b] / 10, "T_out": float(scenarios.T_out[b, t]),
-             "a_prev": int(a_prev[b]), "unit": unit}
-            for b in range(B)
-        ]
-        results = decide(rows, agent, validator, reprompt, cfg, seed=step_seed(seed, t))
-        a_exec = np.array([executed_action(r, res, cfg.fallback) for r, res in zip(rows, results)])
-        T_next = pl.step(T, scenarios.T_out[:, t], a_exec, scenarios.noise[:, t])
-        for b in range(B):
-            records.append(step_record(protocol, sets[b], b, t, rows[b], int(expert[b]), RULES[int(rule_idx[b])],
-                                       results[b], int(a_exec[b]), float(T_next[b]),
-                                       bool(th["T_low"][b] <= Tt[b] <= th["T_high"][b]), batch_size=B))
-        T, a_prev = T_next, a_exec
+    state = []
+    for run in runs:
+        B = len(run.scenarios)
+        ss = run.scenario_sets
+        sets = [ss] * B if ss is None or isinstance(ss, str) else list(ss)
+        if len(sets) != B:
+            raise ValueError(f"scenario_sets: {len(sets)} names for {B} episodes")
+        state.append({"validator": make_validator(run.cfg.validator, pl.p, run.cfg.twin_horizon), "sets": sets,
+                      "th": thresholds_tenths(run.scenarios.T_set, run.band, run.safety_margin),
+                      "T": run.scenarios.T0.astype(np.float64).copy(), "a_prev": np.zeros(B, dtype=np.int64)})
+    records: list[list[dict[str, Any]]] = [[] for _ in runs]
+    S = max((r.scenarios.steps for r in runs), default=0)
+    desc = "+".join(dict.fromkeys(r.protocol for r in runs))
+    total = sum(len(r.scenarios) for r in runs)
+    for t in tqdm(range(S), desc=f"{desc} ({total} episodes)", disable=not progress, mininterval=2.0):
+        live = [q for q, r in enumerate(runs) if t < r.scenarios.steps]
+        parts, extra = [], []
+        for q in live:
+            run, st = runs[q], state[q]
+            scn, th, T, a_prev = run.scenarios, st["th"], st["T"], st["a_prev"]
+            Tt = to_tenths(T)
+            expert, rule_idx = expert_action_tenths(Tt, th["T_low"], th["T_high"], th["T_safe_low"],
+                                                    th["T_safe_high"], a_prev)
+            rows = [
+                {"episode": b, "step": t, "T": Tt[b] / 10, "T_exact": float(T[b]), "T_set": float(scn.T_set[b]),
+                 "T_low": th["T_low"][b] / 10, "T_high": th["T_high"][b] / 10,
+                 "T_safe_low": th["T_safe_low"][b] / 10, "T_safe_high": th["T_safe_high"][b] / 10,
+                 "T_out": float(scn.T_out[b, t]), "a_prev": int(a_prev[b]), "unit": run.unit}
+                for b in range(len(scn))
+            ]
+            parts.append((rows, st["validator"], run.reprompt, run.cfg))
+            extra.append((Tt, expert, rule_idx))
+        pool = sum(len(p[0]) for p in parts)
+        for q, (rows, *_), results, (Tt, expert, rule_idx) in zip(live, parts, decide_parts(
+                parts, agent, seed=step_seed(seed, t)), extra):
+            run, st = runs[q], state[q]
+            th = st["th"]
+            a_exec = np.array([executed_action(r, res, run.cfg.fallback) for r, res in zip(rows, results)])
+            T_next = pl.step(st["T"], run.scenarios.T_out[:, t], a_exec, run.scenarios.noise[:, t])
+            for b in range(len(rows)):
+                records[q].append(step_record(run.protocol, st["sets"][b], b, t, rows[b], int(expert[b]),
+                                              RULES[int(rule_idx[b])], results[b], int(a_exec[b]),
+                                              float(T_next[b]), bool(th["T_low"][b] <= Tt[b] <= th["T_high"][b]),
+                                              batch_size=pool))
+            st["T"], st["a_prev"] = T_next, a_exec
     return records
 
 

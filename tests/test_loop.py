@@ -203,3 +203,107 @@ def test_decision_cache_answers_repeated_greedy_prompts_once():
     assert cached.generated == before + 6
     agent.act(rows)
     assert cached.generated == before + 6
+
+
+class HintReader:
+    """Wrong on a fixed share of states when asked without a hint, right when hinted; counts its calls and the
+    backend temperature of every sampled call."""
+
+    def __init__(self):
+        self.calls, self.sampled_at = 0, []
+        self.backend = type("B", (), {"temperature": 1.0})()
+
+    def act(self, rows, hints=None, do_sample=None, seed=None):
+        self.calls += 1
+        if do_sample:
+            self.sampled_at.append(self.backend.temperature)
+        out = []
+        for r, h in zip(rows, hints or [None] * len(rows)):
+            a = expert_of(state_of(r))[0]
+            if h is None and int(round(r["T"] * 10)) % 7 == 0:
+                a = -a if a != 0 else 1
+            unit = r.get("unit", "Q")
+            out.append(Decision(f"<think>x</think><answer>{action_text(a, unit)}</answer>", a, 3, 0.0))
+        return out
+
+
+def _pool_runs():
+    from pipeline.loop import LoopRun
+
+    rp = TeacherRepromptAgent(RuleTeacher())
+    return [LoopRun(sample_scenarios(4, 30, seed=1, kind="paper"), LoopConfig(n_max=3), rp, protocol="closed_loop"),
+            LoopRun(sample_scenarios(3, 12, seed=2, kind="feasible"), LoopConfig(n_max=3, validator="twin",
+                                                                                fallback="agent"), rp, unit="F",
+                    protocol="remap_twin", scenario_sets="feasible"),
+            LoopRun(sample_scenarios(2, 20, seed=3, kind="hard"), LoopConfig(n_max=1, validator="none",
+                                                                            fallback="agent"), None, unit="F",
+                    protocol="remap_none", band=1.0, safety_margin=3.0)]
+
+
+def test_lockstep_pool_gives_each_run_its_own_records_in_fewer_calls():
+    from pipeline.loop import run_closed_loops
+
+    runs = _pool_runs()
+    alone, calls_alone = [], 0
+    for run in runs:
+        agent = HintReader()
+        alone.append(run_closed_loop(run.scenarios, agent, run.cfg, run.reprompt, run.band, run.safety_margin,
+                                     unit=run.unit, protocol=run.protocol, progress=False, seed=5,
+                                     scenario_sets=run.scenario_sets))
+        calls_alone += agent.calls
+    agent = HintReader()
+    pooled = run_closed_loops(runs, agent, progress=False, seed=5)
+    def same(r):  # the shared calls' latency and batch differ; the rule teacher draws hint wording per batch
+        out = {k: v for k, v in r.items() if k not in ("latency_s", "batch_size", "attempts")}
+        out["attempts"] = [{**a, "hint": a["hint"] is not None} for a in r["attempts"]]
+        return out
+
+    for a, b in zip(alone, pooled):
+        assert len(a) == len(b) > 0
+        assert [same(r) for r in a] == [same(r) for r in b]
+    # every run was exercised: reprompts in (i), the twin rejecting in (iii), F answers and agent fallback
+    assert any(r["outcome"] == "reprompt_success" for r in pooled[0])
+    assert all(r["unit"] == "F" for r in pooled[1] + pooled[2])
+    assert any(len(r["attempts"]) > 1 for r in pooled[1])
+    assert all(len(r["attempts"]) == 1 for r in pooled[2])
+    assert {r["protocol"] for r in pooled[2]} == {"remap_none"} and len(pooled[2]) == 2 * 20
+    # one batched call per step and attempt for the whole pool
+    attempts = {}
+    for recs in pooled:
+        for r in recs:
+            attempts[r["step"]] = max(attempts.get(r["step"], 0), len(r["attempts"]))
+    assert agent.calls == sum(attempts.values()) < calls_alone
+    assert {r["batch_size"] for r in pooled[0] if r["step"] < 12} == {4 + 3 + 2}
+    assert {r["batch_size"] for r in pooled[0] if r["step"] >= 20} == {4}
+
+
+def test_sampled_retries_use_the_loop_retry_temperature():
+    scn = sample_scenarios(3, 15, seed=1)
+    agent = HintReader()
+    run_closed_loop(scn, agent, LoopConfig(n_max=3, retry_temperature=0.4), EmptyRepromptAgent(), progress=False)
+    assert agent.sampled_at and set(agent.sampled_at) == {0.4}
+    assert agent.backend.temperature == 1.0  # restored
+
+
+def test_evaluate_lockstep_pool_saves_the_same_runs(tmp_path):
+    import json
+
+    from datasets import load_from_disk
+
+    from pipeline.stages.evaluate import EvalConfig, run_evaluate
+
+    common = dict(controllers=["hrbc"], protocols=["closed_loop", "remap"], episodes=2, steps=12, remap_steps=6,
+                  starts_steps=4)
+    run_evaluate(EvalConfig(out=str(tmp_path / "a"), **common))
+    run_evaluate(EvalConfig(out=str(tmp_path / "b"), lockstep_pool=True, **common))
+    for run in ("closed_loop", "starts", "remap_none", "remap_twin"):
+        a, b = (load_from_disk(str(tmp_path / x / "hrbc" / run / "records")).to_list() for x in "ab")
+        drop = ("latency_s", "batch_size")
+        assert [{k: v for k, v in r.items() if k not in drop} for r in a] == \
+               [{k: v for k, v in r.items() if k not in drop} for r in b]
+        sa, sb = (json.loads((tmp_path / x / "hrbc" / run / "summary.json").read_text()) for x in "ab")
+        assert sa["hrbc"] == sb["hrbc"] and sa["accuracy"] == sb["accuracy"] == 1.0
+        assert "lockstep_pool" not in sa and sb["lockstep_pool"] == ["closed_loop", "starts", "remap_none",
+                                                                      "remap_twin"]
+    pooled = load_from_disk(str(tmp_path / "b" / "hrbc" / "closed_loop" / "records")).to_list()
+    assert {r["batch_size"] for r in pooled if r["step"] < 4} == {4 + 14 + 4 + 4}

@@ -22,7 +22,7 @@ from typing import Any
 import numpy as np
 
 from ..artifacts import atomic_dir, input_identity, is_fresh, write_json_atomic, write_manifest
-from ..loop import LoopConfig, RuleActionAgent, run_closed_loop, run_static
+from ..loop import LoopConfig, LoopRun, RuleActionAgent, run_closed_loops, run_static
 from ..metrics import in_range_of_rollout, summarize
 from ..plant import PlantParams, Scenarios, rng_for, rollout_hrbc, sample_scenarios
 from ..reprompting import arm_name, make_reprompt
@@ -86,6 +86,11 @@ class EvalConfig:
                 "the batch-1 latency run, sampled retries or hinted retries."})
     strict_spec_range: bool = field(default=False, metadata={
         "help": "Stop when a state lies outside the spec range a checkpoint was trained on (default: warn, count)."})
+    lockstep_pool: bool = field(default=False, metadata={
+        "help": "Run protocol (i), the starts and protocol (iii) of a controller in one lockstep pool (one batched "
+                "call per step and attempt for all). Records and metrics stay per protocol, except latency, which "
+                "is that of the shared, larger calls. Worth it where a batch costs about what one row costs (a "
+                "GPU); on a CPU the compute per row dominates and the pool only inflates the latency per step."})
     overwrite: bool = field(default=False, metadata={"help": "Rerun finished runs."})
 
     def __post_init__(self) -> None:
@@ -258,6 +263,7 @@ def run_evaluate(cfg: EvalConfig) -> Path:
                 runs.append((f"remap_{v}", {"validator": v, "fallback": "agent", "unit": cfg.remap_unit,
                                             "reprompt": cfg.reprompt if v != "none" else "none",
                                             "n_max": cfg.n_max if v != "none" else 1}))
+        todo = []
         for run, opts in runs:
             if spec == "hrbc" and opts["reprompt"] != "none":
                 # hints cannot change a rule controller's answer: writing them would only cost time
@@ -271,15 +277,24 @@ def run_evaluate(cfg: EvalConfig) -> Path:
                                              "n_max", "starts_steps",
                                              "retry_temperature",
                                              "prompt_style", "max_new_tokens", "band", "safety_margin",
-                                             "decision_cache")}}
+                                             "decision_cache", "lockstep_pool")}}
             if not cfg.overwrite and is_fresh(folder, key):
                 logger.info("evaluate: %s/%s is up to date, skipping", name, run)
                 continue
+            todo.append((run, opts, folder, key))
+        reprompts: dict[str, Any] = {}  # one reprompt agent per kind, shared by the runs (and their batched calls)
+        pooled = []
+        for run, opts, folder, key in todo:
             if agent is None:
                 agent = make_agent(spec, cfg)
             loop_cfg = LoopConfig(n_max=opts.get("n_max", cfg.n_max), validator=opts["validator"],
                                   fallback=opts["fallback"], retry_temperature=cfg.retry_temperature)
-            reprompt = make_reprompt(opts["reprompt"], cfg.device, cfg.batch_size)
+            if opts["reprompt"] not in reprompts:
+                reprompts[opts["reprompt"]] = make_reprompt(opts["reprompt"], cfg.device, cfg.batch_size)
+            reprompt = reprompts[opts["reprompt"]]
+            if run not in ("benchmark", "benchmark_batch1", "generalization"):
+                pooled.append((run, opts, folder, key, _loop_run(run, opts, cfg, loop_cfg, reprompt)))
+                continue
             t0 = time.perf_counter()
             if run in ("benchmark", "benchmark_batch1"):
                 if cfg.benchmark_set == "generate":
@@ -297,42 +312,61 @@ def run_evaluate(cfg: EvalConfig) -> Path:
                         agent.cache = cache
                 else:
                     records = run_static(rows, agent, loop_cfg, reprompt, protocol=run, seed=cfg.seed)
-                hrbc = None
-            elif run == "generalization":
+            else:
                 records, source = _generalization_records(spec, agent, loop_cfg, reprompt, cfg)
                 opts = {**opts, "decisions_from": source}
-                hrbc = None
-            elif run == "starts":
-                scn = start_scenarios(cfg.starts_steps, cfg.seed)
-                names = ["cold" if a == 22.0 else "hot" for a in scn.T_out[:, 0]]
-                records = run_closed_loop(scn, agent, loop_cfg, reprompt, cfg.band, cfg.safety_margin,
-                                          unit="Q", protocol=run, seed=cfg.seed, scenario_sets=names)
-                hrbc = _hrbc_reference(scn, names, cfg)
-            else:
-                eps = cfg.episodes if run == "closed_loop" else (cfg.remap_episodes or cfg.episodes)
-                steps = cfg.steps if run == "closed_loop" else (cfg.remap_steps or cfg.steps)
-                scn, names = scenario_sets(cfg, eps, steps)
-                records = run_closed_loop(scn, agent, loop_cfg, reprompt, cfg.band, cfg.safety_margin,
-                                          unit=opts["unit"], protocol=run, seed=cfg.seed, scenario_sets=names)
-                hrbc = _hrbc_reference(scn, names, cfg)
+            _finish_run(agent, folder, key, records, spec, name, run, opts, None, time.perf_counter() - t0, {})
+        # lockstep_pool: protocol (i), the starts and protocol (iii) advance in ONE lockstep pool, one batched call
+        # per step and attempt for all of them (never mixed: each keeps its own validator, reprompting and records);
+        # else each run is its own lockstep batch
+        for group in ([pooled] if cfg.lockstep_pool else [[p] for p in pooled]) if pooled else []:
+            t0 = time.perf_counter()
+            results = run_closed_loops([p[4] for p in group], agent, seed=cfg.seed)
             wall = time.perf_counter() - t0
-            outside = dict(getattr(agent, "outside", {}))
+            pool = {"lockstep_pool": [p[0] for p in group]} if len(group) > 1 else {}
+            for (run, opts, folder, key, lr), records in zip(group, results):
+                hrbc = _hrbc_reference(lr.scenarios, list(lr.scenario_sets), cfg)
+                _finish_run(agent, folder, key, records, spec, name, run, opts, hrbc, wall, pool, clear=False)
             if hasattr(agent, "outside"):
                 agent.outside.clear()
-            summary = _save_run(folder, records, key, {"controller": spec, "name": name, "run": run, **opts,
-                                                       "wall_seconds": round(wall, 1), "hrbc": hrbc,
-                                                       "decisions_outside_spec_range": outside})
-            head = summary.get("set:paper", summary)  # protocol (i) proper is the paper set
-            msg = (f"evaluate: {name}/{run}{' (paper set)' if 'set:paper' in summary else ''}: Acc "
-                   f"{head['accuracy']:.4f} (first attempt {head['first_attempt_accuracy']:.4f}), reprompts/step "
-                   f"{head['avg_reprompts']:.3f}, format {head['format_consistency']:.4f}")
-            if "set:paper" in summary and "in_range_rate" in summary["set:paper"]:
-                msg += (f", IRR paper {summary['set:paper']['in_range_rate']:.3f} "
-                        f"(HRBC {hrbc['paper']['in_range_rate']:.3f})")
-            print(msg + f" [{wall:.0f} s]")
         if cfg.reprompt_compare and "closed_loop" in protocols and spec != "hrbc":
             agent = _reprompt_compare(cfg, spec, name, out, agent)
     return out
+
+
+def _loop_run(run: str, opts: dict[str, Any], cfg: EvalConfig, loop_cfg: LoopConfig, reprompt: Any) -> LoopRun:
+    """The closed-loop run behind a protocol name: closed_loop (i), starts, remap_<validator> (iii)."""
+    if run == "starts":
+        scn = start_scenarios(cfg.starts_steps, cfg.seed)
+        names = ["cold" if a == 22.0 else "hot" for a in scn.T_out[:, 0]]
+    else:
+        eps = cfg.episodes if run == "closed_loop" else (cfg.remap_episodes or cfg.episodes)
+        steps = cfg.steps if run == "closed_loop" else (cfg.remap_steps or cfg.steps)
+        scn, names = scenario_sets(cfg, eps, steps)
+    return LoopRun(scn, loop_cfg, reprompt, cfg.band, cfg.safety_margin, opts["unit"], run, names)
+
+
+def _finish_run(agent: Any, folder: Path, key: Any, records: list[dict[str, Any]], spec: str, name: str, run: str,
+                opts: dict[str, Any], hrbc: Any, wall: float, extra: dict[str, Any], clear: bool = True) -> None:
+    """Save one run's records and summary; print its headline."""
+    outside = dict(getattr(agent, "outside", {}))
+    if clear and hasattr(agent, "outside"):
+        agent.outside.clear()
+    if extra.get("lockstep_pool"):  # counted over the whole pool's states
+        outside = {**outside, "counted_over": extra["lockstep_pool"]} if outside else outside
+    summary = _save_run(folder, records, key, {"controller": spec, "name": name, "run": run, **opts,
+                                               "wall_seconds": round(wall, 1), "hrbc": hrbc, **extra,
+                                               "decisions_outside_spec_range": outside})
+    head = summary.get("set:paper", summary)  # protocol (i) proper is the paper set
+    msg = (f"evaluate: {name}/{run}{' (paper set)' if 'set:paper' in summary else ''}: Acc "
+           f"{head['accuracy']:.4f} (first attempt {head['first_attempt_accuracy']:.4f}), reprompts/step "
+           f"{head['avg_reprompts']:.3f}, format {head['format_consistency']:.4f}")
+    if "set:paper" in summary and "in_range_rate" in summary["set:paper"] and hrbc:
+        msg += (f", IRR paper {summary['set:paper']['in_range_rate']:.3f} "
+                f"(HRBC {hrbc['paper']['in_range_rate']:.3f})")
+    pool = extra.get("lockstep_pool")
+    print(msg + (f" [{wall:.0f} s, in one lockstep pool with {'+'.join(p for p in pool if p != run)}]"
+                 if pool and len(pool) > 1 else f" [{wall:.0f} s]"))
 
 
 def _reprompt_compare(cfg: EvalConfig, spec: str, name: str, out: Path, agent: Any) -> Any:
