@@ -6,6 +6,8 @@
 - lockstep: the protocol (i) loop with all 30 episodes advanced together vs one episode at a time.
 - latency: per-decision latency (p50/p95/p99) of the tiny model at batch 1.
 - decision_cache: the protocol (i) loop with and without the greedy decision cache (same actions).
+- kv_cache: batched generate with transformers' DynamicCache (a torch.cat per token and layer) against
+  pipeline.kvcache.GrowingCache (written in place), batch 1 / 30 / 512, greedy and sampled; same completions.
 The model sections need a trained checkpoint (default runs/tiny-cpu/grpo; `make demo` makes it).
 """
 
@@ -120,8 +122,35 @@ def bench_decision_cache(model: str = "runs/tiny-cpu/grpo", episodes: int = 30, 
              f"{same}/{len(res[True][1])}")]
 
 
+def bench_kv_cache(model: str = "runs/tiny-cpu/grpo"):
+    """Batched generate, DynamicCache vs GrowingCache (pipeline/kvcache.py): seconds per call, same completions."""
+    from pipeline.agents import ActionAgent, TransformersBackend
+    from pipeline.data import load_eval_set
+
+    rows = load_eval_set("generalization/unseen_units")[:512]
+    out = []
+    agents = {g: ActionAgent(TransformersBackend.from_path(model, "cpu", batch_size=512, growing_cache=g))
+              for g in (False, True)}
+    for n, sample in ((1, False), (30, False), (512, False), (512, True)):
+        secs, comp = {}, {}
+        for g, agent in agents.items():
+            agent.act(rows[:2])
+            t = time.perf_counter()
+            reps = 20 if n == 1 else 1
+            for k in range(reps):
+                dec = agent.act(rows[k: k + n] if n == 1 else rows[:n], do_sample=sample, seed=3)
+            secs[g] = (time.perf_counter() - t) / reps
+            comp[g] = [d.completion for d in dec]
+        mode = "sampled" if sample else "greedy"
+        out.append((f"generate {n} prompts, {mode}, DynamicCache", secs[False], ""))
+        out.append((f"generate {n} prompts, {mode}, GrowingCache", secs[True],
+                    f"{secs[False] / secs[True]:.2f}x faster; same completions: {comp[False] == comp[True]}"))
+    return out
+
+
 SECTIONS = {"states": bench_states, "lockstep": bench_lockstep, "latency": bench_latency,
-            "decision_cache": bench_decision_cache}
+            "decision_cache": bench_decision_cache,
+            "kv_cache": bench_kv_cache}
 
 
 def main() -> None:

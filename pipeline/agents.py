@@ -32,9 +32,12 @@ class Generation:
 class TransformersBackend:
     def __init__(self, model: Any, tokenizer: Any, max_new_tokens: int = 160, batch_size: int = 256,
                  do_sample: bool = False, temperature: float = 1.0, top_p: float = 1.0,
-                 min_new_tokens: int | None = None) -> None:
+                 min_new_tokens: int | None = None, growing_cache: bool | None = None) -> None:
         """`min_new_tokens`: generate at least this many tokens (benchmarks force a decision's length with
-        min_new_tokens = max_new_tokens; None: stop at the end-of-turn token)."""
+        min_new_tokens = max_new_tokens; None: stop at the end-of-turn token). `growing_cache`: decode with
+        `pipeline.kvcache.GrowingCache` (the KV cache written in place, not concatenated per token: the same
+        completions, 1.6-2x faster batched generate on CPU); None: on CPU only."""
+        self.growing_cache = growing_cache
         self.model, self.tok = model, tokenizer
         self.max_new_tokens, self.batch_size, self.min_new_tokens = max_new_tokens, batch_size, min_new_tokens
         self.do_sample, self.temperature, self.top_p = do_sample, temperature, top_p
@@ -71,10 +74,16 @@ class TransformersBackend:
             chunk = prompts[start:start + self.batch_size]
             texts = [self.tok.apply_chat_template(p, tokenize=False, add_generation_prompt=True) for p in chunk]
             enc = self.tok(texts, return_tensors="pt", padding=True, add_special_tokens=False).to(device)
+            extra = {}
+            if self.growing_cache or (self.growing_cache is None and device.type == "cpu"):
+                from .kvcache import growing_cache
+
+                extra["cache"] = growing_cache(self.max_new_tokens + 1)
             t0 = time.perf_counter()
             with torch.no_grad():
                 gen = self.model.generate(
-                    **enc, max_new_tokens=self.max_new_tokens, min_new_tokens=self.min_new_tokens, do_sample=do_sample,
+                    **enc, **extra, max_new_tokens=self.max_new_tokens, min_new_tokens=self.min_new_tokens,
+                    do_sample=do_sample,
                     temperature=self.temperature if do_sample else None, top_p=self.top_p if do_sample else None,
                     top_k=None, eos_token_id=self.eos_ids, pad_token_id=self.tok.pad_token_id,
                 )
