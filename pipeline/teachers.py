@@ -144,19 +144,39 @@ def format_completion(reasoning: str, action: int, unit: str) -> str:
     return f"<think>\n{reasoning}\n</think>\n<answer>{action_text(action, unit)}</answer>"
 
 
-def unit_copy_drills(n: int, seed: int = 0, pool_share: float = 0.7) -> list[dict[str, Any]]:
-    """Short synthetic rows that drill copying a unit symbol (docs/method.md §8): the user turn is the end of a compact
-    prompt (`prev=+2U unit=U`), the completion the latch line and the answer that repeat the previous action. Units
-    come from the training pool (never F) or are Q. No teacher writes them and no state is labelled by them: they
-    only warm the copy mechanism up before SFT on the teacher traces."""
+DRILL_RULES = {"safety_high": -2, "safety_low": 2, "upper_band": -1, "lower_band": 1}
+
+
+def unit_copy_drills(n: int, seed: int = 0, pool_share: float = 0.7, rule_share: float = 0.0) -> list[dict[str, Any]]:
+    """Short synthetic rows that drill copying a unit symbol (docs/method.md §8). Units come from the training pool
+    (never F) or are Q. No teacher writes them and no state is labelled by them: they only warm the copy mechanism
+    up before SFT on the teacher traces. Two kinds:
+    - latch rows (1 - rule_share): the user turn is the end of a compact prompt (`prev=+2U unit=U`), the completion
+      the latch line and the answer that repeat the previous action (the unit is copied from just before);
+    - rule rows (rule_share): `prev=... unit=U` with any previous action (0 carries no unit), the completion a rule
+      line (`yes safety_low`) and that rule's action in U, so the unit is copied from the prompt's `unit=` field
+      across the reasoning, as after a safety or band rule of a real trace."""
+    if not 0.0 <= rule_share <= 1.0:
+        raise ValueError(f"rule_share={rule_share}; allowed: 0 <= rule_share <= 1")
     rng = np.random.default_rng([seed, 5151])
     units = draw_units(n, seed + 1, ["Q"], pool_share)
     prev = rng.choice([-2, -1, 1, 2], n)
+    rule_rows = rng.random(n) < rule_share
+    rule_names = list(DRILL_RULES)
+    rules = rng.integers(0, len(rule_names), n)
+    prev_any = rng.choice([-2, -1, 0, 1, 2], n)
     rows = []
-    for u, a in zip(units, prev):
-        act = action_text(int(a), u)
-        completion = format_completion(f"band prev {act}", int(a), u)
-        rows.append({"prompt": [{"role": "user", "content": f"prev={act} unit={u}"}],
+    for u, a, is_rule, r, p in zip(units, prev, rule_rows, rules, prev_any):
+        if is_rule:
+            name = rule_names[int(r)]
+            act = DRILL_RULES[name]
+            prompt = f"prev={action_text(int(p), u)} unit={u}"
+            completion = format_completion(f"yes {name}", act, u)
+        else:
+            act = action_text(int(a), u)
+            prompt = f"prev={act} unit={u}"
+            completion = format_completion(f"band prev {act}", int(a), u)
+        rows.append({"prompt": [{"role": "user", "content": prompt}],
                      "completion": [{"role": "assistant", "content": completion}]})
     return rows
 

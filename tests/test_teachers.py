@@ -204,3 +204,27 @@ def test_torn_cache_line_is_cut_before_appending(tmp_path):
     c2.put("c", {"content": "3"})
     c3 = RequestCache(p)
     assert c3.get("a") == {"content": "1"} and c3.get("c") == {"content": "3"} and "b" not in c3
+
+
+def test_unit_copy_drills_rule_rows_copy_the_unit_from_the_prompt():
+    from pipeline.teachers import DRILL_RULES, unit_copy_drills
+    from pipeline.text import parse_completion
+
+    plain = unit_copy_drills(400, seed=3)
+    mixed = unit_copy_drills(400, seed=3, rule_share=0.5)
+    rule_rows = [r for r in mixed if "yes " in r["completion"][0]["content"]]
+    assert 150 < len(rule_rows) < 250
+    for r in mixed:
+        prompt, completion = r["prompt"][0]["content"], r["completion"][0]["content"]
+        unit = prompt.split("unit=")[1]
+        assert "F" not in unit
+        parsed = parse_completion(completion, unit)
+        assert parsed.action is not None  # every answer is written in the prompt's unit
+        if r in rule_rows:
+            rule = completion.split("yes ")[1].split("\n")[0]
+            assert parsed.action == DRILL_RULES[rule]
+    # the latch rows are those of the plain drills (same seed, same stream)
+    assert [r for r in mixed if r not in rule_rows] == [p for p, m in zip(plain, mixed) if m not in rule_rows]
+    assert any(r["prompt"][0]["content"].startswith("prev=0 ") for r in rule_rows)
+    with pytest.raises(ValueError, match="rule_share"):
+        unit_copy_drills(4, rule_share=1.5)

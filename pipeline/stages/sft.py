@@ -65,11 +65,16 @@ class ActionScriptArguments:
         "help": "Steps of unit-copy drills (short synthetic rows, pipeline.teachers.unit_copy_drills) before SFT on "
                 "the traces, so the copy of unseen unit symbols is learned first (0: none)."})
     copy_warmup_rows: int = field(default=20000, metadata={"help": "Drill rows for the copy warm-up."})
+    copy_warmup_rule_share: float = field(default=0.0, metadata={
+        "help": "Share of drill rows that copy the unit from the prompt's `unit=` field into the answer after a rule "
+                "line (the rest repeat the previous action, copying the unit from just before)."})
     copy_warmup_batch_size: int | None = field(default=None, metadata={
         "help": "Drill rows per step (default: per_device_train_batch_size). The drills are never packed, whatever "
                 "`packing` says for the traces, so with packing set this to the traces a packed batch carries."})
 
     def __post_init__(self) -> None:
+        if not 0.0 <= self.copy_warmup_rule_share <= 1.0:
+            raise ValueError(f"copy_warmup_rule_share={self.copy_warmup_rule_share}; allowed: 0 <= share <= 1")
         if self.copy_warmup_batch_size is not None and self.copy_warmup_batch_size < 1:
             raise ValueError(f"copy_warmup_batch_size={self.copy_warmup_batch_size}; allowed: an integer >= 1 or None")
         if self.symbol_embeddings not in ("learned", "shuffled"):
@@ -91,7 +96,8 @@ def copy_warmup(model: Any, tok: Any, script_args: ActionScriptArguments, traini
 
     from ..teachers import unit_copy_drills
 
-    drills = Dataset.from_list(unit_copy_drills(script_args.copy_warmup_rows, training_args.seed))
+    drills = Dataset.from_list(unit_copy_drills(script_args.copy_warmup_rows, training_args.seed,
+                                                rule_share=script_args.copy_warmup_rule_share))
     steps = script_args.copy_warmup_steps
     args = dataclasses.replace(training_args, output_dir=str(out / "copy_warmup"), max_steps=steps,
                                warmup_steps=min(50, steps // 10), save_strategy="no", lr_scheduler_type="cosine",

@@ -6,7 +6,7 @@ dtype: float32
 train_data: runs/tiny-cpu/states
 eval_states: runs/tiny-cpu/states
 eval_n: 2000
-prompt_pool: 3000
+prompt_pool: 2000
 prompt_source: near_threshold
 prompt_spec_fraction: 0.6
 prompt_pool_unit_share: 0.5

@@ -20,6 +20,9 @@ symbol_embeddings: shuffled
 symbol_embedding_std: 0.05
 # 600 steps of unit-copy drills (short synthetic rows) before the traces: copying a symbol is learned first
 copy_warmup_steps: 600
+# half the drill rows copy the unit from the prompt's `unit=` field into the answer after a rule line (`yes
+# safety_low` -> `+2HaW`): the shipped agent's unparsable answers were such copies (HaW -> HaH, rU -> rUU)
+copy_warmup_rule_share: 0.5
 # Trainer
 output_dir: runs/tiny-cpu/sft
 use_cpu: true
@@ -41,3 +44,5 @@ save_total_limit: 1
 report_to: none
 seed: 42
 dataloader_num_workers: 0
+# tokenize the 66,000 trace rows in two processes (33 s in one)
+dataset_num_proc: 2
