@@ -145,3 +145,31 @@ def test_pass_rate_filter_splits_the_pool_across_ranks_and_gathers_every_count(m
     assert sorted(seen[0][:6] + seen[1][:5]) == list(range(11))  # disjoint slices that cover the pool
     assert set(seen[0]) & set(seen[1]) == set()
     assert out[0].tolist() == out[1].tolist() == one.tolist()  # every rank sees every row's count
+
+
+def test_greedy_filter_keeps_the_prompts_the_greedy_agent_gets_wrong(monkeypatch):
+    from types import SimpleNamespace
+
+    import pipeline.agents as agents
+    from pipeline.agents import Decision
+    from pipeline.stages.grpo import build_grpo_prompts
+
+    def wrong(r):
+        return round(r["T"] * 10) % 4 == 0
+
+    class Agent:  # sampled answers always right; greedy ones wrong on a fixed quarter of the states
+        def act(self, rows, do_sample=None, seed=None):
+            return [Decision("", None if (not do_sample and wrong(r)) else r["expert_action"], 1, 0.0) for r in rows]
+
+    monkeypatch.setattr(agents, "TransformersBackend", lambda *a, **k: SimpleNamespace())
+    monkeypatch.setattr(agents, "ActionAgent", lambda backend: Agent())
+    model = SimpleNamespace(training=False, eval=lambda: None, train=lambda: None)
+    stats = {}
+    for greedy in (False, True):
+        args = GRPOScriptArguments(prompt_source="near_threshold", prompt_pool=200, pass_rate_samples=2,
+                                   pass_rate_greedy=greedy, min_prompts=1)
+        ds, stats[greedy] = build_grpo_prompts(args, model, None, seed=1)
+        if greedy:
+            n = stats[greedy]["greedy_wrong"]
+            assert 20 < n < 100 and stats[greedy]["unsure"] == stats[greedy]["kept"] == len(ds) == n
+    assert stats[False]["unsure"] == 0 and stats[False]["kept"] == 1  # sampled alone finds nothing to fix

@@ -52,6 +52,9 @@ class GRPOScriptArguments(ActionScriptArguments):
     pass_rate_temperature: float = field(default=1.0, metadata={"help": "Sampling temperature for the filter."})
     pass_rate_max: float = field(default=0.99, metadata={"help": "Drop prompts whose sampled pass rate exceeds this."})
     min_prompts: int = field(default=64, metadata={"help": "Pad the filtered set with random prompts to this size."})
+    pass_rate_greedy: bool = field(default=False, metadata={
+        "help": "Also answer every pool prompt greedily and keep those the model gets wrong (what a deployed, greedy "
+                "agent gets wrong), whatever their sampled pass rate."})
     prompt_spec_fraction: float = field(default=0.0, metadata={
         "help": "near_threshold source: share of the pool drawn over the whole supported spec range."})
     prompt_pool_unit_share: float = field(default=0.0, metadata={
@@ -90,6 +93,24 @@ def _sampled_hits(agent: Any, rows: list[dict[str, Any]], samples: int, seed: in
     return out
 
 
+def _greedy_wrong(agent: Any, rows: list[dict[str, Any]]) -> np.ndarray:
+    """Rows the greedy agent answers wrong (sharded over `accelerate launch` processes like `_sampled_hits`)."""
+    from accelerate import PartialState
+    from accelerate.utils import gather_object
+
+    state = PartialState()
+    idx = np.array_split(np.arange(len(rows)), state.num_processes)[state.process_index]
+    mine = [rows[i] for i in idx]
+    wrong = np.array([d.action != r["expert_action"] for d, r in zip(agent.act(mine, do_sample=False), mine)]
+                     if mine else [], bool)
+    if state.num_processes == 1:
+        return wrong
+    out = np.zeros(len(rows), bool)
+    for i, w in gather_object([(int(i), bool(w)) for i, w in zip(idx, wrong)]):
+        out[i] = w
+    return out
+
+
 def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, seed: int) -> tuple[Any, dict]:
     """GRPO prompts from the training states (never the held-out split)."""
     from datasets import load_from_disk
@@ -124,19 +145,23 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
         was_training = model.training
         model.eval()
         hits = _sampled_hits(agent, rows, script_args.pass_rate_samples, seed)
+        greedy_wrong = _greedy_wrong(agent, rows) if script_args.pass_rate_greedy else np.zeros(len(rows), bool)
         if was_training:
             model.train()
         rate = hits / script_args.pass_rate_samples
-        keep = np.flatnonzero(rate <= script_args.pass_rate_max)
+        keep = np.flatnonzero((rate <= script_args.pass_rate_max) | greedy_wrong)
         stats["unsure"] = int(len(keep))
+        if script_args.pass_rate_greedy:
+            stats["greedy_wrong"] = int(greedy_wrong.sum())
         if len(keep) < script_args.min_prompts:
             rest = np.setdiff1d(np.arange(len(rows)), keep)
             keep = np.concatenate([keep, rng.permutation(rest)[: script_args.min_prompts - len(keep)]])
         stats.update(kept=int(len(keep)), mean_pass_rate=float(rate.mean()), filter_seconds=round(
             time.perf_counter() - t0, 1))
         pool = pool.select(sorted(keep.tolist()))
-        logger.info("grpo: pass-rate filter: %d of %d prompts unsure (mean sampled pass rate %.3f); training on %d",
-                    stats["unsure"], len(rows), rate.mean(), len(keep))
+        logger.info("grpo: pass-rate filter: %d of %d prompts unsure (mean sampled pass rate %.3f%s); training on %d",
+                    stats["unsure"], len(rows), rate.mean(),
+                    f", {stats['greedy_wrong']} wrong greedily" if "greedy_wrong" in stats else "", len(keep))
     cols = ["prompt", "expert_action", "rule", "unit"]
     return pool.select_columns(cols), stats
 
