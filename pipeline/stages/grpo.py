@@ -70,45 +70,40 @@ def _table(script_args: GRPOScriptArguments) -> dict[str, float] | None:
     return t
 
 
-def _sampled_hits(agent: Any, rows: list[dict[str, Any]], samples: int, seed: int) -> np.ndarray:
-    """Correct sampled answers per row. Under `accelerate launch` each process samples its own share of the rows
-    and the counts are gathered, so every rank filters to the same prompts (and N processes take 1/N the time)."""
+def _sharded_counts(rows: list[dict[str, Any]], count: Any) -> np.ndarray:
+    """`count(my_rows, rank)` -> one number per row, computed on each process's share of the rows under
+    `accelerate launch` and gathered, so every rank gets every row's number (N processes take 1/N the time)."""
     from accelerate import PartialState
     from accelerate.utils import gather_object
 
     state = PartialState()
     idx = np.array_split(np.arange(len(rows)), state.num_processes)[state.process_index]
     mine = [rows[i] for i in idx]
-    hits = np.zeros(len(mine))
-    for k in range(samples):
-        if mine:
-            dec = agent.act(mine, do_sample=True, seed=seed + k + 1009 * state.process_index)
-            hits += np.array([d.action == r["expert_action"] for d, r in zip(dec, mine)])
+    local = np.asarray(count(mine, state.process_index) if mine else [], dtype=float)
     if state.num_processes == 1:
-        return hits
-    pairs = gather_object([(int(i), float(h)) for i, h in zip(idx, hits)])
+        return local
     out = np.zeros(len(rows))
-    for i, h in pairs:
+    for i, h in gather_object([(int(i), float(h)) for i, h in zip(idx, local)]):
         out[i] = h
     return out
 
 
-def _greedy_wrong(agent: Any, rows: list[dict[str, Any]]) -> np.ndarray:
-    """Rows the greedy agent answers wrong (sharded over `accelerate launch` processes like `_sampled_hits`)."""
-    from accelerate import PartialState
-    from accelerate.utils import gather_object
+def _sampled_hits(agent: Any, rows: list[dict[str, Any]], samples: int, seed: int) -> np.ndarray:
+    """Correct sampled answers per row (sharded over processes, `_sharded_counts`)."""
+    def count(mine, rank):
+        hits = np.zeros(len(mine))
+        for k in range(samples):
+            dec = agent.act(mine, do_sample=True, seed=seed + k + 1009 * rank)
+            hits += np.array([d.action == r["expert_action"] for d, r in zip(dec, mine)])
+        return hits
 
-    state = PartialState()
-    idx = np.array_split(np.arange(len(rows)), state.num_processes)[state.process_index]
-    mine = [rows[i] for i in idx]
-    wrong = np.array([d.action != r["expert_action"] for d, r in zip(agent.act(mine, do_sample=False), mine)]
-                     if mine else [], bool)
-    if state.num_processes == 1:
-        return wrong
-    out = np.zeros(len(rows), bool)
-    for i, w in gather_object([(int(i), bool(w)) for i, w in zip(idx, wrong)]):
-        out[i] = w
-    return out
+    return _sharded_counts(rows, count)
+
+
+def _greedy_wrong(agent: Any, rows: list[dict[str, Any]]) -> np.ndarray:
+    """Rows the greedy agent answers wrong (sharded over processes, `_sharded_counts`)."""
+    return _sharded_counts(rows, lambda mine, rank: [d.action != r["expert_action"] for d, r in
+                                                     zip(agent.act(mine, do_sample=False), mine)]).astype(bool)
 
 
 def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, seed: int) -> tuple[Any, dict]:
