@@ -51,7 +51,11 @@ COMMANDS: dict[str, Command] = {
     "report": Command("Markdown + HTML report with plots from saved evaluation records", "pipeline.report",
                       "build_report", ("pipeline.report:ReportConfig",)),
     "simulate": Command("closed-loop runs of the expert controller (HRBC), one JSON record per step",
-                        "pipeline.simulate", "run_simulate", ("pipeline.simulate:SimulateConfig",)),
+                        "pipeline.simulate", "run_simulate",
+                        ("pipeline.simulate:SimulateConfig", "pipeline.plants:PlantConfig")),
+    "control": Command("a trained agent live on a plant (thermal, tclab_model, the TCLab board, a gym env) with "
+                       "Algorithm 1", "pipeline.control", "run_control",
+                       ("pipeline.control:ControlConfig", "pipeline.plants:PlantConfig"), stage=False),
     "act": Command("the action agent on a JSONL file of states (greedy, batched)", "pipeline.act", "run_act",
                    ("pipeline.act:ActConfig",), stage=False),
     "tiny-model": Command("build a tiny Qwen2 model + tokenizer from the task's own text", "pipeline.models",

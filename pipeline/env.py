@@ -10,14 +10,15 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .plant import SCENARIO_KINDS, PlantParams, Scenarios, ThermalPlant, sample_scenarios
+from .plant import SCENARIO_KINDS, Plant, PlantParams, Scenarios, ThermalZones, sample_scenarios
 from .spec import THRESHOLD_KEYS, thresholds_tenths, to_tenths
 
 OBS_FIELDS = ("T", "T_set", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev")
 
 
 class ThermalZoneEnv(gym.Env):
-    """One thermal zone under a requirement spec.
+    """One zone under a requirement spec, on any `Plant` (default: the paper's thermal zone; e.g.
+    `gymnasium.make("rulealign/ThermalZone-v0", plant=TCLabModels(), scenario_kind="tclab")` for the TCLab twin).
 
     Action: Discrete(5, start=-2), the multiple of Q. Observation: what the rules read, as shown
     (one decimal): OBS_FIELDS. Reward: the docs/method.md §4 table of the action against the expert action.
@@ -30,7 +31,7 @@ class ThermalZoneEnv(gym.Env):
         steps: int = 500,
         band: float = 2.0,
         safety_margin: float = 5.0,
-        plant: PlantParams | None = None,
+        plant: PlantParams | Plant | str | None = None,
         scenario_kind: str = "paper",
         reward_table: dict | None = None,
     ) -> None:
@@ -43,7 +44,11 @@ class ThermalZoneEnv(gym.Env):
         if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
             raise ValueError(f"steps={steps!r}; allowed: an integer >= 1")
         self.steps, self.band, self.safety_margin = int(steps), band, safety_margin
-        self.plant = ThermalPlant(plant)
+        if isinstance(plant, str):  # a plant name: thermal | tclab_model | gym:<id> (pipeline.plants)
+            from .plants import make_plant
+
+            plant = make_plant(plant)
+        self.plant: Plant = plant if isinstance(plant, Plant) else ThermalZones(plant)
         self.scenario_kind = scenario_kind
         self.table = RewardTable.from_dict(reward_table)
         self.action_space = spaces.Discrete(5, start=-2)
@@ -58,7 +63,7 @@ class ThermalZoneEnv(gym.Env):
 
     def _obs(self) -> np.ndarray:
         lo, hi, slo, shi = self._thresholds()
-        T_out = self._scn.T_out[0, min(self.t, self.steps - 1)]
+        T_out = float(self.plant.ambient()[0]) if self.t < self.steps else self._scn.T_out[0, -1]
         vals = [to_tenths(self.T) / 10, self._scn.T_set[0], lo / 10, hi / 10, slo / 10, shi / 10,
                 to_tenths(T_out) / 10, self.a_prev]
         return np.clip(np.asarray(vals, dtype=np.float32), self.observation_space.low,
@@ -90,7 +95,7 @@ class ThermalZoneEnv(gym.Env):
         if "T0" in options:
             to_tenths(options["T0"])  # finite and in range
             self._scn.T0[0] = float(options["T0"])
-        self.T, self.a_prev, self.t = float(self._scn.T0[0]), 0, 0
+        self.T, self.a_prev, self.t = float(self.plant.reset(self._scn)[0]), 0, 0
         a, rule = self.expert()
         return self._obs(), {"expert_action": a, "rule": rule}
 
@@ -111,12 +116,17 @@ class ThermalZoneEnv(gym.Env):
         reward = float(score([a], [a_star], [rule], self.table)[0])
         lo, hi, _, _ = self._thresholds()
         in_range = lo <= int(to_tenths(self.T)) <= hi
-        self.T = float(self.plant.step(np.array([self.T]), self._scn.T_out[0, self.t], np.array([a]),
-                                       self._scn.noise[0, self.t])[0])
+        self.T = float(self.plant.step(np.array([a]))[0])
         self.a_prev, self.t = a, self.t + 1
         truncated = self.t >= self.steps
         next_a, next_rule = self.expert()
         # expert_action/rule describe the new observation (what to do next); scored_* the step just taken.
         info = {"expert_action": next_a, "rule": next_rule, "scored_expert_action": a_star,
                 "scored_rule": rule, "in_range": in_range}
+        if self.plant.actuator is not None:
+            info["actuator"] = float(self.plant.actuator[0])
         return self._obs(), reward, False, truncated, info
+
+    def close(self) -> None:
+        self.plant.close()
+        super().close()

@@ -17,7 +17,7 @@ from typing import Any, Protocol
 import numpy as np
 
 from .agents import Decision
-from .plant import PlantParams, Scenarios, ThermalPlant
+from .plant import Plant, PlantParams, Scenarios, ThermalPlant, ThermalZones
 from .records import step_record
 from .reprompting import RepromptAgent, failure_record
 from .rules import RULES, expert_action_tenths
@@ -95,10 +95,16 @@ class TwinValidator:
         return ok
 
 
-def make_validator(name: str, plant: PlantParams | None = None, horizon: int = 5) -> Validator:
+def make_validator(name: str, plant: PlantParams | None = None, horizon: int = 5, plant_name: str = "thermal"
+                   ) -> Validator:
+    """`plant`: the nominal model the twin rolls forward; `plant_name` names a plant without one (the twin is
+    refused on it)."""
     if name == "rules":
         return RuleValidator()
     if name == "twin":
+        if plant is None and plant_name != "thermal":
+            raise ValueError(f"validator='twin' needs a plant with a nominal thermal model; plant={plant_name!r} has "
+                             "none; allowed here: ['rules', 'none']")
         return TwinValidator(plant or PlantParams(), horizon)
     if name == "none":
         return NoValidator()
@@ -249,6 +255,16 @@ def executed_action(row: dict[str, Any], r: dict[str, Any], fallback: str) -> in
     return int(valid[-1]) if valid else int(row["a_prev"])
 
 
+def state_rows(t: int, T: np.ndarray, T_set: np.ndarray, th: dict[str, np.ndarray], ambient: np.ndarray,
+               a_prev: np.ndarray, unit: str) -> list[dict[str, Any]]:
+    """The state of every episode at step t as the agent is shown it (one decimal) plus the exact reading."""
+    Tt = to_tenths(T)
+    return [{"episode": b, "step": t, "T": Tt[b] / 10, "T_exact": float(T[b]), "T_set": float(T_set[b]),
+             "T_low": th["T_low"][b] / 10, "T_high": th["T_high"][b] / 10,
+             "T_safe_low": th["T_safe_low"][b] / 10, "T_safe_high": th["T_safe_high"][b] / 10,
+             "T_out": float(ambient[b]), "a_prev": int(a_prev[b]), "unit": unit} for b in range(len(T))]
+
+
 def step_seed(seed: int, t: int) -> int:
     """Sampling seed of step t's retries (a fixed stride keeps every step's draws apart)."""
     return seed + 7919 * t
@@ -266,6 +282,7 @@ class LoopRun:
     unit: str = "Q"
     protocol: str = "closed_loop"
     scenario_sets: Sequence[str] | str | None = None
+    plant: Plant | None = None  # this run's own plant (None: the pool's thermal zone)
 
 
 def run_closed_loop(
@@ -275,17 +292,19 @@ def run_closed_loop(
     reprompt: RepromptAgent | None = None,
     band: float = 2.0,
     safety_margin: float = 5.0,
-    plant: PlantParams | None = None,
+    plant: PlantParams | Plant | None = None,
     unit: str = "Q",
     protocol: str = "closed_loop",
     progress: bool = True,
     seed: int = 0,
     scenario_sets: Sequence[str] | str | None = None,
 ) -> list[dict[str, Any]]:
-    """All episodes in lockstep. Returns one step record (`pipeline.records`) per (episode, step);
-    `scenario_sets` names each episode's scenario set (one name for all, or one per episode)."""
-    run = LoopRun(scenarios, cfg, reprompt, band, safety_margin, unit, protocol, scenario_sets)
-    return run_closed_loops([run], agent, plant, progress, seed)[0]
+    """All episodes in lockstep on `plant` (a `Plant`, or the thermal zone's parameters). Returns one step record
+    (`pipeline.records`) per (episode, step); `scenario_sets` names each episode's scenario set (one name for
+    all, or one per episode)."""
+    own = plant if isinstance(plant, Plant) else None
+    run = LoopRun(scenarios, cfg, reprompt, band, safety_margin, unit, protocol, scenario_sets, own)
+    return run_closed_loops([run], agent, None if own else plant, progress, seed)[0]
 
 
 def run_closed_loops(runs: Sequence[LoopRun], agent: Any, plant: PlantParams | None = None, progress: bool = True,
@@ -294,20 +313,32 @@ def run_closed_loops(runs: Sequence[LoopRun], agent: Any, plant: PlantParams | N
     going are decided together (`decide_parts`), so a small model's per-call overhead is paid once per step for
     all of them. Each run keeps its own scenarios, validator, fallback, reprompt agent, unit and records; the
     records are exactly what the runs would give one at a time, except `latency_s` and `batch_size`, which are
-    those of the shared calls. Returns one record list per run."""
+    those of the shared calls. Each run drives its own plant (`LoopRun.plant`; default: a thermal zone with
+    `plant`'s parameters), closed on every exit. Returns one record list per run."""
+    plants = [run.plant if run.plant is not None else ThermalZones(plant) for run in runs]
+    try:
+        return _run_closed_loops(runs, plants, agent, progress, seed)
+    finally:
+        for pl in plants:
+            pl.close()
+
+
+def _run_closed_loops(runs: Sequence[LoopRun], plants: Sequence[Plant], agent: Any, progress: bool, seed: int
+                      ) -> list[list[dict[str, Any]]]:
     from tqdm.auto import tqdm
 
-    pl = ThermalPlant(plant)
     state = []
-    for run in runs:
+    for run, pl in zip(runs, plants):
         B = len(run.scenarios)
         ss = run.scenario_sets
         sets = [ss] * B if ss is None or isinstance(ss, str) else list(ss)
         if len(sets) != B:
             raise ValueError(f"scenario_sets: {len(sets)} names for {B} episodes")
-        state.append({"validator": make_validator(run.cfg.validator, pl.p, run.cfg.twin_horizon), "sets": sets,
+        validator = make_validator(run.cfg.validator, pl.twin, run.cfg.twin_horizon, pl.name)
+        state.append({"validator": validator, "sets": sets,
                       "th": thresholds_tenths(run.scenarios.T_set, run.band, run.safety_margin),
-                      "T": run.scenarios.T0.astype(np.float64).copy(), "a_prev": np.zeros(B, dtype=np.int64)})
+                      "T": np.asarray(pl.reset(run.scenarios), dtype=np.float64),
+                      "a_prev": np.zeros(B, dtype=np.int64)})
     records: list[list[dict[str, Any]]] = [[] for _ in runs]
     S = max((r.scenarios.steps for r in runs), default=0)
     desc = "+".join(dict.fromkeys(r.protocol for r in runs))
@@ -321,13 +352,7 @@ def run_closed_loops(runs: Sequence[LoopRun], agent: Any, plant: PlantParams | N
             Tt = to_tenths(T)
             expert, rule_idx = expert_action_tenths(Tt, th["T_low"], th["T_high"], th["T_safe_low"],
                                                     th["T_safe_high"], a_prev)
-            rows = [
-                {"episode": b, "step": t, "T": Tt[b] / 10, "T_exact": float(T[b]), "T_set": float(scn.T_set[b]),
-                 "T_low": th["T_low"][b] / 10, "T_high": th["T_high"][b] / 10,
-                 "T_safe_low": th["T_safe_low"][b] / 10, "T_safe_high": th["T_safe_high"][b] / 10,
-                 "T_out": float(scn.T_out[b, t]), "a_prev": int(a_prev[b]), "unit": run.unit}
-                for b in range(len(scn))
-            ]
+            rows = state_rows(t, T, scn.T_set, th, plants[q].ambient(), a_prev, run.unit)
             parts.append((rows, st["validator"], run.reprompt, run.cfg))
             extra.append((Tt, expert, rule_idx))
         pool = sum(len(p[0]) for p in parts)
@@ -336,12 +361,14 @@ def run_closed_loops(runs: Sequence[LoopRun], agent: Any, plant: PlantParams | N
             run, st = runs[q], state[q]
             th = st["th"]
             a_exec = np.array([executed_action(r, res, run.cfg.fallback) for r, res in zip(rows, results)])
-            T_next = pl.step(st["T"], run.scenarios.T_out[:, t], a_exec, run.scenarios.noise[:, t])
+            pl = plants[q]
+            T_next = np.asarray(pl.step(a_exec), dtype=np.float64)
+            u = pl.actuator
             for b in range(len(rows)):
                 records[q].append(step_record(run.protocol, st["sets"][b], b, t, rows[b], int(expert[b]),
                                               RULES[int(rule_idx[b])], results[b], int(a_exec[b]),
                                               float(T_next[b]), bool(th["T_low"][b] <= Tt[b] <= th["T_high"][b]),
-                                              batch_size=pool))
+                                              batch_size=pool, actuator=None if u is None else float(u[b])))
             st["T"], st["a_prev"] = T_next, a_exec
     return records
 

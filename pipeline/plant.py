@@ -9,6 +9,7 @@ random stream of the project is named in `STREAMS` so that training and evaluati
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -26,7 +27,7 @@ STREAMS: dict[str, int] = {
     "generalization": 8,  # the generalization families' held-out states
     "starts": 99,  # process noise of the cold/hot-start runs
 }
-SCENARIO_KINDS = ("paper", "feasible", "hard")
+SCENARIO_KINDS = ("paper", "feasible", "hard", "tclab")
 
 
 def rng_for(seed: int, stream: str) -> np.random.Generator:
@@ -81,6 +82,68 @@ class ThermalPlant:
         return T + self.p.dt / self.p.C * (self.drift(T, T_out, a) + self.p.sigma_q * np.asarray(z))
 
 
+@runtime_checkable
+class Plant(Protocol):
+    """B episodes of one plant, advanced in lockstep: what the loop, `simulate`, the profile, the evaluation
+    protocols, `rulealign control` and the Gymnasium env drive (docs/method.md §1.1).
+
+    `reset(scenarios)` starts one episode per scenario and returns the temperature each controller reads; `step(a)`
+    applies one action in -2..2 per episode for one sample and returns the next reading. `ambient()` is the ambient
+    temperature of the current step (NaN where the plant cannot tell), `actuator` what the plant last received in
+    its own units (heater % for the TCLab; None: the action itself), and `close()` leaves the plant safe (heaters
+    off); it is called on every exit. `twin` is the nominal thermal model the digital-twin validator rolls forward
+    (None: the plant has none, and validator=twin is refused)."""
+
+    name: str
+    twin: PlantParams | None
+    actuator: np.ndarray | None
+
+    def reset(self, scenarios: Scenarios) -> np.ndarray: ...
+
+    def step(self, actions: np.ndarray) -> np.ndarray: ...
+
+    def ambient(self) -> np.ndarray: ...
+
+    def close(self) -> None: ...
+
+
+class ThermalZones:
+    """The paper's thermal zone as a `Plant`: the scenario's ambient trajectory and pre-drawn process noise drive
+    `ThermalPlant.step`, so every controller on the same scenarios sees the same disturbances."""
+
+    name = "thermal"
+    actuator = None
+
+    def __init__(self, params: PlantParams | None = None) -> None:
+        self.model = ThermalPlant(params)
+        self.twin = self.model.p
+        self._scn: Scenarios | None = None
+
+    def reset(self, scenarios: Scenarios) -> np.ndarray:
+        self._scn, self.t = scenarios, 0
+        self.T = scenarios.T0.astype(np.float64).copy()
+        return self.T
+
+    def _check(self, what: str) -> Scenarios:
+        if self._scn is None:
+            raise RuntimeError(f"ThermalZones.{what}() before reset(): call reset(scenarios) first")
+        if self.t >= self._scn.steps:
+            raise RuntimeError(f"ThermalZones.{what}(): the scenarios have {self._scn.steps} steps, all taken")
+        return self._scn
+
+    def ambient(self) -> np.ndarray:
+        return self._check("ambient").T_out[:, self.t]
+
+    def step(self, actions: np.ndarray) -> np.ndarray:
+        scn = self._check("step")
+        self.T = self.model.step(self.T, scn.T_out[:, self.t], actions, scn.noise[:, self.t])
+        self.t += 1
+        return self.T
+
+    def close(self) -> None:
+        pass
+
+
 @dataclass
 class Scenarios:
     """B scenarios: initial temperature, setpoint (rounded to tenths, as shown), ambient trajectory
@@ -131,6 +194,9 @@ def sample_scenarios(n: int, steps: int = 500, seed: int = 0, stream: str = "eva
     kind="feasible": T_set ~ U[10,30], T_out base T_set + U[-6,6], amplitude <= 2 (docs/method.md §7).
     kind="hard":     setpoints near the ambient limits, fast ambient swings, starts outside the
                      safety envelope (error profiling, docs/method.md §6.5).
+    kind="tclab":    the Temperature Control Lab: cold starts at the lab's ambient (T0 = T_out = 21 degC, constant),
+                     T_set ~ U[30, 55] (what its heater reaches with margin to spare); `noise` is the sensor's
+                     (docs/method.md §1.1).
     """
     if kind not in SCENARIO_KINDS:
         raise ValueError(f"scenario kind={kind!r}; allowed: {list(SCENARIO_KINDS)}")
@@ -145,6 +211,10 @@ def sample_scenarios(n: int, steps: int = 500, seed: int = 0, stream: str = "eva
         T0 = rng.uniform(0, 45, n)
         T_set = rng.uniform(10, 30, n)
         T_out = _ambient(rng, T_set + rng.uniform(-6, 6, n), rng.uniform(0, 2, n), steps, 0.02)
+    elif kind == "tclab":
+        T_set = rng.uniform(30, 55, n)
+        T0 = np.full(n, 21.0)
+        T_out = np.full((n, steps), 21.0)
     else:  # hard
         T_set = np.where(rng.random(n) < 0.5, rng.uniform(0, 6, n), rng.uniform(34, 40, n))
         far = rng.uniform(6, 15, n) * np.where(rng.random(n) < 0.5, -1, 1)
@@ -166,29 +236,41 @@ class Rollout:
     action: np.ndarray
     rule: np.ndarray  # rule index of the expert on that state
     thresholds: dict[str, np.ndarray]  # (B,) each, in tenths
+    actuator: np.ndarray | None = None  # what the plant received (heater %), None: the action itself
 
 
 def rollout_hrbc(
-    scenarios: Scenarios, band: float = 2.0, safety_margin: float = 5.0, plant: PlantParams | None = None
+    scenarios: Scenarios, band: float = 2.0, safety_margin: float = 5.0,
+    plant: PlantParams | Plant | None = None,
 ) -> Rollout:
-    """All episodes under the expert controller, advanced in lockstep (one array op per step)."""
+    """All episodes under the expert controller, advanced in lockstep (one array op per step) on `plant`
+    (a `Plant`, or the thermal zone's parameters)."""
     from .rules import expert_action_tenths
 
-    pl = ThermalPlant(plant)
+    pl = plant if isinstance(plant, Plant) else ThermalZones(plant)
     B, S = len(scenarios), scenarios.steps
     th = thresholds_tenths(scenarios.T_set, band, safety_margin)
-    out = {k: np.empty((B, S), dtype=np.float64) for k in ("T", "T_next")}
+    out = {k: np.empty((B, S), dtype=np.float64) for k in ("T", "T_next", "T_out")}
     ints = {k: np.empty((B, S), dtype=np.int64) for k in ("a_prev", "action", "rule")}
-    T, a_prev = scenarios.T0.astype(np.float64).copy(), np.zeros(B, dtype=np.int64)
-    for t in range(S):
-        a, idx = expert_action_tenths(to_tenths(T), th["T_low"], th["T_high"], th["T_safe_low"],
-                                      th["T_safe_high"], a_prev)
-        T_next = pl.step(T, scenarios.T_out[:, t], a, scenarios.noise[:, t])
-        out["T"][:, t], out["T_next"][:, t] = T, T_next
-        ints["a_prev"][:, t], ints["action"][:, t], ints["rule"][:, t] = a_prev, a, idx
-        T, a_prev = T_next, a
-    return Rollout(out["T"], out["T_next"], scenarios.T_out.copy(), ints["a_prev"], ints["action"],
-                   ints["rule"], th)
+    actuator = None
+    try:
+        T, a_prev = np.asarray(pl.reset(scenarios), dtype=np.float64), np.zeros(B, dtype=np.int64)
+        for t in range(S):
+            a, idx = expert_action_tenths(to_tenths(T), th["T_low"], th["T_high"], th["T_safe_low"],
+                                          th["T_safe_high"], a_prev)
+            out["T_out"][:, t] = pl.ambient()
+            T_next = np.asarray(pl.step(a), dtype=np.float64)
+            if pl.actuator is not None:
+                if actuator is None:
+                    actuator = np.empty((B, S), dtype=np.float64)
+                actuator[:, t] = pl.actuator
+            out["T"][:, t], out["T_next"][:, t] = T, T_next
+            ints["a_prev"][:, t], ints["action"][:, t], ints["rule"][:, t] = a_prev, a, idx
+            T, a_prev = T_next, a
+    finally:
+        pl.close()
+    return Rollout(out["T"], out["T_next"], out["T_out"], ints["a_prev"], ints["action"], ints["rule"], th,
+                   actuator)
 
 
 def in_range(T: np.ndarray, T_low_tenths: np.ndarray, T_high_tenths: np.ndarray) -> np.ndarray:

@@ -65,6 +65,7 @@ class StepRecord:
     # the plant (None for static protocols)
     T_next: float | None = None
     in_range: bool | None = None
+    actuator: float | None = None  # what the plant received in its own units (TCLab: heater %); None: the action
 
 
 def is_static(protocol: str) -> bool:
@@ -73,7 +74,8 @@ def is_static(protocol: str) -> bool:
 
 def step_record(protocol: str, scenario_set: str | None, episode: int, step: int, state: dict[str, Any],
                 expert_action: int, rule: str, result: dict[str, Any], executed_action: int,
-                T_next: float | None = None, in_range: bool | None = None, batch_size: int = 1) -> dict[str, Any]:
+                T_next: float | None = None, in_range: bool | None = None, batch_size: int = 1,
+                actuator: float | None = None) -> dict[str, Any]:
     """The record of one decided step: `state` holds the shown values, `result` is `loop.decide`'s output."""
     attempts = result["attempts"]
     first = attempts[0]["agent_action"] if attempts else None
@@ -93,6 +95,6 @@ def step_record(protocol: str, scenario_set: str | None, episode: int, step: int
         fallback=result["outcome"] == "failure", latency_s=float(result["latency_s"]), batch_size=int(batch_size),
         tokens=int(result["tokens"]),
         leaked_hints=int(result["leaked_hints"]), cached=bool(result.get("cached", False)), T_next=T_next,
-        in_range=in_range,
+        in_range=in_range, actuator=actuator,
     )
     return asdict(rec)

@@ -10,7 +10,8 @@ import numpy as np
 
 from .artifacts import write_jsonl_atomic
 from .metrics import in_range_of_rollout
-from .plant import SCENARIO_KINDS, PlantParams, Rollout, rollout_hrbc, sample_scenarios
+from .plant import SCENARIO_KINDS, Rollout, rollout_hrbc, sample_scenarios
+from .plants import PlantConfig
 from .records import step_record
 from .rules import RULES
 from .spec import RequirementSpec, to_tenths
@@ -26,28 +27,20 @@ class SimulateConfig:
     episodes: int = field(default=30, metadata={"help": "Randomised experiments."})
     steps: int = field(default=500, metadata={"help": "Steps per experiment."})
     seed: int = field(default=7, metadata={"help": "Root seed; scenarios come from the 'eval' stream."})
-    scenario_kind: str = field(default="paper", metadata={"help": f"One of {list(SCENARIO_KINDS)}."})
+    scenario_kind: str | None = field(default=None, metadata={
+        "help": f"One of {list(SCENARIO_KINDS)}; default: the plant's ('tclab' for tclab*, else 'paper')."})
     band: float = field(default=2.0, metadata={"help": "Spec band (degC)."})
     safety_margin: float = field(default=5.0, metadata={"help": "Spec safety margin (degC)."})
-    C: float = field(default=20.0, metadata={"help": "Plant thermal capacity."})
-    UA: float = field(default=0.5, metadata={"help": "Plant loss coefficient."})
-    Q: float = field(default=5.0, metadata={"help": "Plant power unit."})
-    sigma_q: float = field(default=0.5, metadata={"help": "Process-noise std (power units)."})
 
     def __post_init__(self) -> None:
         if self.controller not in CONTROLLERS:
             raise ValueError(f"controller={self.controller!r}; allowed: {list(CONTROLLERS)} "
                              "(language-model controllers run through `rulealign eval`)")
-        if self.scenario_kind not in SCENARIO_KINDS:
+        if self.scenario_kind is not None and self.scenario_kind not in SCENARIO_KINDS:
             raise ValueError(f"scenario_kind={self.scenario_kind!r}; allowed: {list(SCENARIO_KINDS)}")
         if self.episodes < 1 or self.steps < 1:
             raise ValueError(f"episodes={self.episodes}, steps={self.steps}; allowed: integers >= 1")
         RequirementSpec(band=self.band, safety_margin=self.safety_margin)
-        PlantParams(C=self.C, UA=self.UA, Q=self.Q, sigma_q=self.sigma_q)  # validates the plant parameters
-
-    @property
-    def plant(self) -> PlantParams:
-        return PlantParams(C=self.C, UA=self.UA, Q=self.Q, sigma_q=self.sigma_q)
 
 
 def rollout_records(r: Rollout, T_set: np.ndarray, scenario_set: str | None = None) -> list[dict]:
@@ -64,16 +57,19 @@ def rollout_records(r: Rollout, T_set: np.ndarray, scenario_set: str | None = No
             result = {"attempts": [{"completion": "", "agent_action": a, "hint": None, "valid": True, "tokens": 0}],
                       "outcome": "pass", "latency_s": 0.0, "tokens": 0, "leaked_hints": 0}
             out.append(step_record("simulate", scenario_set, b, t, state, a, RULES[int(r.rule[b, t])], result, a,
-                                   float(r.T_next[b, t]), bool(th["T_low"][b] <= shown[b, t] <= th["T_high"][b])))
+                                   float(r.T_next[b, t]), bool(th["T_low"][b] <= shown[b, t] <= th["T_high"][b]),
+                                   actuator=None if r.actuator is None else float(r.actuator[b, t])))
     return out
 
 
-def run_simulate(cfg: SimulateConfig) -> dict[str, float]:
-    scn = sample_scenarios(cfg.episodes, cfg.steps, seed=cfg.seed, stream="eval", kind=cfg.scenario_kind)
-    r = rollout_hrbc(scn, cfg.band, cfg.safety_margin, cfg.plant)
+def run_simulate(cfg: SimulateConfig, plant: PlantConfig | None = None) -> dict[str, float]:
+    plant = plant or PlantConfig()
+    kind = cfg.scenario_kind or plant.scenario_kind or "paper"
+    scn = sample_scenarios(cfg.episodes, cfg.steps, seed=cfg.seed, stream="eval", kind=kind)
+    r = rollout_hrbc(scn, cfg.band, cfg.safety_margin, plant.build(cfg.seed))
     out = Path(cfg.out)
-    write_jsonl_atomic(out, rollout_records(r, scn.T_set, cfg.scenario_kind))
+    write_jsonl_atomic(out, rollout_records(r, scn.T_set, kind))
     irr, irr_after = in_range_of_rollout(r.T, r.thresholds["T_low"], r.thresholds["T_high"])
-    print(f"HRBC on {cfg.episodes} x {cfg.steps} '{cfg.scenario_kind}' scenarios (seed {cfg.seed}): "
+    print(f"HRBC on {plant.plant}, {cfg.episodes} x {cfg.steps} '{kind}' scenarios (seed {cfg.seed}): "
           f"in-range rate {irr:.4f} (all steps), {irr_after:.4f} (after step 100); records: {out}")
     return {"in_range_rate": irr, "in_range_rate_after_100": irr_after}

@@ -14,7 +14,15 @@ from pathlib import Path
 from typing import Any
 
 from .compute import ablation, compute, load_comparisons, load_runs, reprompt_results, trace_episode, training_numbers
-from .plots import plot_confusion, plot_latency, plot_learning_curves, plot_starts, plot_trace, plot_vs_hrbc
+from .plots import (
+    plot_confusion,
+    plot_latency,
+    plot_learning_curves,
+    plot_starts,
+    plot_tclab,
+    plot_trace,
+    plot_vs_hrbc,
+)
 from .render import (
     ablation_section,
     benchmark_section,
@@ -26,6 +34,7 @@ from .render import (
     render_html,
     render_markdown,
     reprompt_section,
+    tclab_section,
     training_section,
 )
 
@@ -95,6 +104,12 @@ def build_report(cfg: ReportConfig) -> Path:
         if "starts" in runs[main]:
             plot_starts(runs[main]["starts"], tmp / "starts.png", f"{main}: cold and hot starts, T0 in 12..42")
             figures.append(("starts.png", "Cold-start (T_out = 22) and hot-start (T_out = 28) trajectories"))
+        tc = runs[main].get("tclab")
+        if tc:
+            eps = sorted({r["episode"] for r in tc})
+            pick = eps[:: max(1, len(eps) // 3)][:3]
+            plot_tclab(tc, runs.get("hrbc", {}).get("tclab"), pick, tmp / "tclab.png", main)
+            figures.append(("tclab.png", "TCLab twin: T1 against the band (HRBC dashed red), heater 1 below"))
         training = ""
         if cfg.training_dirs:
             if plot_learning_curves(cfg.training_dirs, tmp / "learning_curve.png"):
@@ -117,7 +132,8 @@ def build_report(cfg: ReportConfig) -> Path:
             numbers["_ablation"] = ablation(numbers, comp, stages, main)
             abl = ablation_section(numbers["_ablation"])
         sections = [header_section(), closed_loop_section(numbers, main, cfg.base), abl, benchmark_section(numbers),
-                    remap_section(numbers), generalization_section(numbers), comparison, training]
+                    remap_section(numbers), tclab_section(numbers), generalization_section(numbers), comparison,
+                    training]
         (tmp / "report.md").write_text(render_markdown([*sections, figures_section(figures)]))
         (tmp / "report.html").write_text(render_html(sections, figures, tmp))
         write_json_atomic(tmp / "report.json", numbers)

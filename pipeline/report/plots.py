@@ -144,3 +144,30 @@ def plot_confusion(summary: dict[str, Any], path: Path, title: str) -> None:
     plt.close(fig)
 
 
+
+
+def plot_tclab(agent_recs, hrbc_recs, eps: list[int], path: Path, label: str) -> None:
+    """TCLab twin episodes: T against the band (HRBC dashed), and heater 1's power below."""
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(2, len(eps), figsize=(4.2 * len(eps), 4.6), squeeze=False, sharex=True,
+                             gridspec_kw={"height_ratios": [2, 1]})
+    for j, ep in enumerate(eps):
+        a = _episode(agent_recs, ep)
+        h = _episode(hrbc_recs, ep) if hrbc_recs else []
+        ax, bx = axes[0][j], axes[1][j]
+        ax.axhspan(a[0]["T_low"], a[0]["T_high"], color="#bbbbbb", alpha=0.35, label="band")
+        if h:
+            ax.plot([r["T_exact"] for r in h], "r-.", lw=1.0, label="HRBC")
+        ax.plot([r["T_exact"] for r in a], "k-", lw=0.9, label=label)
+        ax.set_title(f"episode {ep} (T_set {a[0]['T_set']:.1f})", fontsize=9)
+        bx.step(range(len(a)), [r["actuator"] if r["actuator"] is not None else np.nan for r in a], "k-", lw=0.8,
+                where="post")
+        bx.set_ylim(-3, 103)
+        bx.set_xlabel("step (5 s)")
+    axes[0][0].set_ylabel("T1 (°C)")
+    axes[1][0].set_ylabel("heater 1 (%)")
+    axes[0][0].legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)

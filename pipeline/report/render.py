@@ -130,6 +130,31 @@ def remap_section(numbers: dict[str, Any]) -> str:
                              "IRR feasible set", "paper (format / Acc / IRR)"], rows), ""])
 
 
+def tclab_section(numbers: dict[str, Any]) -> str:
+    """The tclab protocol: protocol (i) on the Temperature Control Lab's digital twin, each controller beside HRBC
+    on the same scenarios and sensor noise."""
+    h = numbers.get("hrbc", {}).get("tclab")
+    rows = []
+    for c in _controllers(numbers):
+        s = numbers[c].get("tclab")
+        if not s:
+            continue
+        d = "" if not h or c == "hrbc" else f"{100 * (s['in_range_rate'] - h['in_range_rate']):+.2f}"
+        rows.append([c, pct(s["accuracy"]), pct(s["first_attempt_accuracy"]), f"{s['avg_reprompts']:.3f}",
+                     pct(s["fallback_rate"]), pct(s["in_range_rate"]), pct(s["in_range_rate_after"]),
+                     pct(h["in_range_rate"]) if h else "–", d, _lat(s)])
+    if not rows:
+        return ""
+    first = next(numbers[c]["tclab"] for c in _controllers(numbers) if numbers[c].get("tclab"))
+    eps = first.get("episodes", 0)
+    return "\n".join([
+        f"## TCLab digital twin: {eps} cold starts × {first['n'] // max(eps, 1)} steps (`tclab.TCLabModel`)", "",
+        "Heater 1 = feed-forward + step per action unit; the thermistor's noisy, quantised reading is what the agent "
+        "reads and what IRR judges; HRBC on the same scenarios and sensor noise.", "",
+        table(["controller", "Acc", "first-attempt Acc", "reprompts/step", "fallback", "IRR", "IRR after step 100",
+               "HRBC IRR", "IRR − HRBC (points)", "latency ms"], rows), ""])
+
+
 def generalization_section(numbers: dict[str, Any]) -> str:
     """Greedy first-answer accuracy and format consistency per generalization family and controller."""
     ctrls = [c for c in _controllers(numbers) if "generalization" in numbers[c]]

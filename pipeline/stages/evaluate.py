@@ -5,6 +5,9 @@
 - benchmark (ii): a fixed set of 1,500 states from the `benchmark` stream, the same for every model.
 - remap (iii): unit renamed (default F); the agent's own actions drive the plant (fallback = agent),
   once with no validator and once per extra validator (default: the digital twin).
+- tclab: protocol (i) on the Temperature Control Lab's digital twin (`tclab.TCLabModel`, docs/method.md §1.1):
+  cold starts at ambient, setpoints across what the heater reaches, the agent beside HRBC on the same scenarios
+  and sensor noise.
 
 Each run writes its per-step records as a dataset under `<out>/<controller>/<run>/`, with the HRBC
 reference on the same scenarios, and a summary computed from those records.
@@ -22,7 +25,8 @@ from typing import Any
 import numpy as np
 
 from ..artifacts import atomic_dir, input_identity, is_fresh, write_json_atomic, write_manifest
-from ..loop import LoopConfig, LoopRun, RuleActionAgent, run_closed_loops, run_static
+from ..controllers import make_agent as _make_agent
+from ..loop import LoopConfig, LoopRun, run_closed_loops, run_static
 from ..metrics import in_range_of_rollout, summarize
 from ..plant import PlantParams, Scenarios, rng_for, rollout_hrbc, sample_scenarios
 from ..reprompting import arm_name, make_reprompt
@@ -30,7 +34,7 @@ from ..spec import validate_unit
 from ..states import benchmark_rows
 
 logger = logging.getLogger(__name__)
-PROTOCOLS = ("closed_loop", "benchmark", "remap", "generalization")
+PROTOCOLS = ("closed_loop", "benchmark", "remap", "generalization", "tclab")
 
 
 @dataclass
@@ -69,6 +73,11 @@ class EvalConfig:
                                 metadata={"help": "Generalization families (data/generalization) of the "
                                                   "'generalization' protocol: greedy first answers, per family."})
     family_n: int = field(default=1000, metadata={"help": "States per generalization family (the first N)."})
+    tclab_episodes: int = field(default=10, metadata={"help": "tclab protocol: episodes (setpoints U[30, 55])."})
+    tclab_steps: int = field(default=360, metadata={"help": "tclab protocol: steps per episode (x sample time)."})
+    tclab_sample_time: float = field(default=5.0, metadata={"help": "tclab protocol: seconds per step."})
+    tclab_heater_step: float = field(default=5.0, metadata={"help": "tclab protocol: heater power (%) per action "
+                                                                    "unit, around the steady-state feed-forward."})
     remap_validators: list[str] = field(default_factory=lambda: ["none", "twin"],
                                         metadata={"help": "Validators of protocol (iii) runs."})
     prompt_style: str = field(default="compact", metadata={"help": "Prompt style of local models."})
@@ -113,6 +122,16 @@ class EvalConfig:
             raise ValueError(f"reprompt_compare_temperatures {self.reprompt_compare_temperatures}; allowed: >= 0")
         if self.episodes < 1 or self.steps < 1 or self.benchmark_states < 1:
             raise ValueError("episodes, steps and benchmark_states must be integers >= 1")
+        if self.tclab_episodes < 1 or self.tclab_steps < 1:
+            raise ValueError(f"tclab_episodes={self.tclab_episodes}, tclab_steps={self.tclab_steps}; allowed: "
+                             "integers >= 1")
+        self.tclab_plant()  # validates the heater map and sample time
+
+    def tclab_plant(self) -> Any:
+        """A fresh TCLab-model plant of the tclab protocol."""
+        from ..tclab_plant import HeaterMap, TCLabModels
+
+        return TCLabModels(HeaterMap(step_pct=self.tclab_heater_step), self.tclab_sample_time)
 
 
 def controller_name(spec: str) -> str:
@@ -125,23 +144,10 @@ def controller_name(spec: str) -> str:
 
 
 def make_agent(spec: str, cfg: EvalConfig) -> Any:
-    from ..agents import ActionAgent, OpenAIBackend, TransformersBackend
-
-    if spec == "hrbc":
-        return RuleActionAgent()
-    if spec.startswith("openai:"):
-        return ActionAgent(OpenAIBackend(spec.split(":", 1)[1], cfg.api_base_url, cfg.api_key_env),
-                           cfg.api_prompt_style)
-    if spec.startswith("vllm:"):
-        from ..agents import VLLMBackend
-
-        return ActionAgent(VLLMBackend(spec.split(":", 1)[1], cfg.max_new_tokens), cfg.prompt_style,
-                           decision_cache=cfg.decision_cache)
-    if not Path(spec).exists():
-        raise FileNotFoundError(f"controllers entry {spec!r}: no such checkpoint (or use 'hrbc' / 'openai:<model>')")
-    return ActionAgent(TransformersBackend.from_path(spec, cfg.device, max_new_tokens=cfg.max_new_tokens,
-                                                     batch_size=cfg.batch_size), cfg.prompt_style,
-                       strict=cfg.strict_spec_range, decision_cache=cfg.decision_cache)
+    return _make_agent(spec, device=cfg.device, max_new_tokens=cfg.max_new_tokens, batch_size=cfg.batch_size,
+                       prompt_style=cfg.prompt_style, api_prompt_style=cfg.api_prompt_style,
+                       api_base_url=cfg.api_base_url, api_key_env=cfg.api_key_env,
+                       strict_spec_range=cfg.strict_spec_range, decision_cache=cfg.decision_cache)
 
 
 def scenario_sets(cfg: EvalConfig, episodes: int, steps: int) -> tuple[Scenarios, list[str]]:
@@ -177,8 +183,9 @@ def _save_run(folder: Path, records: list[dict[str, Any]], key: Any, extra: dict
     return summary
 
 
-def _hrbc_reference(scn: Scenarios, names: list[str], cfg: EvalConfig) -> dict[str, Any]:
-    r = rollout_hrbc(scn, cfg.band, cfg.safety_margin, PlantParams())
+def _hrbc_reference(scn: Scenarios, names: list[str], cfg: EvalConfig, plant: Any = None) -> dict[str, Any]:
+    """HRBC's IRR per scenario set on the same scenarios and plant (a fresh one of the run's kind)."""
+    r = rollout_hrbc(scn, cfg.band, cfg.safety_margin, plant or PlantParams())
     names_arr = np.array(names)
     out = {}
     for s in sorted(set(names)):
@@ -254,6 +261,8 @@ def run_evaluate(cfg: EvalConfig) -> Path:
             if cfg.latency_states and spec != "hrbc":
                 runs.append(("benchmark_batch1", {"validator": "rules", "fallback": "expert", "unit": "Q",
                                                   "reprompt": cfg.reprompt}))
+        if "tclab" in protocols:
+            runs.append(("tclab", {"validator": "rules", "fallback": "expert", "unit": "Q", "reprompt": cfg.reprompt}))
         if "generalization" in protocols:
             runs.append(("generalization", {"validator": "rules", "fallback": "expert", "unit": "Q",
                                             "reprompt": "none", "n_max": 1}))
@@ -278,6 +287,9 @@ def run_evaluate(cfg: EvalConfig) -> Path:
                                              "retry_temperature",
                                              "prompt_style", "max_new_tokens", "band", "safety_margin",
                                              "decision_cache", "lockstep_pool")}}
+            if run == "tclab":
+                key["cfg"].update({k: getattr(cfg, k) for k in ("tclab_episodes", "tclab_steps", "tclab_sample_time",
+                                                                "tclab_heater_step")})
             if not cfg.overwrite and is_fresh(folder, key):
                 logger.info("evaluate: %s/%s is up to date, skipping", name, run)
                 continue
@@ -325,7 +337,8 @@ def run_evaluate(cfg: EvalConfig) -> Path:
             wall = time.perf_counter() - t0
             pool = {"lockstep_pool": [p[0] for p in group]} if len(group) > 1 else {}
             for (run, opts, folder, key, lr), records in zip(group, results):
-                hrbc = _hrbc_reference(lr.scenarios, list(lr.scenario_sets), cfg)
+                hrbc = _hrbc_reference(lr.scenarios, list(lr.scenario_sets), cfg,
+                                       cfg.tclab_plant() if run == "tclab" else None)
                 _finish_run(agent, folder, key, records, spec, name, run, opts, hrbc, wall, pool, clear=False)
             if hasattr(agent, "outside"):
                 agent.outside.clear()
@@ -335,7 +348,11 @@ def run_evaluate(cfg: EvalConfig) -> Path:
 
 
 def _loop_run(run: str, opts: dict[str, Any], cfg: EvalConfig, loop_cfg: LoopConfig, reprompt: Any) -> LoopRun:
-    """The closed-loop run behind a protocol name: closed_loop (i), starts, remap_<validator> (iii)."""
+    """The closed-loop run behind a protocol name: closed_loop (i), starts, remap_<validator> (iii), tclab."""
+    if run == "tclab":
+        scn = sample_scenarios(cfg.tclab_episodes, cfg.tclab_steps, cfg.seed, "eval", "tclab")
+        return LoopRun(scn, loop_cfg, reprompt, cfg.band, cfg.safety_margin, opts["unit"], run,
+                       ["tclab"] * len(scn), cfg.tclab_plant())
     if run == "starts":
         scn = start_scenarios(cfg.starts_steps, cfg.seed)
         names = ["cold" if a == 22.0 else "hot" for a in scn.T_out[:, 0]]
@@ -361,9 +378,10 @@ def _finish_run(agent: Any, folder: Path, key: Any, records: list[dict[str, Any]
     msg = (f"evaluate: {name}/{run}{' (paper set)' if 'set:paper' in summary else ''}: Acc "
            f"{head['accuracy']:.4f} (first attempt {head['first_attempt_accuracy']:.4f}), reprompts/step "
            f"{head['avg_reprompts']:.3f}, format {head['format_consistency']:.4f}")
-    if "set:paper" in summary and "in_range_rate" in summary["set:paper"] and hrbc:
-        msg += (f", IRR paper {summary['set:paper']['in_range_rate']:.3f} "
-                f"(HRBC {hrbc['paper']['in_range_rate']:.3f})")
+    for st in ("paper", "tclab"):
+        if f"set:{st}" in summary and "in_range_rate" in summary[f"set:{st}"] and hrbc and st in hrbc:
+            msg += (f", IRR {st} {summary[f'set:{st}']['in_range_rate']:.3f} "
+                    f"(HRBC {hrbc[st]['in_range_rate']:.3f})")
     pool = extra.get("lockstep_pool")
     print(msg + (f" [{wall:.0f} s, in one lockstep pool with {'+'.join(p for p in pool if p != run)}]"
                  if pool and len(pool) > 1 else f" [{wall:.0f} s]"))

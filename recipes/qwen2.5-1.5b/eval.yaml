@@ -2,7 +2,7 @@
 # (base vs trained); HRBC beside as the reference of every in-range rate.
 out: runs/qwen2.5-1.5b/eval
 controllers: [hrbc, runs/qwen2.5-1.5b/grpo, "runs/qwen2.5-1.5b/sft@benchmark"]
-protocols: [closed_loop, benchmark, remap]
+protocols: [closed_loop, benchmark, remap, tclab]
 episodes: 30
 steps: 500
 feasible: true

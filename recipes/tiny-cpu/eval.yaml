@@ -2,7 +2,7 @@
 # (base vs trained); HRBC beside as the reference of every in-range rate.
 out: runs/tiny-cpu/eval
 controllers: [hrbc, runs/tiny-cpu/grpo, "runs/tiny-cpu/sft@benchmark,generalization"]
-protocols: [closed_loop, benchmark, remap, generalization]
+protocols: [closed_loop, benchmark, remap, generalization, tclab]
 episodes: 30
 steps: 500
 feasible: true
@@ -23,3 +23,7 @@ remap_validators: [none, twin]   # protocol (iii) with no validator and with the
 batch_size: 512
 # states per generalization family: the SFT and GRPO stages scored the same 500 (their saved decisions are reused)
 family_n: 500
+# tclab: protocol (i) on the Temperature Control Lab's digital twin (10 cold starts x 360 steps of 5 s = 30 min of
+# lab time each, setpoints U[30, 55]), the agent beside HRBC on the same scenarios and sensor noise
+tclab_episodes: 10
+tclab_steps: 360
