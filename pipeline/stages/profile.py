@@ -16,6 +16,7 @@ from typing import Any
 from ..artifacts import dataset_card, input_identity, is_fresh, save_dataset_dir
 from ..loop import LoopConfig, run_closed_loop
 from ..plant import sample_scenarios
+from ..plants import PlantConfig
 from ..reprompting import FAILURE_COLUMNS, first_attempt_failures, wrong_decisions
 from ..rules import RULES
 from ..states import STATE_KEYS, rows_from_columns, sample_states, states_to_columns
@@ -28,6 +29,9 @@ class ProfileConfig:
     model: str = field(default="runs/tiny-cpu/grpo", metadata={"help": "Action agent checkpoint."})
     out: str = field(default="runs/tiny-cpu/profile", metadata={"help": "Output folder."})
     seed: int = field(default=7, metadata={"help": "Root seed ('profile' and 'heldout_failures' streams)."})
+    plant: str = field(default="thermal", metadata={
+        "help": "Plant of the closed-loop part (pipeline.plants names, default parameters): thermal runs the hard "
+                "scenarios, tclab_model the TCLab's."})
     episodes: int = field(default=30, metadata={"help": "Hard closed-loop scenarios."})
     steps: int = field(default=300, metadata={"help": "Steps per hard scenario."})
     threshold_states: int = field(default=20000, metadata={"help": "States packed near thresholds."})
@@ -40,6 +44,9 @@ class ProfileConfig:
     device: str | None = field(default=None, metadata={"help": "cpu / cuda."})
     prompt_style: str = field(default="compact", metadata={"help": "Action agent prompt style (compact | full)."})
     overwrite: bool = field(default=False, metadata={"help": "Rebuild even if fresh."})
+
+    def __post_init__(self) -> None:
+        PlantConfig(plant=self.plant)  # validates the name
 
 
 def _threshold_rows(n: int, seed: int, stream: str) -> list[dict[str, Any]]:
@@ -63,9 +70,11 @@ def run_profile(cfg: ProfileConfig) -> Path:
     t0 = time.perf_counter()
     fails: list[dict[str, Any]] = []
     # 1) closed loop on hard scenarios (the agent's own actions; expert fallback keeps it on track)
-    scn = sample_scenarios(cfg.episodes, cfg.steps, cfg.seed, "profile", "hard")
-    recs = run_closed_loop(scn, agent, LoopConfig(n_max=1), None, unit="Q", protocol="profile", seed=cfg.seed,
-                           scenario_sets="hard")
+    plant = PlantConfig(plant=cfg.plant)
+    kind = plant.scenario_kind or "hard"
+    scn = sample_scenarios(cfg.episodes, cfg.steps, cfg.seed, "profile", kind)
+    recs = run_closed_loop(scn, agent, LoopConfig(n_max=1), None, plant=plant.build(cfg.seed), unit="Q",
+                           protocol="profile", seed=cfg.seed, scenario_sets=kind)
     fails += first_attempt_failures(recs, "closed_loop_hard")
     # 2) states packed near thresholds, greedy then sampled
     rows = _threshold_rows(cfg.threshold_states, cfg.seed, "profile")
