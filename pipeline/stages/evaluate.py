@@ -98,8 +98,9 @@ class EvalConfig:
     lockstep_pool: bool = field(default=False, metadata={
         "help": "Run protocol (i), the starts and protocol (iii) of a controller in one lockstep pool (one batched "
                 "call per step and attempt for all). Records and metrics stay per protocol, except latency, which "
-                "is that of the shared, larger calls. Worth it where a batch costs about what one row costs (a "
-                "GPU); on a CPU the compute per row dominates and the pool only inflates the latency per step."})
+                "is that of the shared, larger calls. Saves wall time wherever a call has a per-call overhead (a GPU; "
+                "on the 2-core CPU too: 282 -> 180 s for the demo's five closed-loop runs); the latency per step it "
+                "reports is the pooled call's."})
     overwrite: bool = field(default=False, metadata={"help": "Rerun finished runs."})
 
     def __post_init__(self) -> None:
