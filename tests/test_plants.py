@@ -307,3 +307,23 @@ def test_eval_tclab_protocol_and_its_report_section(tmp_path):
     assert "## TCLab digital twin: 3 cold starts × 120 steps" in md and (tmp_path / "report" / "tclab.png").is_file()
     with pytest.raises(ValueError, match="tclab_episodes=0"):
         EvalConfig(tclab_episodes=0)
+
+
+def test_ctrl_c_on_the_board_leaves_the_heater_off(tmp_path, board, monkeypatch):
+    from pipeline.cli import main
+    from pipeline.loop import RuleActionAgent as R
+
+    orig = R.act
+
+    def ctrl_c(self, rows, hints=None, do_sample=None, seed=None):
+        if rows[0]["step"] == 4:
+            assert board.Q1 > 0  # heating when the user presses Ctrl-C
+            raise KeyboardInterrupt
+        return orig(self, rows, hints, do_sample, seed)
+
+    monkeypatch.setattr(R, "act", ctrl_c)
+    out = tmp_path / "board.jsonl"
+    assert main(["control", "--model", "hrbc", "--plant", "tclab", "--port", board.port, "--sample_time", "0.05",
+                 "--T_set", "45", "--steps", "20", "--out", str(out)]) == 0
+    assert len(_log(out)) == 4
+    assert board.Q1 == 0.0 and board.Q2 == 0.0 and board.stopped and board.commands[-1] == "X"
