@@ -26,7 +26,8 @@ MICRO = {
     "hints.yaml": {"star_filter": False, "max_new_tokens": 96},
     "reprompt.yaml": {"max_steps": 4, "save_steps": 2, "logging_steps": 2, "compare_n": 8},
     "eval.yaml": {"episodes": 2, "steps": 8, "starts_steps": 4, "benchmark_states": 12, "max_new_tokens": 96,
-                  "n_max": 2, "remap_validators": ["none", "twin"], "family_n": 6, "remap_steps": 12},
+                  "n_max": 2, "remap_validators": ["none", "twin"], "family_n": 6, "remap_steps": 12,
+                  "tclab_episodes": 2, "tclab_steps": 12},
     "report.yaml": {"ablation": ["SFT warm-up=sft", "+ GRPO=grpo"]},
 }
 
