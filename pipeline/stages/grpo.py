@@ -198,7 +198,7 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
                                       script_args.prompt_style)
             fam_before = evaluate_families(model, tok, script_args)
         print(f"grpo: held-out greedy accuracy before GRPO {before['accuracy']:.4f} on {before['n']} states"
-              + (" (the SFT stage's saved decisions)" if reused is not None else ""))
+              + (" (the input checkpoint's saved decisions)" if reused is not None else ""))
     train, prompt_stats = build_grpo_prompts(script_args, model, tok, training_args.seed)
     trainer = GRPOTrainer(model=model, reward_funcs=reward_funcs, args=training_args, train_dataset=train,
                           processing_class=tok)
