@@ -27,6 +27,6 @@ family_n: 500
 # lab time each, setpoints U[30, 55]), the agent beside HRBC on the same scenarios and sensor noise
 tclab_episodes: 10
 tclab_steps: 360
-# protocol (i), the starts, tclab and protocol (iii) advance in one lockstep pool: the same records and metrics,
-# except latency (that of the pooled calls); 282 s -> 180 s for these five runs on the 2-core CPU (README)
-lockstep_pool: true
+# lockstep_pool (one pool for protocol i, the starts, tclab and protocol iii) stays off: its saving on this CPU is
+# not established (282 -> 180 s in one comparison, 333 s in a full demo on a slower host; README, Not yet done)
+lockstep_pool: false
