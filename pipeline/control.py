@@ -26,6 +26,7 @@ from typing import Any
 
 import numpy as np
 
+from .artifacts import write_json_atomic
 from .loop import FALLBACKS, LoopConfig, decide, executed_action, make_validator, state_rows, step_seed
 from .plant import Scenarios, rng_for
 from .plants import PlantConfig
@@ -194,10 +195,7 @@ def run_control(cfg: ControlConfig, plant_cfg: PlantConfig | None = None) -> dic
         logger.info("control: the previous log is kept as %s.old", out)
     scn = _scenario(cfg, plant_cfg)
     th = thresholds_tenths(scn.T_set, cfg.band, cfg.safety_margin)
-    out.parent.mkdir(parents=True, exist_ok=True)
-    meta_tmp = meta_path.with_name(meta_path.name + ".tmp")
-    meta_tmp.write_text(json.dumps(ident, indent=2) + "\n")
-    meta_tmp.replace(meta_path)
+    write_json_atomic(meta_path, ident)  # makes out's folder too
 
     stopped = False
     with _sigterm_as_interrupt():
@@ -233,10 +231,7 @@ def run_control(cfg: ControlConfig, plant_cfg: PlantConfig | None = None) -> dic
         finally:
             pl.close()  # heaters off on every exit
     s = summarize(done) if done else {"n": 0}
-    write_summary = out.with_name(out.stem + ".summary.json")
-    tmp = write_summary.with_name(write_summary.name + ".tmp")
-    tmp.write_text(json.dumps(s, indent=2) + "\n")
-    tmp.replace(write_summary)
+    write_json_atomic(out.with_name(out.stem + ".summary.json"), s)
     head = (f"Acc {s['accuracy']:.4f} (first attempt {s['first_attempt_accuracy']:.4f}), IRR {s['in_range_rate']:.3f}"
             if done else "no step taken")
     if stopped:

@@ -47,9 +47,7 @@ class PlantConfig:
         if self.plant == "thermal":
             _ = self.params  # validates
         elif self.plant.startswith("tclab"):
-            _ = self.heater  # validates
-            if not self.sample_time > 0:
-                raise ValueError(f"sample_time={self.sample_time!r}; allowed: seconds > 0")
+            make_plant(self)  # validates heater map, sample time, sensor noise (connects nothing before reset)
 
     @property
     def params(self) -> PlantParams:

@@ -66,6 +66,11 @@ class HeaterMap:
         return np.clip(base + self.step_pct * a, 0.0, 100.0)
 
 
+def _check_sample_time(sample_time: Any) -> None:
+    if not (isinstance(sample_time, (int, float)) and math.isfinite(sample_time) and sample_time > 0):
+        raise ValueError(f"sample_time={sample_time!r}; allowed: seconds > 0")
+
+
 def _quiet(fn: Callable[[], Any]) -> Any:
     """tclab prints to stdout on connect and close; keep it in the log instead."""
     buf = io.StringIO()
@@ -104,8 +109,7 @@ class TCLabModels:
 
     def __init__(self, heater: HeaterMap | None = None, sample_time: float = 5.0,
                  sensor_noise: float = TCLAB_SENSOR_NOISE) -> None:
-        if not (isinstance(sample_time, (int, float)) and math.isfinite(sample_time) and sample_time > 0):
-            raise ValueError(f"sample_time={sample_time!r}; allowed: seconds > 0")
+        _check_sample_time(sample_time)
         if not (isinstance(sensor_noise, (int, float)) and math.isfinite(sensor_noise) and sensor_noise >= 0):
             raise ValueError(f"sensor_noise={sensor_noise!r}; allowed: a std in degC >= 0")
         self.heater = heater or HeaterMap()
@@ -192,8 +196,7 @@ class TCLabBoard:
 
     def __init__(self, port: str = "", heater: HeaterMap | None = None, sample_time: float = 5.0,
                  clock: Callable[[], float] = time.monotonic, sleep: Callable[[float], None] = time.sleep) -> None:
-        if not (isinstance(sample_time, (int, float)) and math.isfinite(sample_time) and sample_time > 0):
-            raise ValueError(f"sample_time={sample_time!r}; allowed: seconds > 0")
+        _check_sample_time(sample_time)
         self.port, self.heater, self.sample_time = port, heater or HeaterMap(), float(sample_time)
         self.clock, self.sleep = clock, sleep
         self.lab: Any = None

@@ -130,9 +130,10 @@ class EvalConfig:
 
     def tclab_plant(self) -> Any:
         """A fresh TCLab-model plant of the tclab protocol."""
-        from ..tclab_plant import HeaterMap, TCLabModels
+        from ..plants import PlantConfig, make_plant
 
-        return TCLabModels(HeaterMap(step_pct=self.tclab_heater_step), self.tclab_sample_time)
+        return make_plant(PlantConfig(plant="tclab_model", heater_step=self.tclab_heater_step,
+                                      sample_time=self.tclab_sample_time))
 
 
 def controller_name(spec: str) -> str:
