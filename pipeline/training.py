@@ -253,7 +253,31 @@ def trainer_stage_start(stage: str, script_args: Any, training_args: Any, model_
     fresh = is_fresh(out, key)
     if fresh:
         logger.info("%s: %s is up to date, skipping", stage, out)
+    else:
+        compile_or_eager(stage, training_args)
     return out, key, fresh
+
+
+def cpu_compiler() -> str | None:
+    """The C++ compiler torch.compile's CPU backend (inductor) builds its kernels with, or None."""
+    import os
+    import shutil
+
+    for name in (os.environ.get("CXX"), "g++", "c++", "clang++"):
+        if name and shutil.which(name):
+            return shutil.which(name)
+    return None
+
+
+def compile_or_eager(stage: str, training_args: Any) -> None:
+    """`torch_compile: true` on a CPU without a C++ compiler would fail at the first step: train eagerly instead,
+    with a warning (the same updates, slower: on the 2-core CPU compiled SFT steps took 0.57 s against 0.77 s)."""
+    if not getattr(training_args, "torch_compile", False) or training_args.device.type != "cpu" or cpu_compiler():
+        return
+    logger.warning("%s: torch_compile=True needs a C++ compiler on CPU (g++, c++ or clang++; or set CXX) and none "
+                   "was found: training eagerly (slower, same updates)", stage)
+    # the trainer hands torch_compile_backend to accelerate whatever torch_compile says: clear both
+    training_args.torch_compile, training_args.torch_compile_backend, training_args.torch_compile_mode = False, None, None
 
 
 def family_rows(name: str, n: int, seed: int = 7) -> list[dict[str, Any]]:

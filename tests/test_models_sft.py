@@ -123,3 +123,22 @@ def test_packed_batches_score_every_trace_as_alone(tiny, tmp_path):
         out[pack] = (float(nll), int((labels != -100).sum()))
     assert out[True][1] == out[False][1]  # the same completion tokens carry the loss
     assert out[True][0] == pytest.approx(out[False][0], rel=1e-4)
+
+
+def test_torch_compile_falls_back_to_eager_without_a_cpu_compiler(tmp_path, monkeypatch, caplog):
+    from pipeline.training import compile_or_eager
+
+    monkeypatch.delenv("CXX", raising=False)
+    monkeypatch.setenv("PATH", str(tmp_path))  # no compiler on PATH
+    args = SFTConfig(output_dir=str(tmp_path / "o"), use_cpu=True, bf16=False, torch_compile=True)
+    assert args.torch_compile_backend == "inductor"
+    with caplog.at_level("WARNING"):
+        compile_or_eager("sft", args)
+    assert not args.torch_compile and args.torch_compile_backend is None  # accelerate would compile on the backend
+    assert "needs a C++ compiler" in caplog.text
+    fake = tmp_path / "g++"
+    fake.write_text("#!/bin/sh\n")
+    fake.chmod(0o755)
+    args = SFTConfig(output_dir=str(tmp_path / "o"), use_cpu=True, bf16=False, torch_compile=True)
+    compile_or_eager("sft", args)
+    assert args.torch_compile and args.torch_compile_backend == "inductor"  # a compiler: compiled as asked

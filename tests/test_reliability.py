@@ -272,3 +272,14 @@ def test_trace_figure_shows_a_correction_or_a_feasible_episode_at_work():
     assert trace_episode(recs) == 2  # not episode 0, where the temperature never reaches the band
     assert trace_episode(recs + ep(3, "paper", never, reprompts=2)) == 3  # a correction to show wins
     assert trace_episode(recs, requested=1) == 1
+
+
+@pytest.mark.parametrize("command", sorted(__import__("pipeline.commands", fromlist=["COMMANDS"]).COMMANDS))
+def test_every_command_prints_its_help(command, capsys):
+    # argparse %-formats help strings: a field whose help said "(%)" made `rulealign eval --help` crash
+    from pipeline.cli import main
+
+    with pytest.raises(SystemExit) as e:
+        main([command, "--help"])
+    assert e.value.code == 0
+    assert f"usage: rulealign {command}" in capsys.readouterr().out

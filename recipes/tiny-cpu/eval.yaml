@@ -27,6 +27,7 @@ family_n: 500
 # lab time each, setpoints U[30, 55]), the agent beside HRBC on the same scenarios and sensor noise
 tclab_episodes: 10
 tclab_steps: 360
-# lockstep_pool (one pool for protocol i, the starts, tclab and protocol iii) stays off: its saving on this CPU is
-# not established (282 -> 180 s in one comparison, 333 s in a full demo on a slower host; README, Not yet done)
-lockstep_pool: false
+# lockstep_pool: protocol (i), the starts, the TCLab twin and protocol (iii) advance in one pool (bigger batches, fewer
+# generate calls). Side by side on one host, the same checkpoint (benchmarks/lockstep_pool.py): 363 s -> 252 s for
+# the agent's closed-loop runs, every metric identical (latency per step is then the pooled call's)
+lockstep_pool: true

@@ -16,10 +16,11 @@ per_device_train_batch_size: 32
 learning_rate: 1.0e-3
 lr_scheduler_type: cosine
 warmup_steps: 20
-max_steps: 200
+# the loss flattens by step 120-140 on the demo's ~60 kept hints (recipes/tiny-cpu-paper: the same)
+max_steps: 140
 logging_steps: 20
 save_strategy: steps
-save_steps: 100
+save_steps: 70
 save_total_limit: 1
 report_to: none
 seed: 42
