@@ -27,11 +27,9 @@ from typing import Any
 import numpy as np
 
 from .artifacts import write_json_atomic
-from .loop import FALLBACKS, LoopConfig, decide, executed_action, make_validator, state_rows, step_seed
+from .loop import FALLBACKS, LoopConfig, apply_step, decide, make_validator, state_rows, step_seed
 from .plant import Scenarios, rng_for
 from .plants import PlantConfig
-from .records import step_record
-from .rules import RULES, expert_action_tenths
 from .spec import RequirementSpec, thresholds_tenths, to_tenths
 
 logger = logging.getLogger(__name__)
@@ -173,7 +171,7 @@ def run_control(cfg: ControlConfig, plant_cfg: PlantConfig | None = None) -> dic
     plant_cfg = plant_cfg or PlantConfig()
     loop = cfg.loop
     pl = plant_cfg.build(cfg.seed)  # nothing is connected before reset()
-    validator = make_validator(loop.validator, pl.twin, loop.twin_horizon, pl.name)
+    validator = make_validator(loop.validator, pl, loop.twin_horizon)
     out = Path(cfg.out)
     meta_path = out.with_name(out.name + ".meta.json")
     ident = _identity(cfg, plant_cfg)
@@ -210,22 +208,16 @@ def run_control(cfg: ControlConfig, plant_cfg: PlantConfig | None = None) -> dic
                 for t in range(len(done), cfg.steps):
                     rows = state_rows(t, T, scn.T_set, th, pl.ambient(), a_prev, cfg.unit)
                     res = decide(rows, agent, validator, reprompt, loop, seed=step_seed(cfg.seed, t))[0]
-                    Tt = to_tenths(T)
-                    a_star, idx = expert_action_tenths(Tt, th["T_low"], th["T_high"], th["T_safe_low"],
-                                                       th["T_safe_high"], a_prev)
-                    a = executed_action(rows[0], res, loop.fallback)
-                    T_next = np.asarray(pl.step(np.array([a])), dtype=np.float64)
-                    u = None if pl.actuator is None else float(pl.actuator[0])
-                    rec = step_record("control", plant_cfg.plant, 0, t, rows[0], int(a_star[0]), RULES[int(idx[0])],
-                                      res, a, float(T_next[0]), bool(th["T_low"][0] <= Tt[0] <= th["T_high"][0]),
-                                      actuator=u)
+                    T_next, a_exec, (rec,) = apply_step(pl, "control", [plant_cfg.plant], t, T, th, a_prev, rows,
+                                                        [res], loop.fallback)
+                    a, u = int(a_exec[0]), rec["actuator"]
                     _append(fh, rec)
                     done.append(rec)
                     bar.update(1)
                     bar.set_postfix_str(f"T={rows[0]['T']:.1f} band=[{rows[0]['T_low']:.1f}, {rows[0]['T_high']:.1f}] "
                                         f"a={a:+d}{'' if u is None else f' heater={u:.0f}%'} {res['outcome']}"
                                         f" ({res['latency_s']:.2f} s)", refresh=False)
-                    T, a_prev = T_next, np.array([a])
+                    T, a_prev = T_next, a_exec
         except KeyboardInterrupt:
             stopped = True
         finally:

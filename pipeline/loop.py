@@ -95,17 +95,17 @@ class TwinValidator:
         return ok
 
 
-def make_validator(name: str, plant: PlantParams | None = None, horizon: int = 5, plant_name: str = "thermal"
-                   ) -> Validator:
-    """`plant`: the nominal model the twin rolls forward; `plant_name` names a plant without one (the twin is
-    refused on it)."""
+def make_validator(name: str, plant: Plant | None = None, horizon: int = 5) -> Validator:
+    """The validator `name` for `plant` (None: the thermal zones of the paper): the twin rolls the plant's nominal
+    model (`plant.twin`) forward and is refused on a plant that has none."""
     if name == "rules":
         return RuleValidator()
     if name == "twin":
-        if plant is None and plant_name != "thermal":
-            raise ValueError(f"validator='twin' needs a plant with a nominal thermal model; plant={plant_name!r} has "
+        twin = PlantParams() if plant is None else plant.twin
+        if twin is None:
+            raise ValueError(f"validator='twin' needs a plant with a nominal thermal model; plant={plant.name!r} has "
                              "none; allowed here: ['rules', 'none']")
-        return TwinValidator(plant or PlantParams(), horizon)
+        return TwinValidator(twin, horizon)
     if name == "none":
         return NoValidator()
     raise ValueError(f"validator={name!r}; allowed: ['rules', 'twin', 'none']")
@@ -265,6 +265,25 @@ def state_rows(t: int, T: np.ndarray, T_set: np.ndarray, th: dict[str, np.ndarra
              "T_out": float(ambient[b]), "a_prev": int(a_prev[b]), "unit": unit} for b in range(len(T))]
 
 
+def apply_step(plant: Plant, protocol: str, sets: Sequence[str | None], t: int, T: np.ndarray,
+               th: dict[str, np.ndarray], a_prev: np.ndarray, rows: Sequence[dict[str, Any]],
+               results: Sequence[dict[str, Any]], fallback: str, batch_size: int = 1
+               ) -> tuple[np.ndarray, np.ndarray, list[dict[str, Any]]]:
+    """Carry out one decided step of a batch of episodes on `plant`: the executed actions (Algorithm 1's fallback
+    on a failure), the plant's next readings and one record per episode (the expert's action and rule on the shown
+    state beside). Shared by the lockstep evaluator and `rulealign control`. Returns (T_next, a_exec, records)."""
+    Tt = to_tenths(T)
+    expert, rule_idx = expert_action_tenths(Tt, th["T_low"], th["T_high"], th["T_safe_low"], th["T_safe_high"],
+                                            a_prev)
+    a_exec = np.array([executed_action(r, res, fallback) for r, res in zip(rows, results)])
+    T_next = np.asarray(plant.step(a_exec), dtype=np.float64)
+    u = plant.actuator
+    recs = [step_record(protocol, sets[b], b, t, rows[b], int(expert[b]), RULES[int(rule_idx[b])], results[b],
+                        int(a_exec[b]), float(T_next[b]), bool(th["T_low"][b] <= Tt[b] <= th["T_high"][b]),
+                        batch_size=batch_size, actuator=None if u is None else float(u[b])) for b in range(len(rows))]
+    return T_next, a_exec, recs
+
+
 def step_seed(seed: int, t: int) -> int:
     """Sampling seed of step t's retries (a fixed stride keeps every step's draws apart)."""
     return seed + 7919 * t
@@ -334,7 +353,7 @@ def _run_closed_loops(runs: Sequence[LoopRun], plants: Sequence[Plant], agent: A
         sets = [ss] * B if ss is None or isinstance(ss, str) else list(ss)
         if len(sets) != B:
             raise ValueError(f"scenario_sets: {len(sets)} names for {B} episodes")
-        validator = make_validator(run.cfg.validator, pl.twin, run.cfg.twin_horizon, pl.name)
+        validator = make_validator(run.cfg.validator, pl, run.cfg.twin_horizon)
         state.append({"validator": validator, "sets": sets,
                       "th": thresholds_tenths(run.scenarios.T_set, run.band, run.safety_margin),
                       "T": np.asarray(pl.reset(run.scenarios), dtype=np.float64),
@@ -345,31 +364,17 @@ def _run_closed_loops(runs: Sequence[LoopRun], plants: Sequence[Plant], agent: A
     total = sum(len(r.scenarios) for r in runs)
     for t in tqdm(range(S), desc=f"{desc} ({total} episodes)", disable=not progress, mininterval=2.0):
         live = [q for q, r in enumerate(runs) if t < r.scenarios.steps]
-        parts, extra = [], []
+        parts = []
         for q in live:
             run, st = runs[q], state[q]
-            scn, th, T, a_prev = run.scenarios, st["th"], st["T"], st["a_prev"]
-            Tt = to_tenths(T)
-            expert, rule_idx = expert_action_tenths(Tt, th["T_low"], th["T_high"], th["T_safe_low"],
-                                                    th["T_safe_high"], a_prev)
-            rows = state_rows(t, T, scn.T_set, th, plants[q].ambient(), a_prev, run.unit)
+            rows = state_rows(t, st["T"], run.scenarios.T_set, st["th"], plants[q].ambient(), st["a_prev"], run.unit)
             parts.append((rows, st["validator"], run.reprompt, run.cfg))
-            extra.append((Tt, expert, rule_idx))
         pool = sum(len(p[0]) for p in parts)
-        for q, (rows, *_), results, (Tt, expert, rule_idx) in zip(live, parts, decide_parts(
-                parts, agent, seed=step_seed(seed, t)), extra):
+        for q, (rows, *_), results in zip(live, parts, decide_parts(parts, agent, seed=step_seed(seed, t))):
             run, st = runs[q], state[q]
-            th = st["th"]
-            a_exec = np.array([executed_action(r, res, run.cfg.fallback) for r, res in zip(rows, results)])
-            pl = plants[q]
-            T_next = np.asarray(pl.step(a_exec), dtype=np.float64)
-            u = pl.actuator
-            for b in range(len(rows)):
-                records[q].append(step_record(run.protocol, st["sets"][b], b, t, rows[b], int(expert[b]),
-                                              RULES[int(rule_idx[b])], results[b], int(a_exec[b]),
-                                              float(T_next[b]), bool(th["T_low"][b] <= Tt[b] <= th["T_high"][b]),
-                                              batch_size=pool, actuator=None if u is None else float(u[b])))
-            st["T"], st["a_prev"] = T_next, a_exec
+            st["T"], st["a_prev"], recs = apply_step(plants[q], run.protocol, st["sets"], t, st["T"], st["th"],
+                                                     st["a_prev"], rows, results, run.cfg.fallback, pool)
+            records[q] += recs
     return records
 
 

@@ -277,7 +277,8 @@ def compile_or_eager(stage: str, training_args: Any) -> None:
     logger.warning("%s: torch_compile=True needs a C++ compiler on CPU (g++, c++ or clang++; or set CXX) and none "
                    "was found: training eagerly (slower, same updates)", stage)
     # the trainer hands torch_compile_backend to accelerate whatever torch_compile says: clear both
-    training_args.torch_compile, training_args.torch_compile_backend, training_args.torch_compile_mode = False, None, None
+    training_args.torch_compile = False
+    training_args.torch_compile_backend = training_args.torch_compile_mode = None
 
 
 def family_rows(name: str, n: int, seed: int = 7) -> list[dict[str, Any]]:

@@ -23,5 +23,7 @@ reprompt_compare_temperatures: [0.0, 1.0]
 remap_unit: F
 remap_validators: [none, twin]   # protocol (iii) with no validator and with the digital twin
 batch_size: 512
+# protocol (i), the starts and protocol (iii) advance in one lockstep pool (1.44x faster side by side, the same metrics)
+lockstep_pool: true
 # states per generalization family: the SFT and GRPO stages scored the same 500 (their saved decisions are reused)
 family_n: 500

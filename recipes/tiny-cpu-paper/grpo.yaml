@@ -17,6 +17,8 @@ pass_rate_filter: true
 pass_rate_samples: 2
 pass_rate_temperature: 1.0
 pass_rate_max: 0.99
+# and every pool prompt the greedy agent gets wrong, whatever its sampled pass rate
+pass_rate_greedy: true
 min_prompts: 128
 # Rewards (names from pipeline.rewards.REWARD_REGISTRY; scores are data)
 reward_funcs: [action, format]
@@ -37,12 +39,12 @@ per_device_train_batch_size: 64
 generation_batch_size: 64
 max_completion_length: 128
 temperature: 1.0
-learning_rate: 1.0e-5
+learning_rate: 2.0e-5
 lr_scheduler_type: constant_with_warmup
 warmup_steps: 10
 beta: 0.0
 # GRPO does the aligning here: fresh states over the supported range, no teacher
-max_steps: 200
+max_steps: 300
 logging_steps: 10
 log_completions: false
 save_strategy: steps

@@ -31,14 +31,15 @@ learning_rate: 2.0e-3
 lr_scheduler_type: cosine
 warmup_steps: 80
 weight_decay: 0.01
-# the warm-up: ~10 passes over the 5,000 rows (64 a step); the budget counts teacher rows, not steps (300 steps:
-# 30.45 % held-out, and GRPO from there drifted to unpenalised wrong answers, README)
-max_steps: 800
+# the warm-up: ~7.7 passes over the 5,000 rows (64 a step); the budget counts teacher rows, not steps. 300 steps:
+# 30.45 % held-out, and GRPO from there drifted to unpenalised wrong answers; 800 steps: 98.00 %, and GRPO had too
+# little left to align (README: the paper's budget)
+max_steps: 600
 curve_every: 200
 curve_n: 300
 logging_steps: 25
 save_strategy: steps
-save_steps: 200
+save_steps: 300
 save_total_limit: 1
 report_to: none
 seed: 42

@@ -28,9 +28,6 @@ output_dir: runs/tiny-cpu/sft
 use_cpu: true
 bf16: false
 activation_checkpointing: false
-# torch.compile (inductor): 0.57 s against 0.77 s a step here (batch 64, steady state), ~30 s of compiling per
-# trainer; drills 0.18 against 0.25 s. Without a C++ compiler on the machine the stage trains eagerly (a warning)
-torch_compile: true
 max_length: 256
 per_device_train_batch_size: 64
 learning_rate: 2.0e-3
