@@ -6,7 +6,7 @@ dtype: float32
 train_data: runs/tiny-cpu-paper/states
 eval_states: runs/tiny-cpu-paper/states
 eval_n: 2000
-# sampled twice each by the pass-rate filter (the filter's cost); ~7 % come out unsure
+# sampled twice each by the pass-rate filter (the filter's cost); from the 600-step warm-up 674 of 2,000 came out unsure
 prompt_pool: 2000
 prompt_source: near_threshold
 prompt_spec_fraction: 0.75
