@@ -5,14 +5,13 @@
 
 import logging
 
-from trl import TrlParser
-
+from pipeline.commands import make_parser
 from pipeline.report import ReportConfig, build_report
 
 
 def main() -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    (cfg,) = TrlParser((ReportConfig,)).parse_args_and_config()
+    (cfg,) = make_parser((ReportConfig,)).parse_args_and_config()
     build_report(cfg)
 
 

@@ -6,14 +6,13 @@
 
 import logging
 
-from trl import TrlParser
-
+from pipeline.commands import make_parser
 from pipeline.stages.evaluate import EvalConfig, run_evaluate
 
 
 def main() -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    (cfg,) = TrlParser((EvalConfig,)).parse_args_and_config()
+    (cfg,) = make_parser((EvalConfig,)).parse_args_and_config()
     run_evaluate(cfg)
 
 

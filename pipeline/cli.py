@@ -10,7 +10,7 @@ import logging
 import sys
 from typing import Any
 
-from .commands import COMMANDS
+from .commands import COMMANDS, make_parser
 
 
 def _usage() -> str:
@@ -45,16 +45,6 @@ def _one_line(e: BaseException) -> str:
     return " ".join(str(e).split()) or type(e).__name__
 
 
-def _escape_percent(parser: Any) -> None:
-    """argparse %-formats every help string: a field whose help says "5 %" or "(%)" made `--help` crash. Escape the
-    '%' signs that are not argparse's own `%(name)s` references."""
-    import re
-
-    for action in parser._actions:
-        if action.help and "%" in action.help:
-            action.help = re.sub(r"%(?!\(\w+\)[sdrf])", "%%", action.help)
-
-
 def main(argv: list[str] | None = None) -> Any:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
@@ -72,12 +62,8 @@ def main(argv: list[str] | None = None) -> Any:
             from .runner import main as run_main
 
             return run_main(rest)
-        from trl import TrlParser
-
         types, fn = COMMANDS[name].load()
-        parser = TrlParser(types, prog=f"rulealign {name}")
-        _escape_percent(parser)
-        configs = parser.parse_args_and_config(args=rest)
+        configs = make_parser(types, prog=f"rulealign {name}").parse_args_and_config(args=rest)
         fn(*configs)
         return 0
     except expected_errors() as e:

@@ -62,3 +62,19 @@ COMMANDS: dict[str, Command] = {
                           "build_tiny_model", ("pipeline.models:TinyModelConfig",), stage=False),
 }
 STAGE_KINDS = tuple(name for name, c in COMMANDS.items() if c.stage)
+
+
+def make_parser(types: Any, prog: str | None = None) -> Any:
+    """trl's TrlParser for these dataclass configs (YAML `--config` and command-line overrides), with its help strings
+    made safe: argparse %-formats every help string, and a field whose help says "5 %" or "(%)" made `--help`
+    crash. The '%' signs that are not argparse's own `%(name)s` references are escaped. Every entry point (the
+    `rulealign` commands, `rulealign run`, recipes/*.py, eval/*.py) builds its parser here."""
+    import re
+
+    from trl import TrlParser
+
+    parser = TrlParser(types, prog=prog)
+    for action in parser._actions:
+        if action.help and "%" in action.help:
+            action.help = re.sub(r"%(?!\(\w+\)[sdrf])", "%%", action.help)
+    return parser

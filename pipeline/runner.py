@@ -61,7 +61,7 @@ def load_pipeline(recipe: Path) -> dict[str, Any]:
 
 
 def run_pipeline(cfg: RunConfig) -> dict[str, Any]:
-    from trl import TrlParser
+    from .commands import make_parser
 
     recipe = Path(cfg.recipe)
     spec = load_pipeline(recipe)
@@ -94,7 +94,7 @@ def run_pipeline(cfg: RunConfig) -> dict[str, Any]:
         types, _ = table[st["kind"]]
         args = ["--config", str(cfg_path), *st.get("args", []), *overrides.get(st["name"], [])]
         try:
-            parsed[st["name"]] = tuple(TrlParser(types).parse_args_and_config(args=args))
+            parsed[st["name"]] = tuple(make_parser(types).parse_args_and_config(args=args))
         except (ValueError, SystemExit) as e:
             raise ValueError(f"run: stage {st['name']!r} ({cfg_path}, overrides {overrides.get(st['name'], [])}): "
                              f"{e}") from None
@@ -174,8 +174,8 @@ def main(argv: list[str] | None = None) -> int:
     if argv and not argv[0].startswith("-"):
         argv = ["--recipe", argv[0], *argv[1:]]
     argv = _merge_repeated(argv, ("--set", "--only"))
-    from trl import TrlParser
+    from .commands import make_parser
 
-    (cfg,) = TrlParser((RunConfig,)).parse_args_and_config(args=argv)
+    (cfg,) = make_parser((RunConfig,)).parse_args_and_config(args=argv)
     run_pipeline(cfg)
     return 0

@@ -263,15 +263,14 @@ def cpu_compiler() -> str | None:
     import os
     import shutil
 
-    for name in (os.environ.get("CXX"), "g++", "c++", "clang++"):
-        if name and shutil.which(name):
-            return shutil.which(name)
-    return None
+    found = (shutil.which(name) for name in (os.environ.get("CXX"), "g++", "c++", "clang++") if name)
+    return next((path for path in found if path), None)
 
 
 def compile_or_eager(stage: str, training_args: Any) -> None:
     """`torch_compile: true` on a CPU without a C++ compiler would fail at the first step: train eagerly instead,
-    with a warning (the same updates, slower: on the 2-core CPU compiled SFT steps took 0.57 s against 0.77 s)."""
+    with a warning (the same updates; on the 2-core CPU a bare SFTTrainer ran 0.59 s a step compiled against 0.79 s,
+    the SFT stage itself no faster: docs/method.md §8)."""
     if not getattr(training_args, "torch_compile", False) or training_args.device.type != "cpu" or cpu_compiler():
         return
     logger.warning("%s: torch_compile=True needs a C++ compiler on CPU (g++, c++ or clang++; or set CXX) and none "

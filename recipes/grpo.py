@@ -7,14 +7,15 @@
 
 import logging
 
-from trl import GRPOConfig, ModelConfig, TrlParser
+from trl import GRPOConfig, ModelConfig
 
+from pipeline.commands import make_parser
 from pipeline.stages.grpo import GRPOScriptArguments, run_grpo
 
 
 def main() -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    parser = TrlParser((GRPOScriptArguments, GRPOConfig, ModelConfig))
+    parser = make_parser((GRPOScriptArguments, GRPOConfig, ModelConfig))
     script_args, training_args, model_args = parser.parse_args_and_config()
     run_grpo(script_args, training_args, model_args)
 

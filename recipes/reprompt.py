@@ -5,14 +5,15 @@
 
 import logging
 
-from trl import ModelConfig, SFTConfig, TrlParser
+from trl import ModelConfig, SFTConfig
 
+from pipeline.commands import make_parser
 from pipeline.stages.reprompt import RepromptScriptArguments, run_reprompt
 
 
 def main() -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    parser = TrlParser((RepromptScriptArguments, SFTConfig, ModelConfig))
+    parser = make_parser((RepromptScriptArguments, SFTConfig, ModelConfig))
     script_args, training_args, model_args = parser.parse_args_and_config()
     run_reprompt(script_args, training_args, model_args)
 

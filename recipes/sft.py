@@ -6,14 +6,15 @@
 
 import logging
 
-from trl import ModelConfig, SFTConfig, TrlParser
+from trl import ModelConfig, SFTConfig
 
+from pipeline.commands import make_parser
 from pipeline.stages.sft import ActionScriptArguments, run_sft
 
 
 def main() -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
-    parser = TrlParser((ActionScriptArguments, SFTConfig, ModelConfig))
+    parser = make_parser((ActionScriptArguments, SFTConfig, ModelConfig))
     script_args, training_args, model_args = parser.parse_args_and_config()
     run_sft(script_args, training_args, model_args)
 

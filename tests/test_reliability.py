@@ -283,3 +283,18 @@ def test_every_command_prints_its_help(command, capsys):
         main([command, "--help"])
     assert e.value.code == 0
     assert f"usage: rulealign {command}" in capsys.readouterr().out
+
+
+@pytest.mark.parametrize("script", ["recipes/sft.py", "recipes/grpo.py", "recipes/reprompt.py", "eval/run.py",
+                                    "eval/report.py"])
+def test_every_script_prints_its_help(script):
+    # the same parser as the commands (pipeline.cli.make_parser): `python recipes/grpo.py --help` crashed on a '%'
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    r = subprocess.run([sys.executable, str(root / script), "--help"], capture_output=True, text=True, cwd=root,
+                       timeout=120)
+    assert r.returncode == 0, r.stderr[-2000:]
+    assert r.stdout.startswith(f"usage: {Path(script).name}") and "(default:" in r.stdout

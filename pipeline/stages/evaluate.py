@@ -98,9 +98,9 @@ class EvalConfig:
     lockstep_pool: bool = field(default=False, metadata={
         "help": "Run protocol (i), the starts and protocol (iii) of a controller in one lockstep pool (one batched "
                 "call per step and attempt for all). Records and metrics stay per protocol, except latency, which "
-                "is that of the shared, larger calls. Saves wall time where a call has a large per-call overhead (a "
-                "GPU); on the 2-core CPU the saving is not established (README). The latency per step it reports is "
-                "the pooled call's."})
+                "is that of the shared, larger calls. Saves wall time wherever a call has a per-call overhead (a GPU; "
+                "on the 2-core CPU too: 363 -> 252 s for the demo agent's closed-loop runs side by side, "
+                "benchmarks/lockstep_pool.py). The latency per step it reports is the pooled call's."})
     overwrite: bool = field(default=False, metadata={"help": "Rerun finished runs."})
 
     def __post_init__(self) -> None:
