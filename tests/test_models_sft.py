@@ -142,3 +142,42 @@ def test_torch_compile_falls_back_to_eager_without_a_cpu_compiler(tmp_path, monk
     args = SFTConfig(output_dir=str(tmp_path / "o"), use_cpu=True, bf16=False, torch_compile=True)
     compile_or_eager("sft", args)
     assert args.torch_compile and args.torch_compile_backend == "inductor"  # a compiler: compiled as asked
+
+
+@pytest.mark.parametrize("pack", [False, True])
+def test_cpu_logits_loss_equals_trl_fused_lm_head(tiny, tmp_path, pack):
+    """On CPU the SFT stages train with `LogitsLossSFTTrainer` (the loss from the model's logits) instead of trl's
+    fused LM head: the same loss, the same gradients, the same token accuracy and entropy, packed or not."""
+    from datasets import Dataset, load_from_disk
+    from trl import SFTTrainer
+
+    from pipeline.models import load_tokenizer
+    from pipeline.training import sft_trainer
+
+    states, traces = tmp_path / "states", tmp_path / "traces"
+    main(["states", "--n", "200", "--n_test", "4", "--seed", "3", "--out", str(states)])
+    main(["traces", "--states", str(states), "--out", str(traces), "--n", "24", "--hinted_fraction", "0.25"])
+    ds = Dataset.from_list(load_from_disk(str(traces))["train"].select_columns(["prompt", "completion"]).to_list())
+    tok = load_tokenizer(str(tiny))
+    got = {}
+    for name in ("fused", "logits"):
+        model = AutoModelForCausalLM.from_pretrained(tiny)
+        args = SFTConfig(output_dir=str(tmp_path / name), use_cpu=True, packing=pack, packing_strategy="bfd",
+                         max_length=256, per_device_train_batch_size=len(ds), report_to="none", max_steps=1)
+        trainer = (SFTTrainer if name == "fused" else sft_trainer)(model=model, args=args, train_dataset=ds,
+                                                                    processing_class=tok)
+        assert (type(trainer).__name__ == "LogitsLossSFTTrainer") == (name == "logits")
+        batch = next(iter(trainer.get_train_dataloader()))
+        n = int((batch["labels"][:, 1:] != -100).sum())
+        trainer.model.train()
+        loss = trainer.compute_loss(trainer.model, dict(batch), num_items_in_batch=torch.tensor(n))
+        loss.backward()
+        metrics = {k: v[-1] for k, v in trainer._metrics["train"].items()}
+        got[name] = (float(loss.detach()), {k: p.grad.clone() for k, p in model.named_parameters() if p.grad is not None},
+                     metrics)
+    (l1, g1, m1), (l2, g2, m2) = got["fused"], got["logits"]
+    assert l2 == pytest.approx(l1, rel=1e-5) and l1 > 0
+    assert set(g1) == set(g2) and all(torch.allclose(g1[k], g2[k], rtol=1e-4, atol=1e-6) for k in g1)
+    assert m2["mean_token_accuracy"] == pytest.approx(m1["mean_token_accuracy"], abs=1e-6)
+    assert m2["entropy"] == pytest.approx(m1["entropy"], rel=1e-4)
+    assert m2["num_tokens"] == m1["num_tokens"] > 0

@@ -20,7 +20,7 @@ from ..reprompting import (
     hint_quality,
     save_comparison,
 )
-from ..training import train_resumable, trainer_stage_start
+from ..training import sft_trainer, train_resumable, trainer_stage_start
 
 logger = logging.getLogger(__name__)
 
@@ -41,7 +41,6 @@ class RepromptScriptArguments:
 def run_reprompt(script_args: RepromptScriptArguments, training_args: Any, model_args: Any) -> Path:
     """SFT of the Reprompt Agent on the kept hints, then its hint quality and the reprompt comparison."""
     from datasets import load_from_disk
-    from trl import SFTTrainer
 
     from ..artifacts import write_json_atomic, write_manifest
     from ..models import load_model
@@ -60,7 +59,7 @@ def run_reprompt(script_args: RepromptScriptArguments, training_args: Any, model
                          "card. The action agent cannot use hints zero-shot; consider traces.hinted_fraction.")
     train = train.select_columns(["prompt", "completion"])
     model, tok = load_model(model_args)
-    trainer = SFTTrainer(model=model, args=training_args, train_dataset=train, processing_class=tok)
+    trainer = sft_trainer(model=model, args=training_args, train_dataset=train, processing_class=tok)
     _, seconds = train_resumable(trainer, tok, training_args, "reprompt", key)
     extra: dict[str, Any] = {"train_seconds": round(seconds, 1), "train_rows": len(train),
                              "log_history": trainer.state.log_history}

@@ -21,6 +21,7 @@ from ..training import (
     heldout_rows,
     learning_curve_callback,
     resume_checkpoint,
+    sft_trainer,
     train_resumable,
     trainer_stage_start,
     write_heldout,
@@ -92,7 +93,6 @@ def copy_warmup(model: Any, tok: Any, script_args: ActionScriptArguments, traini
     import dataclasses
 
     from datasets import Dataset
-    from trl import SFTTrainer
 
     from ..teachers import unit_copy_drills
 
@@ -105,12 +105,11 @@ def copy_warmup(model: Any, tok: Any, script_args: ActionScriptArguments, traini
                                per_device_train_batch_size=script_args.copy_warmup_batch_size
                                or training_args.per_device_train_batch_size)
     logger.info("sft: %d steps of unit-copy drills first", script_args.copy_warmup_steps)
-    SFTTrainer(model=model, args=args, train_dataset=drills, processing_class=tok, callbacks=callbacks).train()
+    sft_trainer(model=model, args=args, train_dataset=drills, processing_class=tok, callbacks=callbacks).train()
 
 
 def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: Any) -> Path:
     from datasets import load_from_disk
-    from trl import SFTTrainer
 
     from ..artifacts import config_hash, write_manifest
     from ..models import load_model
@@ -147,7 +146,7 @@ def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: 
     if script_args.copy_warmup_steps and not resuming:
         copy_warmup(model, tok, script_args, training_args, out, callbacks[:1] if script_args.symbol_embeddings ==
                     "shuffled" else [])
-    trainer = SFTTrainer(model=model, args=training_args, train_dataset=train, processing_class=tok,
+    trainer = sft_trainer(model=model, args=training_args, train_dataset=train, processing_class=tok,
                          callbacks=callbacks)
     result, train_seconds = train_resumable(trainer, tok, training_args, "sft", key, resume=resume)
     extra: dict[str, Any] = {"train_seconds": round(train_seconds, 1), "train_loss": result.training_loss,
