@@ -280,6 +280,15 @@ def compile_or_eager(stage: str, training_args: Any) -> None:
     training_args.torch_compile_backend = training_args.torch_compile_mode = None
 
 
+def release_model(model: Any) -> None:
+    """Let a later trainer prepare `model` again (the SFT stage trains the drills, then the traces). accelerate marks
+    what it prepared with `_is_accelerate_prepared`, and torch.compile's wrapper passes attribute writes on to the
+    module it wraps: so after a compiled trainer the bare model counted as prepared, the next trainer skipped
+    `torch.compile`, and the traces trained at eager speed (docs/method.md §8)."""
+    if "_is_accelerate_prepared" in vars(model):
+        del model._is_accelerate_prepared
+
+
 def family_rows(name: str, n: int, seed: int = 7) -> list[dict[str, Any]]:
     """Held-out rows of a generalization family (published in data/generalization when it is there)."""
     from .data import FAMILY_SEED, eval_set_path, load_eval_set

@@ -173,11 +173,34 @@ def test_cpu_logits_loss_equals_trl_fused_lm_head(tiny, tmp_path, pack):
         loss = trainer.compute_loss(trainer.model, dict(batch), num_items_in_batch=torch.tensor(n))
         loss.backward()
         metrics = {k: v[-1] for k, v in trainer._metrics["train"].items()}
-        got[name] = (float(loss.detach()), {k: p.grad.clone() for k, p in model.named_parameters() if p.grad is not None},
-                     metrics)
+        grads = {k: p.grad.clone() for k, p in model.named_parameters() if p.grad is not None}
+        got[name] = (float(loss.detach()), grads, metrics)
     (l1, g1, m1), (l2, g2, m2) = got["fused"], got["logits"]
     assert l2 == pytest.approx(l1, rel=1e-5) and l1 > 0
     assert set(g1) == set(g2) and all(torch.allclose(g1[k], g2[k], rtol=1e-4, atol=1e-6) for k in g1)
     assert m2["mean_token_accuracy"] == pytest.approx(m1["mean_token_accuracy"], abs=1e-6)
     assert m2["entropy"] == pytest.approx(m1["entropy"], rel=1e-4)
     assert m2["num_tokens"] == m1["num_tokens"] > 0
+
+
+def test_a_model_trained_by_a_compiled_trainer_is_compiled_again_by_the_next(tiny, tmp_path):
+    """The SFT stage trains the drills, then the traces, on one model. torch.compile's wrapper passes accelerate's
+    `_is_accelerate_prepared` mark on to the bare model, so the traces' trainer skipped compiling (eager speed);
+    `training.release_model` clears the mark."""
+    from accelerate import Accelerator
+    from accelerate.state import AcceleratorState
+    from accelerate.utils import TorchDynamoPlugin
+    from accelerate.utils.other import is_compiled_module
+
+    from pipeline.training import release_model
+
+    model = AutoModelForCausalLM.from_pretrained(tiny)
+    AcceleratorState._reset_state(reset_partial_state=True)  # the state is a process-wide singleton
+    try:
+        acc = Accelerator(cpu=True, dynamo_plugin=TorchDynamoPlugin(backend="inductor"))
+        assert is_compiled_module(acc.prepare_model(model))  # the drills' trainer (torch.compile is lazy)
+        release_model(model)
+        assert is_compiled_module(acc.prepare_model(model))
+        release_model(AutoModelForCausalLM.from_pretrained(tiny))  # an unprepared model: nothing to clear
+    finally:
+        AcceleratorState._reset_state(reset_partial_state=True)

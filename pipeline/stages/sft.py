@@ -20,6 +20,7 @@ from ..training import (
     format_families,
     heldout_rows,
     learning_curve_callback,
+    release_model,
     resume_checkpoint,
     sft_trainer,
     train_resumable,
@@ -106,6 +107,7 @@ def copy_warmup(model: Any, tok: Any, script_args: ActionScriptArguments, traini
                                or training_args.per_device_train_batch_size)
     logger.info("sft: %d steps of unit-copy drills first", script_args.copy_warmup_steps)
     sft_trainer(model=model, args=args, train_dataset=drills, processing_class=tok, callbacks=callbacks).train()
+    release_model(model)
 
 
 def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: Any) -> Path:

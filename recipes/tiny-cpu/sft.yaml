@@ -44,5 +44,8 @@ save_total_limit: 1
 report_to: none
 seed: 42
 dataloader_num_workers: 0
+# compiled with inductor (eager with a warning where no C++ compiler is found): ~1.3x faster steps after ~30 s of
+# compiling (docs/method.md §8)
+torch_compile: true
 # tokenize the 66,000 trace rows in two processes (33 s in one)
 dataset_num_proc: 2
