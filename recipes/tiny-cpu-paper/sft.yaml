@@ -44,6 +44,6 @@ save_total_limit: 1
 report_to: none
 seed: 42
 dataloader_num_workers: 0
-# compiled with inductor (eager with a warning where no C++ compiler is found): ~1.3x faster steps after ~30 s of
-# compiling (docs/method.md §8)
-torch_compile: true
+# eager: compiled traces ran 1.3x faster a step but ended 98.65 % held-out against 99.70 % eager, same data
+# (docs/method.md §8)
+torch_compile: false

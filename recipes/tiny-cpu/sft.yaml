@@ -44,8 +44,8 @@ save_total_limit: 1
 report_to: none
 seed: 42
 dataloader_num_workers: 0
-# compiled with inductor (eager with a warning where no C++ compiler is found): ~1.3x faster steps after ~30 s of
-# compiling (docs/method.md §8)
-torch_compile: true
+# eager: compiled traces ran 1.3x faster a step but ended 98.65 % held-out against 99.70 % eager, same data
+# (docs/method.md §8)
+torch_compile: false
 # tokenize the 66,000 trace rows in two processes (33 s in one)
 dataset_num_proc: 2
