@@ -269,8 +269,8 @@ def cpu_compiler() -> str | None:
 
 def compile_or_eager(stage: str, training_args: Any) -> None:
     """`torch_compile: true` on a CPU without a C++ compiler would fail at the first step: train eagerly instead,
-    with a warning (the same updates; on the 2-core CPU a bare SFTTrainer ran 0.59 s a step compiled against 0.79 s,
-    the SFT stage itself no faster: docs/method.md §8)."""
+    with a warning (the same updates, slower: on the 2-core CPU the demo's trace steps ran about 1.3x faster
+    compiled; docs/method.md §8 says why the recipes still train eagerly)."""
     if not getattr(training_args, "torch_compile", False) or training_args.device.type != "cpu" or cpu_compiler():
         return
     logger.warning("%s: torch_compile=True needs a C++ compiler on CPU (g++, c++ or clang++; or set CXX) and none "
