@@ -6,6 +6,7 @@ stage imports another (open-r1 keeps the same plumbing in `utils/`).
 
 from __future__ import annotations
 
+import functools
 import json
 import logging
 import time
@@ -387,7 +388,8 @@ def sft_trainer(**kwargs: Any) -> Any:
     """trl's SFTTrainer; on CPU, with the plain NLL loss, its subclass `LogitsLossSFTTrainer` (the same loss and
     metrics from the model's logits). trl's fused LM head (chunked log-probs, no full logits) saves GPU memory on a
     large vocabulary, but off Triton it scores every position, prompt tokens included, in Python-level chunks: on
-    the 2-core CPU a tiny-model step of 64 traces took 0.64 s with it and 0.57 s without (docs/method.md §8)."""
+    the 2-core CPU a tiny-model step of 64 traces took 0.693 s with it and 0.612 s without (benchmarks/sft_loss.py,
+    docs/method.md §8)."""
     from trl import SFTTrainer
 
     args = kwargs["args"]
@@ -396,13 +398,9 @@ def sft_trainer(**kwargs: Any) -> Any:
     return (_logits_loss_class() if plain else SFTTrainer)(**kwargs)
 
 
-_LOGITS_LOSS_CLASS = None
-
-
+@functools.cache
 def _logits_loss_class() -> type:
-    global _LOGITS_LOSS_CLASS
-    if _LOGITS_LOSS_CLASS is not None:
-        return _LOGITS_LOSS_CLASS
+    """The subclass, defined on first use (trl and torch load lazily)."""
     import torch
     from trl import SFTTrainer
 
@@ -441,5 +439,4 @@ def _logits_loss_class() -> type:
             self._metrics[mode]["num_tokens"] = [self._total_train_tokens]
             return (loss, outputs) if return_outputs else loss
 
-    _LOGITS_LOSS_CLASS = LogitsLossSFTTrainer
     return LogitsLossSFTTrainer
