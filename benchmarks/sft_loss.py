@@ -42,7 +42,8 @@ def run(args) -> dict:
         torch.manual_seed(0)
         model = AutoModelForCausalLM.from_pretrained(args.model).train()
         cfg = SFTConfig(output_dir=str(Path(args.out) / "trainer"), use_cpu=True, max_length=256, report_to="none",
-                        per_device_train_batch_size=args.batch_size, dataset_num_proc=1, seed=42)
+                        per_device_train_batch_size=args.batch_size, dataset_num_proc=1, seed=42,
+                        bf16=False, activation_checkpointing=False)  # as the recipes train (trl's defaults: on)
         trainer = make(model=model, args=cfg, train_dataset=ds, processing_class=tok)
         trainer.create_optimizer_and_scheduler(num_training_steps=args.rounds * args.block)
         trainer.current_gradient_accumulation_steps = 1

@@ -183,6 +183,48 @@ def test_cpu_logits_loss_equals_trl_fused_lm_head(tiny, tmp_path, pack):
     assert m2["num_tokens"] == m1["num_tokens"] > 0
 
 
+def test_batch_rebalance_micro_batches_take_the_step_one_batch_takes(tiny, tmp_path):
+    """The recipes' `train_sampling_strategy: batch_rebalance` cuts each optimizer step's rows into length-sorted
+    micro-batches (less padding). With the loss divided by the whole step's completion tokens the step is the one
+    a single batch of the same rows takes: same loss, same updated weights; and the micro-batches pad less."""
+    from datasets import Dataset, load_from_disk
+
+    from pipeline.models import load_tokenizer
+    from pipeline.training import sft_trainer
+
+    states, traces = tmp_path / "states", tmp_path / "traces"
+    main(["states", "--n", "200", "--n_test", "4", "--seed", "3", "--out", str(states)])
+    main(["traces", "--states", str(states), "--out", str(traces), "--n", "24", "--hinted_fraction", "0.25"])
+    ds = Dataset.from_list(load_from_disk(str(traces))["train"].select_columns(["prompt", "completion"]).to_list()[:24])
+    # 24 rows: one optimizer step holds every row, in both arms
+    tok = load_tokenizer(str(tiny))
+    got = {}
+    for accum in (1, 3):
+        torch.manual_seed(0)
+        model = AutoModelForCausalLM.from_pretrained(tiny)
+        args = SFTConfig(output_dir=str(tmp_path / f"a{accum}"), use_cpu=True, max_length=256, report_to="none",
+                         per_device_train_batch_size=len(ds) // accum, gradient_accumulation_steps=accum,
+                         train_sampling_strategy="batch_rebalance" if accum > 1 else "random", max_steps=1,
+                         optim="sgd", learning_rate=0.5, lr_scheduler_type="constant", seed=5, save_strategy="no",
+                         activation_checkpointing=False, bf16=False)  # as the recipes train
+        # SGD: the update is the gradient scaled (Adam's first step divides by |g| + eps, so float-level gradient
+        # differences on near-zero entries would show as differences of the whole learning rate)
+        trainer = sft_trainer(model=model, args=args, train_dataset=ds, processing_class=tok)
+        micro, _ = trainer.get_batch_samples(iter(trainer.get_train_dataloader()), accum, trainer.args.device)
+        assert len(micro) == accum and sum(len(mb["input_ids"]) for mb in micro) == len(ds)
+        padded = sum(int(mb["input_ids"].numel()) for mb in micro)
+        result = trainer.train()
+        got[accum] = (result.training_loss, {k: p.detach().clone() for k, p in model.named_parameters()}, padded)
+    (l1, w1, pad1), (l3, w3, pad3) = got[1], got[3]
+    assert l3 == pytest.approx(l1, rel=1e-5)
+    w0 = AutoModelForCausalLM.from_pretrained(tiny).state_dict()
+    step = {k: float((w1[k] - w0[k]).norm()) for k in w1}
+    assert sum(step.values()) > 0.1  # the step moved the weights
+    # the same update up to float rounding (other padding, other summation order)
+    assert all(float((w3[k] - w1[k]).norm()) <= 1e-5 * step[k] + 1e-7 for k in w1)
+    assert pad3 < pad1
+
+
 def test_a_model_trained_by_a_compiled_trainer_is_compiled_again_by_the_next(tiny, tmp_path):
     """The SFT stage trains the drills, then the traces, on one model. torch.compile's wrapper passes accelerate's
     `_is_accelerate_prepared` mark on to the bare model, so the traces' trainer skipped compiling (eager speed);
