@@ -148,36 +148,9 @@ def bench_kv_cache(model: str = "runs/tiny-cpu/grpo"):
     return out
 
 
-def bench_decode(model: str = "runs/tiny-cpu/grpo"):
-    """Greedy decisions, `generate` against the lean loop (pipeline/decode.py): seconds per call, same completions.
-    Both arms use the GrowingCache; prompts from four generalization families (natural decision lengths)."""
-    from pipeline.agents import ActionAgent, TransformersBackend
-    from pipeline.data import load_eval_set
-
-    rows = [r for fam in ("like_training", "hot_setpoints", "negative_setpoints", "unseen_units")
-            for r in load_eval_set(f"generalization/{fam}")[:128]]
-    agents = {lean: ActionAgent(TransformersBackend.from_path(model, "cpu", batch_size=512, lean_decode=lean))
-              for lean in (False, True)}
-    out = []
-    for n in (1, 30, 200, 512):
-        secs, comp = {}, {}
-        for lean, agent in agents.items():
-            agent.act(rows[:2])
-            reps = max(1, 60 // n)
-            t = time.perf_counter()
-            for k in range(reps):
-                dec = agent.act(rows[k * n: k * n + n])
-            secs[lean] = (time.perf_counter() - t) / reps
-            comp[lean] = [d.completion for d in dec]
-        out.append((f"greedy {n} prompts, generate", secs[False], ""))
-        out.append((f"greedy {n} prompts, lean loop", secs[True],
-                    f"{secs[False] / secs[True]:.2f}x faster; same completions: {comp[False] == comp[True]}"))
-    return out
-
-
 SECTIONS = {"states": bench_states, "lockstep": bench_lockstep, "latency": bench_latency,
             "decision_cache": bench_decision_cache,
-            "kv_cache": bench_kv_cache, "decode": bench_decode}
+            "kv_cache": bench_kv_cache}
 
 
 def main() -> None:

@@ -32,18 +32,12 @@ class Generation:
 class TransformersBackend:
     def __init__(self, model: Any, tokenizer: Any, max_new_tokens: int = 160, batch_size: int = 256,
                  do_sample: bool = False, temperature: float = 1.0, top_p: float = 1.0,
-                 min_new_tokens: int | None = None, growing_cache: bool | None = None,
-                 lean_decode: bool | None = None) -> None:
+                 min_new_tokens: int | None = None, growing_cache: bool | None = None) -> None:
         """`min_new_tokens`: generate at least this many tokens (benchmarks force a decision's length with
         min_new_tokens = max_new_tokens; None: stop at the end-of-turn token). `growing_cache`: decode with
         `pipeline.kvcache.GrowingCache` (the KV cache written in place, not concatenated per token: the same
-        completions, 1.6-2x faster batched generate on CPU); None: on CPU only. `lean_decode`: greedy calls decode
-        in `pipeline.decode.greedy_generate` (the tokens `generate` writes, less work per token); None: wherever
-        the model's generation config adds nothing to greedy decoding (`pipeline.decode.lean_supported`)."""
-        from .decode import lean_supported
-
+        completions, 1.6-2x faster batched generate on CPU); None: on CPU only."""
         self.growing_cache = growing_cache
-        self.lean_decode = lean_supported(model) if lean_decode is None else lean_decode
         self.model, self.tok = model, tokenizer
         self.max_new_tokens, self.batch_size, self.min_new_tokens = max_new_tokens, batch_size, min_new_tokens
         self.do_sample, self.temperature, self.top_p = do_sample, temperature, top_p
@@ -86,19 +80,13 @@ class TransformersBackend:
 
                 extra["cache"] = growing_cache(self.max_new_tokens + 1)
             t0 = time.perf_counter()
-            if self.lean_decode and not do_sample:
-                from .decode import greedy_generate
-
-                gen = greedy_generate(self.model, enc["input_ids"], enc["attention_mask"], self.max_new_tokens,
-                                      self.eos_ids, self.tok.pad_token_id, self.min_new_tokens, extra.get("cache"))
-            else:
-                with torch.no_grad():
-                    gen = self.model.generate(
-                        **enc, **extra, max_new_tokens=self.max_new_tokens, min_new_tokens=self.min_new_tokens,
-                        do_sample=do_sample, temperature=self.temperature if do_sample else None,
-                        top_p=self.top_p if do_sample else None, top_k=None, eos_token_id=self.eos_ids,
-                        pad_token_id=self.tok.pad_token_id,
-                    )
+            with torch.no_grad():
+                gen = self.model.generate(
+                    **enc, **extra, max_new_tokens=self.max_new_tokens, min_new_tokens=self.min_new_tokens,
+                    do_sample=do_sample,
+                    temperature=self.temperature if do_sample else None, top_p=self.top_p if do_sample else None,
+                    top_k=None, eos_token_id=self.eos_ids, pad_token_id=self.tok.pad_token_id,
+                )
             if device.type == "cuda":
                 torch.cuda.synchronize()
             dt = time.perf_counter() - t0
