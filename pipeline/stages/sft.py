@@ -105,7 +105,7 @@ def copy_warmup(model: Any, tok: Any, script_args: ActionScriptArguments, traini
                                warmup_steps=min(50, steps // 10), save_strategy="no", lr_scheduler_type="cosine",
                                max_length=64, packing=False, padding_free=False,
                                # one batch a step: drills are short rows of near-equal length, so micro-batches
-                               # (the traces' batch_rebalance) would only add forwards (1.31 against 1.95 steps/s)
+                               # (the traces' batch_rebalance) would save no padding and only add forwards
                                gradient_accumulation_steps=1, train_sampling_strategy="random",
                                per_device_train_batch_size=script_args.copy_warmup_batch_size
                                or training_args.per_device_train_batch_size * training_args.gradient_accumulation_steps)
