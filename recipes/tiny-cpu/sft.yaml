@@ -29,17 +29,21 @@ use_cpu: true
 bf16: false
 activation_checkpointing: false
 max_length: 256
-per_device_train_batch_size: 64
+# 64 traces a step, cut by length into 4 micro-batches (transformers' BatchRebalanceSampler): the step one batch
+# of the same rows takes, with less padding (benchmarks/sft_batching.py: 1.18-1.30x a step; docs/method.md §8)
+per_device_train_batch_size: 16
+gradient_accumulation_steps: 4
+train_sampling_strategy: batch_rebalance
 learning_rate: 2.0e-3
 lr_scheduler_type: cosine
 warmup_steps: 100
 weight_decay: 0.01
-max_steps: 1000
+max_steps: 1200
 curve_every: 200
 curve_n: 300
 logging_steps: 25
 save_strategy: steps
-save_steps: 250
+save_steps: 300
 save_total_limit: 1
 report_to: none
 seed: 42
