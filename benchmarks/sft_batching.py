@@ -23,24 +23,18 @@ import time
 from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # sft_loss.bench_traces
 
 
 def run(args) -> dict:
     import torch
-    from datasets import load_from_disk
+    from sft_loss import bench_traces
     from transformers import AutoModelForCausalLM
     from trl import SFTConfig
 
-    from pipeline.models import load_tokenizer
     from pipeline.training import sft_trainer
 
-    for p in (args.traces, args.model):
-        if not Path(p).exists():
-            raise SystemExit(f"{p} does not exist: run `make demo` (or the stages) first, or pass --traces/--model")
-    tok = load_tokenizer(args.model)
-    rows = args.batch_size * ((args.rounds + 1) * args.block + 1)
-    ds = load_from_disk(args.traces)["train"].select_columns(["prompt", "completion"])
-    ds = ds.select(range(min(rows, len(ds))))
+    tok, ds = bench_traces(args)
     arms = {}
     for accum in args.accum:
         name = "one batch" if accum == 1 else f"batch_rebalance x{accum}"

@@ -21,22 +21,29 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
-def run(args) -> dict:
-    import torch
+def bench_traces(args) -> tuple:
+    """(tokenizer, traces) for an SFT benchmark: the first rows of `args.traces`, enough for every timed round
+    (also used by benchmarks/sft_batching.py)."""
     from datasets import load_from_disk
-    from transformers import AutoModelForCausalLM
-    from trl import SFTConfig, SFTTrainer
 
     from pipeline.models import load_tokenizer
-    from pipeline.training import sft_trainer
 
     for p in (args.traces, args.model):
         if not Path(p).exists():
             raise SystemExit(f"{p} does not exist: run `make demo` (or the stages) first, or pass --traces/--model")
-    tok = load_tokenizer(args.model)
     rows = args.batch_size * ((args.rounds + 1) * args.block + 1)
     ds = load_from_disk(args.traces)["train"].select_columns(["prompt", "completion"])
-    ds = ds.select(range(min(rows, len(ds))))
+    return load_tokenizer(args.model), ds.select(range(min(rows, len(ds))))
+
+
+def run(args) -> dict:
+    import torch
+    from transformers import AutoModelForCausalLM
+    from trl import SFTConfig, SFTTrainer
+
+    from pipeline.training import sft_trainer
+
+    tok, ds = bench_traces(args)
     arms = {}
     for name, make in (("trl fused LM head", SFTTrainer), ("model logits", sft_trainer)):
         torch.manual_seed(0)
