@@ -1,11 +1,12 @@
 """How much of an SFT step is padding? One batch of 64 traces against the same 64 split by length.
 
 A step of 64 traces pads every row to the longest (the demo's traces: 100 tokens on average, a batch's longest
-~139, so ~28 % of the tokens a step computes are padding). transformers' `train_sampling_strategy:
-batch_rebalance` keeps each optimizer step's set of rows (a shuffled block of `per_device_train_batch_size *
-gradient_accumulation_steps`), sorts it by length and cuts it into `gradient_accumulation_steps` micro-batches
-of balanced padded cost: the same gradient (the loss is divided by the whole step's completion tokens,
-`num_items_in_batch`; tests/test_models_sft.py checks it), fewer padded tokens, one forward per micro-batch.
+~139; measured: 8,032 tokens computed for 6,289 real, so ~22 % of a step is padding). transformers'
+`train_sampling_strategy: batch_rebalance` keeps each optimizer step's set of rows (a shuffled block of
+`per_device_train_batch_size * gradient_accumulation_steps`), sorts it by length and cuts it into
+`gradient_accumulation_steps` micro-batches of balanced padded cost: the same gradient (the loss is divided by
+the whole step's completion tokens, `num_items_in_batch`; tests/test_models_sft.py checks it), fewer padded
+tokens, one forward per micro-batch.
 
 Times optimizer steps (forward, loss, backward of every micro-batch, AdamW step) of each arm interleaved in
 rounds of `--block` steps, so a change of host speed hits all arms alike; prints seconds per step, padded tokens

@@ -19,6 +19,18 @@ def tiny(tmp_path_factory):
     return out
 
 
+@pytest.fixture(scope="module")
+def hinted_traces(tmp_path_factory):
+    """Rule-teacher traces with a quarter of hinted rows, as an in-memory Dataset of prompt/completion."""
+    from datasets import Dataset, load_from_disk
+
+    tmp = tmp_path_factory.mktemp("hinted")
+    states, traces = tmp / "states", tmp / "traces"
+    main(["states", "--n", "200", "--n_test", "4", "--seed", "3", "--out", str(states)])
+    main(["traces", "--states", str(states), "--out", str(traces), "--n", "24", "--hinted_fraction", "0.25"])
+    return Dataset.from_list(load_from_disk(str(traces))["train"].select_columns(["prompt", "completion"]).to_list())
+
+
 def test_tiny_model_round_trips(tiny):
     tok = AutoTokenizer.from_pretrained(tiny)
     model = AutoModelForCausalLM.from_pretrained(tiny)
@@ -145,19 +157,15 @@ def test_torch_compile_falls_back_to_eager_without_a_cpu_compiler(tmp_path, monk
 
 
 @pytest.mark.parametrize("pack", [False, True])
-def test_cpu_logits_loss_equals_trl_fused_lm_head(tiny, tmp_path, pack):
+def test_cpu_logits_loss_equals_trl_fused_lm_head(tiny, hinted_traces, tmp_path, pack):
     """On CPU the SFT stages train with `LogitsLossSFTTrainer` (the loss from the model's logits) instead of trl's
     fused LM head: the same loss, the same gradients, the same token accuracy and entropy, packed or not."""
-    from datasets import Dataset, load_from_disk
     from trl import SFTTrainer
 
     from pipeline.models import load_tokenizer
     from pipeline.training import sft_trainer
 
-    states, traces = tmp_path / "states", tmp_path / "traces"
-    main(["states", "--n", "200", "--n_test", "4", "--seed", "3", "--out", str(states)])
-    main(["traces", "--states", str(states), "--out", str(traces), "--n", "24", "--hinted_fraction", "0.25"])
-    ds = Dataset.from_list(load_from_disk(str(traces))["train"].select_columns(["prompt", "completion"]).to_list())
+    ds = hinted_traces
     tok = load_tokenizer(str(tiny))
     got = {}
     for name in ("fused", "logits"):
@@ -183,19 +191,15 @@ def test_cpu_logits_loss_equals_trl_fused_lm_head(tiny, tmp_path, pack):
     assert m2["num_tokens"] == m1["num_tokens"] > 0
 
 
-def test_batch_rebalance_micro_batches_take_the_step_one_batch_takes(tiny, tmp_path):
+def test_batch_rebalance_micro_batches_take_the_step_one_batch_takes(tiny, hinted_traces, tmp_path):
     """The recipes' `train_sampling_strategy: batch_rebalance` cuts each optimizer step's rows into length-sorted
     micro-batches (less padding). With the loss divided by the whole step's completion tokens the step is the one
     a single batch of the same rows takes: same loss, same updated weights; and the micro-batches pad less."""
-    from datasets import Dataset, load_from_disk
 
     from pipeline.models import load_tokenizer
     from pipeline.training import sft_trainer
 
-    states, traces = tmp_path / "states", tmp_path / "traces"
-    main(["states", "--n", "200", "--n_test", "4", "--seed", "3", "--out", str(states)])
-    main(["traces", "--states", str(states), "--out", str(traces), "--n", "24", "--hinted_fraction", "0.25"])
-    ds = Dataset.from_list(load_from_disk(str(traces))["train"].select_columns(["prompt", "completion"]).to_list()[:24])
+    ds = hinted_traces.select(range(24))
     # 24 rows: one optimizer step holds every row, in both arms
     tok = load_tokenizer(str(tiny))
     got = {}
