@@ -15,7 +15,8 @@ MICRO = {
     "states.yaml": {"n": 3000, "n_test": 40},
     "traces.yaml": {"n": 3000},
     "sft.yaml": {"max_steps": 60, "tiny_hidden_size": 32, "tiny_layers": 2, "eval_n": 40, "curve_every": 30,
-                 "curve_n": 20, "save_steps": 30, "per_device_train_batch_size": 32, "warmup_steps": 5,
+                 # 8 rows x the recipe's 4 accumulated micro-batches (batch_rebalance) = 32 rows a step
+                 "curve_n": 20, "save_steps": 30, "per_device_train_batch_size": 8, "warmup_steps": 5,
                  "learning_rate": 3.0e-3, "logging_steps": 10, "eval_family_n": 8,
                  "copy_warmup_steps": 4, "copy_warmup_rows": 64, "max_new_tokens": 96},
     "grpo.yaml": {"max_steps": 2, "prompt_pool": 32, "min_prompts": 16, "pass_rate_samples": 1, "eval_n": 40,
