@@ -203,16 +203,23 @@ def resume_checkpoint(out: str, key: Any = None, explicit: str | None = None) ->
 
 
 def ensure_tiny_model(script_args: Any, model_args: Any) -> None:
-    """Build the tiny model at model_name_or_path when the recipe asks for it and it is not there yet."""
+    """Build the tiny model at model_name_or_path when the recipe asks for it: when the path is absent, or holds a
+    tiny model built with other sizes (rebuilt, so a changed `tiny_*` field never trains the old architecture). A
+    folder that is not a tiny-model artifact (a user's model) is used as it is."""
     from accelerate import PartialState
 
+    from .artifacts import read_manifest
+
     with PartialState().main_process_first():  # one process builds it, the others load what it wrote
-        if not (script_args.build_tiny_model and not Path(model_args.model_name_or_path).exists()):
+        path = Path(model_args.model_name_or_path)
+        if not script_args.build_tiny_model or (path.exists() and (read_manifest(path) or {}).get("stage")
+                                                != "tiny-model"):
             return
         from .models import TinyModelConfig, build_tiny_model
 
         build_tiny_model(TinyModelConfig(out=model_args.model_name_or_path, hidden_size=script_args.tiny_hidden_size,
                                          num_hidden_layers=script_args.tiny_layers,
+                                         intermediate_size=script_args.tiny_intermediate_size,
                                          tokenizer=script_args.tiny_tokenizer))
 
 

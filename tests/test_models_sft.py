@@ -250,3 +250,28 @@ def test_a_model_trained_by_a_compiled_trainer_is_compiled_again_by_the_next(tin
         release_model(AutoModelForCausalLM.from_pretrained(tiny))  # an unprepared model: nothing to clear
     finally:
         AcceleratorState._reset_state(reset_partial_state=True)
+
+
+def test_ensure_tiny_model_builds_the_sizes_asked_rebuilds_on_a_change_and_leaves_a_users_model(tmp_path):
+    from types import SimpleNamespace
+
+    from pipeline.training import ensure_tiny_model
+
+    out = tmp_path / "tiny"
+    args = SimpleNamespace(build_tiny_model=True, tiny_hidden_size=32, tiny_layers=1, tiny_intermediate_size=48,
+                           tiny_tokenizer="task")
+    where = SimpleNamespace(model_name_or_path=str(out))
+    ensure_tiny_model(args, where)
+    cfg = json.loads((out / "config.json").read_text())
+    assert (cfg["hidden_size"], cfg["num_hidden_layers"], cfg["intermediate_size"]) == (32, 1, 48)
+    built = (out / "model.safetensors").stat().st_mtime_ns
+    ensure_tiny_model(args, where)  # the same sizes: the built model is kept
+    assert (out / "model.safetensors").stat().st_mtime_ns == built
+    args.tiny_intermediate_size = 96  # a changed size must not train the old architecture
+    ensure_tiny_model(args, where)
+    assert json.loads((out / "config.json").read_text())["intermediate_size"] == 96
+    user = tmp_path / "user"  # a folder that is not a tiny-model artifact is the user's model, used as it is
+    user.mkdir()
+    (user / "config.json").write_text("{}")
+    ensure_tiny_model(args, SimpleNamespace(model_name_or_path=str(user)))
+    assert [p.name for p in user.iterdir()] == ["config.json"]

@@ -45,6 +45,7 @@ class ActionScriptArguments:
                                                                      "when it does not exist (CPU recipe)."})
     tiny_hidden_size: int = field(default=128, metadata={"help": "Tiny model width (build_tiny_model)."})
     tiny_layers: int = field(default=4, metadata={"help": "Tiny model depth (build_tiny_model)."})
+    tiny_intermediate_size: int = field(default=512, metadata={"help": "Tiny model MLP width (build_tiny_model)."})
     tiny_tokenizer: str = field(default="task", metadata={
         "help": "Tokenizer of the built tiny model: 'task' (trained on the task's text) or 'qwen2.5' (the real one, "
                 "offline; needs the qwen extra)."})
