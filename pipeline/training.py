@@ -211,10 +211,11 @@ def ensure_tiny_model(script_args: Any, model_args: Any) -> None:
     from .artifacts import read_manifest
 
     with PartialState().main_process_first():  # one process builds it, the others load what it wrote
-        path = Path(model_args.model_name_or_path)
-        if not script_args.build_tiny_model or (path.exists() and (read_manifest(path) or {}).get("stage")
-                                                != "tiny-model"):
+        if not script_args.build_tiny_model:
             return
+        path = Path(model_args.model_name_or_path)
+        if path.exists() and (read_manifest(path) or {}).get("stage") != "tiny-model":
+            return  # a user's model folder: used as it is
         from .models import TinyModelConfig, build_tiny_model
 
         build_tiny_model(TinyModelConfig(out=model_args.model_name_or_path, hidden_size=script_args.tiny_hidden_size,

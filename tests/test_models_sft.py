@@ -195,7 +195,6 @@ def test_batch_rebalance_micro_batches_take_the_step_one_batch_takes(tiny, hinte
     """The recipes' `train_sampling_strategy: batch_rebalance` cuts each optimizer step's rows into length-sorted
     micro-batches (less padding). With the loss divided by the whole step's completion tokens the step is the one
     a single batch of the same rows takes: same loss, same updated weights; and the micro-batches pad less."""
-
     from pipeline.models import load_tokenizer
     from pipeline.training import sft_trainer
 

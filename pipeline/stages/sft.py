@@ -41,8 +41,9 @@ class ActionScriptArguments:
     eval_n: int = field(default=2000, metadata={"help": "Held-out states to score after training (0: skip)."})
     eval_batch_size: int = field(default=256, metadata={"help": "Batch size of the greedy held-out evaluation."})
     max_new_tokens: int = field(default=160, metadata={"help": "Generation budget of the held-out evaluation."})
-    build_tiny_model: bool = field(default=False, metadata={"help": "Create a tiny model at model_name_or_path "
-                                                                     "when it does not exist (CPU recipe)."})
+    build_tiny_model: bool = field(default=False, metadata={
+        "help": "Create a tiny model at model_name_or_path when it does not exist, and rebuild one built with other "
+                "tiny_* sizes (CPU recipe); a folder that is not a tiny-model artifact is used as it is."})
     tiny_hidden_size: int = field(default=128, metadata={"help": "Tiny model width (build_tiny_model)."})
     tiny_layers: int = field(default=4, metadata={"help": "Tiny model depth (build_tiny_model)."})
     tiny_intermediate_size: int = field(default=512, metadata={"help": "Tiny model MLP width (build_tiny_model)."})
