@@ -40,11 +40,12 @@ learning_rate: 1.0e-5
 lr_scheduler_type: constant_with_warmup
 warmup_steps: 10
 beta: 0.0
-max_steps: 80
+# 40 steps (~2.4 passes over the filtered prompts): 80 left held-out accuracy where SFT put it (99.75 -> 99.75 %, session 11)
+max_steps: 40
 logging_steps: 10
 log_completions: false
 save_strategy: steps
-save_steps: 40
+save_steps: 20
 save_total_limit: 1
 report_to: none
 seed: 42

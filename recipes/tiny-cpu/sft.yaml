@@ -4,6 +4,8 @@ model_name_or_path: runs/tiny-cpu/tiny-model
 build_tiny_model: true
 tiny_hidden_size: 128
 tiny_layers: 4
+# MLP width 256 (751 k parameters): as accurate as 512 on the demo's data with ~15 % less SFT time (docs/method.md §8)
+tiny_intermediate_size: 256
 dtype: float32
 # Data
 train_data: runs/tiny-cpu/traces
