@@ -115,9 +115,41 @@ def format_reward(prompts=None, completions=None, **kwargs) -> list[float]:
     return out
 
 
+REASONING_KEYS: tuple[str, ...] = ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev")
+
+
+def reasoning_reward(prompts=None, completions=None, **kwargs) -> list[float]:
+    """The share of the rules' own reasoning lines (the `digits` style: one comparison of T with a threshold per
+    line, in rule order, up to the rule that fires) that the completion writes, counted from the first line to the
+    first line that differs. Every line is a comparison of two numbers of the prompt, so the rules check it as they
+    check the answer: a verifiable reward on the steps, with no teacher call and nothing but the state. It tells
+    apart completions whose answers score alike (a right answer after a miscopied digit; a wrong answer after one
+    wrong line against one after many). Needs the state columns (REASONING_KEYS) beside the prompt."""
+    from .states import state_of
+    from .teachers import _digits_reasoning
+
+    completions = list(completions or [])
+    missing = [k for k in REASONING_KEYS if kwargs.get(k) is None]
+    if missing:
+        raise KeyError(f"reasoning_reward needs the state columns {list(REASONING_KEYS)} in the GRPO dataset; "
+                       f"missing: {missing}")
+    units = _units(prompts, len(completions), kwargs)
+    out = []
+    for i, (c, u) in enumerate(zip(completions, units)):
+        want = _digits_reasoning(state_of({k: kwargs[k][i] for k in REASONING_KEYS}), u)[0].split("\n")
+        think = parse_completion(c, u).reasoning
+        got = [ln.strip() for ln in think.strip().split("\n")] if think else []
+        n = 0
+        while n < min(len(want), len(got)) and got[n] == want[n]:
+            n += 1
+        out.append(n / max(len(want), len(got)))  # extra lines after the deciding one count against it
+    return out
+
+
 REWARD_REGISTRY: dict[str, Callable[[RewardTable], Callable[..., list[float]]]] = {
     "action": make_action_reward,
     "format": lambda table: format_reward,
+    "reasoning_digits": lambda table: reasoning_reward,  # the `digits` reasoning style's lines (the tiny recipes)
 }
 
 

@@ -173,3 +173,15 @@ def test_greedy_filter_keeps_the_prompts_the_greedy_agent_gets_wrong(monkeypatch
             n = stats[greedy]["greedy_wrong"]
             assert 20 < n < 100 and stats[greedy]["unsure"] == stats[greedy]["kept"] == len(ds) == n
     assert stats[False]["unsure"] == 0 and stats[False]["kept"] == 1  # sampled alone finds nothing to fix
+    # no sampled pass at all: one greedy pass over the pool selects the same prompts, and the agent is never sampled
+    calls = []
+    monkeypatch.setattr(agents, "ActionAgent", lambda backend: SimpleNamespace(
+        act=lambda rows, do_sample=None, seed=None: calls.append(do_sample) or Agent().act(rows, do_sample, seed)))
+    args = GRPOScriptArguments(prompt_source="near_threshold", prompt_pool=200, pass_rate_samples=0,
+                               pass_rate_greedy=True, min_prompts=1)
+    ds, st = build_grpo_prompts(args, model, None, seed=1)
+    assert st["greedy_wrong"] == st["kept"] == len(ds) == stats[True]["greedy_wrong"] and st["mean_pass_rate"] is None
+    assert calls == [False]
+    with pytest.raises(ValueError, match="pass_rate_samples=0 selects no prompts.*pass_rate_greedy"):
+        build_grpo_prompts(GRPOScriptArguments(prompt_source="near_threshold", prompt_pool=20, pass_rate_samples=0),
+                           model, None, seed=1)

@@ -66,3 +66,30 @@ def test_logged_case_shares_sum_to_one():
 def test_format_reward():
     assert format_reward(completions=[completion("+Q"), completion("+Q", think=False), completion("?")],
                          unit=["Q"] * 3) == [1.0, 0.0, 0.0]
+
+
+def test_reasoning_reward_scores_the_rules_own_lines_up_to_the_first_wrong_one():
+    import numpy as np
+
+    from pipeline.rewards import REASONING_KEYS, get_reward_funcs
+    from pipeline.states import mixed_states, states_to_columns
+    from pipeline.teachers import RuleTeacher
+
+    (fn,) = get_reward_funcs(["reasoning_digits"])
+    cols = states_to_columns(mixed_states(200, 3, "train", 1.0, threshold_fraction=0.9), ["Q"], "compact", 3)
+    rows = [dict(zip(cols, v)) for v in zip(*cols.values())]
+    kw = {k: cols[k] for k in (*REASONING_KEYS, "unit")}
+    right = [RuleTeacher().trace(r) for r in rows]
+    assert fn(None, right, **kw) == [1.0] * len(rows)  # the rules' own trace, every state of the supported range
+    lines = [c.split("\n") for c in right]
+    # the last line (the deciding one) with its relation flipped: all lines but that one count
+    flipped = ["\n".join(ln[:-3] + [ln[-3].replace(" < ", " ? ").replace(" > ", " < ").replace(" ? ", " > ")] + ln[-2:])
+               for ln in lines]
+    want = [1 - 1 / (len(ln) - 3) if (" < " in ln[-3] or " > " in ln[-3]) else 1.0 for ln in lines]
+    assert np.allclose(fn(None, flipped, **kw), want) and min(want) < 1
+    # a wrong first line scores 0 whatever follows; an unparsable completion scores 0
+    first_wrong = ["\n".join([ln[0], "xx " + ln[1]] + ln[2:]) for ln in lines]
+    assert fn(None, first_wrong, **kw) == [0.0] * len(rows)
+    assert fn(None, ["no tags at all"], **{k: v[:1] for k, v in kw.items()}) == [0.0]
+    with pytest.raises(KeyError, match="state columns.*missing: \\['T_low'"):
+        fn(None, right[:1], **{k: v[:1] for k, v in kw.items() if k != "T_low"})

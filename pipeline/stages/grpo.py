@@ -18,6 +18,7 @@ from typing import Any
 import numpy as np
 
 from ..models import SYMBOL_FILE, freeze_symbol_rows, looks_local, read_symbol_marker
+from ..rewards import REASONING_KEYS
 from ..spec import copy_spec_range
 from ..states import PROMPT_KEYS
 from ..training import (
@@ -48,7 +49,9 @@ class GRPOScriptArguments(ActionScriptArguments):
         "help": "'train_data' (rows of train_data's train split) or 'near_threshold' (fresh states from the train "
                 "seed stream, 90 % on or near a threshold, where the remaining errors live)."})
     pass_rate_filter: bool = field(default=True, metadata={"help": "Keep only prompts the model is unsure of."})
-    pass_rate_samples: int = field(default=4, metadata={"help": "Sampled completions per prompt for the filter."})
+    pass_rate_samples: int = field(default=4, metadata={
+        "help": "Sampled completions per prompt for the filter; 0 with pass_rate_greedy: the greedy errors alone "
+                "select the prompts (one greedy pass over the pool, the cheapest way to mine a large one)."})
     pass_rate_temperature: float = field(default=1.0, metadata={"help": "Sampling temperature for the filter."})
     pass_rate_max: float = field(default=0.99, metadata={"help": "Drop prompts whose sampled pass rate exceeds this."})
     min_prompts: int = field(default=64, metadata={"help": "Pad the filtered set with random prompts to this size."})
@@ -130,6 +133,10 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
     else:
         raise ValueError(f"prompt_source={script_args.prompt_source!r}; allowed: ['train_data', 'near_threshold']")
     stats: dict[str, Any] = {"pool": len(pool)}
+    samples = script_args.pass_rate_samples
+    if script_args.pass_rate_filter and (samples < 0 or (samples == 0 and not script_args.pass_rate_greedy)):
+        raise ValueError(f"grpo: pass_rate_samples={samples} selects no prompts; allowed: an integer >= 1, or 0 "
+                         "together with pass_rate_greedy=true (the greedy errors alone select the prompts)")
     if script_args.pass_rate_filter and len(pool):
         rows = pool.select_columns([*PROMPT_KEYS, "expert_action"]).to_list()
         backend = TransformersBackend(model, tok, max_new_tokens=script_args.max_new_tokens,
@@ -139,25 +146,28 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
         t0 = time.perf_counter()
         was_training = model.training
         model.eval()
-        hits = _sampled_hits(agent, rows, script_args.pass_rate_samples, seed)
+        hits = _sampled_hits(agent, rows, samples, seed) if samples else np.zeros(len(rows))
         greedy_wrong = _greedy_wrong(agent, rows) if script_args.pass_rate_greedy else np.zeros(len(rows), bool)
         if was_training:
             model.train()
-        rate = hits / script_args.pass_rate_samples
-        keep = np.flatnonzero((rate <= script_args.pass_rate_max) | greedy_wrong)
+        # no sampled pass: no prompt counts as unsure by its pass rate, the greedy errors alone are kept
+        rate = hits / samples if samples else np.ones(len(rows))
+        keep = np.flatnonzero(((rate <= script_args.pass_rate_max) & (samples > 0)) | greedy_wrong)
         stats["unsure"] = int(len(keep))
         if script_args.pass_rate_greedy:
             stats["greedy_wrong"] = int(greedy_wrong.sum())
         if len(keep) < script_args.min_prompts:
             rest = np.setdiff1d(np.arange(len(rows)), keep)
             keep = np.concatenate([keep, rng.permutation(rest)[: script_args.min_prompts - len(keep)]])
-        stats.update(kept=int(len(keep)), mean_pass_rate=float(rate.mean()), filter_seconds=round(
-            time.perf_counter() - t0, 1))
+        stats.update(kept=int(len(keep)), mean_pass_rate=float(rate.mean()) if samples else None,
+                     filter_seconds=round(time.perf_counter() - t0, 1))
         pool = pool.select(sorted(keep.tolist()))
-        logger.info("grpo: pass-rate filter: %d of %d prompts unsure (mean sampled pass rate %.3f%s); training on %d",
-                    stats["unsure"], len(rows), rate.mean(),
+        logger.info("grpo: pass-rate filter: %d of %d prompts unsure (%s%s); training on %d",
+                    stats["unsure"], len(rows),
+                    f"mean sampled pass rate {rate.mean():.3f}" if samples else "greedy errors only",
                     f", {stats['greedy_wrong']} wrong greedily" if "greedy_wrong" in stats else "", len(keep))
-    cols = ["prompt", "expert_action", "rule", "unit"]
+    # the state beside the prompt: rewards that check the reasoning lines (rewards.reasoning_reward) read it
+    cols = ["prompt", "expert_action", "rule", "unit", *(k for k in REASONING_KEYS if k in pool.column_names)]
     return pool.select_columns(cols), stats
 
 
