@@ -13,6 +13,7 @@ from typing import Any
 import numpy as np
 
 from .rules import LATCH_RULES, RULES
+from .spec import THRESHOLD_KEYS
 from .text import INVALID_ACTION as INVALID  # "no parsable action" in integer arrays
 from .text import parse_completion, unit_of_prompt
 
@@ -115,7 +116,8 @@ def format_reward(prompts=None, completions=None, **kwargs) -> list[float]:
     return out
 
 
-REASONING_KEYS: tuple[str, ...] = ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev")
+# the integer state `states.state_of` reads: what the rules' reasoning lines are computed from
+REASONING_KEYS: tuple[str, ...] = ("T", *THRESHOLD_KEYS, "a_prev")
 
 
 def reasoning_reward(prompts=None, completions=None, **kwargs) -> list[float]:

@@ -18,7 +18,6 @@ from typing import Any
 import numpy as np
 
 from ..models import SYMBOL_FILE, freeze_symbol_rows, looks_local, read_symbol_marker
-from ..rewards import REASONING_KEYS
 from ..spec import copy_spec_range
 from ..states import PROMPT_KEYS
 from ..training import (
@@ -146,13 +145,13 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
         t0 = time.perf_counter()
         was_training = model.training
         model.eval()
-        hits = _sampled_hits(agent, rows, samples, seed) if samples else np.zeros(len(rows))
+        rate = _sampled_hits(agent, rows, samples, seed) / samples if samples else None
         greedy_wrong = _greedy_wrong(agent, rows) if script_args.pass_rate_greedy else np.zeros(len(rows), bool)
         if was_training:
             model.train()
         # no sampled pass: no prompt counts as unsure by its pass rate, the greedy errors alone are kept
-        rate = hits / samples if samples else np.ones(len(rows))
-        keep = np.flatnonzero(((rate <= script_args.pass_rate_max) & (samples > 0)) | greedy_wrong)
+        unsure = rate <= script_args.pass_rate_max if samples else np.zeros(len(rows), bool)
+        keep = np.flatnonzero(unsure | greedy_wrong)
         stats["unsure"] = int(len(keep))
         if script_args.pass_rate_greedy:
             stats["greedy_wrong"] = int(greedy_wrong.sum())
@@ -167,7 +166,8 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
                     f"mean sampled pass rate {rate.mean():.3f}" if samples else "greedy errors only",
                     f", {stats['greedy_wrong']} wrong greedily" if "greedy_wrong" in stats else "", len(keep))
     # the state beside the prompt: rewards that check the reasoning lines (rewards.reasoning_reward) read it
-    cols = ["prompt", "expert_action", "rule", "unit", *(k for k in REASONING_KEYS if k in pool.column_names)]
+    cols = ["prompt", "expert_action", "rule", "unit",
+            *(k for k in PROMPT_KEYS if k != "unit" and k in pool.column_names)]
     return pool.select_columns(cols), stats
 
 
