@@ -120,22 +120,16 @@ def format_reward(prompts=None, completions=None, **kwargs) -> list[float]:
 REASONING_KEYS: tuple[str, ...] = ("T", *THRESHOLD_KEYS, "a_prev")
 
 
-def reasoning_reward(prompts=None, completions=None, **kwargs) -> list[float]:
-    """The share of the rules' own reasoning lines (the `digits` style: one comparison of T with a threshold per
-    line, in rule order, up to the rule that fires) that the completion writes, counted from the first line to the
-    first line that differs. Every line is a comparison of two numbers of the prompt, so the rules check it as they
-    check the answer: a verifiable reward on the steps, with no teacher call and nothing but the state. It tells
-    apart completions whose answers score alike (a right answer after a miscopied digit; a wrong answer after one
-    wrong line against one after many). Needs the state columns (REASONING_KEYS) beside the prompt."""
+def _reasoning_shares(completions: Sequence[Any], units: Sequence[str], kwargs: dict[str, Any]) -> list[float]:
+    """Per completion: the share of the rules' `digits` reasoning lines it writes, from the first line to the first
+    that differs, over max(lines wanted, lines written) (1.0: exactly the rules' lines)."""
     from .states import state_of
     from .teachers import _digits_reasoning
 
-    completions = list(completions or [])
     missing = [k for k in REASONING_KEYS if kwargs.get(k) is None]
     if missing:
-        raise KeyError(f"reasoning_reward needs the state columns {list(REASONING_KEYS)} in the GRPO dataset; "
+        raise KeyError(f"reasoning rewards need the state columns {list(REASONING_KEYS)} in the GRPO dataset; "
                        f"missing: {missing}")
-    units = _units(prompts, len(completions), kwargs)
     out = []
     for i, (c, u) in enumerate(zip(completions, units)):
         want = _digits_reasoning(state_of({k: kwargs[k][i] for k in REASONING_KEYS}), u)[0].split("\n")
@@ -148,10 +142,47 @@ def reasoning_reward(prompts=None, completions=None, **kwargs) -> list[float]:
     return out
 
 
+def reasoning_reward(prompts=None, completions=None, **kwargs) -> list[float]:
+    """The share of the rules' own reasoning lines (the `digits` style: one comparison of T with a threshold per
+    line, in rule order, up to the rule that fires) that the completion writes, counted from the first line to the
+    first line that differs. Every line is a comparison of two numbers of the prompt, so the rules check it as they
+    check the answer: a verifiable reward on the steps, with no teacher call and nothing but the state. It tells
+    apart completions whose answers score alike (a right answer after a miscopied digit; a wrong answer after one
+    wrong line against one after many). Needs the state columns (REASONING_KEYS) beside the prompt."""
+    completions = list(completions or [])
+    return _reasoning_shares(completions, _units(prompts, len(completions), kwargs), kwargs)
+
+
+def make_verified_action_reward(table: RewardTable | None = None) -> Callable[..., list[float]]:
+    """The reward table with the answer's reasoning checked: a right answer scores `correct` only when its
+    reasoning lines are exactly the rules' own (the `digits` style, `reasoning_reward` = 1); a right answer after
+    a wrong line (a miscopied digit that happened not to flip a comparison) scores `other`. Wrong answers keep
+    their table score. An action-only reward pays such lucky answers in full, so GRPO reinforces the miscopies that
+    make the greedy agent's errors elsewhere; this one pays only the rules' path. Needs the state columns
+    (REASONING_KEYS) beside the prompt; logs `verified/lucky` (share of right answers with wrong lines)."""
+    table = table or RewardTable()
+    action = make_action_reward(table)
+
+    def verified_action_reward(prompts=None, completions=None, **kwargs) -> list[float]:
+        completions = list(completions or [])
+        scores = action(prompts=prompts, completions=completions, **kwargs)
+        shares = _reasoning_shares(completions, _units(prompts, len(completions), kwargs), kwargs)
+        right = [s == table.correct for s in scores]
+        lucky = [r and sh < 1.0 for r, sh in zip(right, shares)]
+        log_metric = kwargs.get("log_metric")
+        if callable(log_metric) and any(right):
+            log_metric("verified/lucky", sum(lucky) / sum(right))
+        return [table.other if lk else s for s, lk in zip(scores, lucky)]
+
+    verified_action_reward.__name__ = "verified_action_reward"
+    return verified_action_reward
+
+
 REWARD_REGISTRY: dict[str, Callable[[RewardTable], Callable[..., list[float]]]] = {
     "action": make_action_reward,
     "format": lambda table: format_reward,
     "reasoning_digits": lambda table: reasoning_reward,  # the `digits` reasoning style's lines (the tiny recipes)
+    "action_verified": make_verified_action_reward,  # the table, right answers only via the rules' lines (digits)
 }
 
 

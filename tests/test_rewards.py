@@ -93,3 +93,34 @@ def test_reasoning_reward_scores_the_rules_own_lines_up_to_the_first_wrong_one()
     assert fn(None, ["no tags at all"], **{k: v[:1] for k, v in kw.items()}) == [0.0]
     with pytest.raises(KeyError, match="state columns.*missing: \\['T_low'"):
         fn(None, right[:1], **{k: v[:1] for k, v in kw.items() if k != "T_low"})
+
+
+def test_verified_action_reward_pays_a_right_answer_only_through_the_rules_lines():
+    from pipeline.rewards import REASONING_KEYS, get_reward_funcs
+    from pipeline.states import mixed_states, states_to_columns
+    from pipeline.teachers import RuleTeacher
+
+    table = {"other": -0.2}
+    (fn,) = get_reward_funcs(["action_verified"], table)
+    (plain,) = get_reward_funcs(["action"], table)
+    cols = states_to_columns(mixed_states(200, 5, "train", 1.0, threshold_fraction=0.9), ["Q"], "compact", 5)
+    rows = [dict(zip(cols, v)) for v in zip(*cols.values())]
+    kw = {k: cols[k] for k in (*REASONING_KEYS, "unit", "expert_action", "rule")}
+    right = [RuleTeacher().trace(r) for r in rows]
+    logged = {}
+    assert fn(None, right, log_metric=logged.__setitem__, **kw) == [1.0] * len(rows)
+    assert logged["verified/lucky"] == 0.0
+    # the first line miscopied, the same answer: the action reward pays it, the verified one scores it `other`
+    lucky = [c.replace("\n", "x\n", 2).replace("x\n", "\n", 1) for c in right]  # "x" at the end of line 1
+    assert all(a != b for a, b in zip(lucky, right))
+    assert plain(None, lucky, **kw) == [1.0] * len(rows)
+    assert fn(None, lucky, log_metric=logged.__setitem__, **kw) == [-0.2] * len(rows)
+    assert logged["verified/lucky"] == 1.0
+    # a wrong answer after the rules' own lines keeps its table score (here a polarity inversion)
+    signed = [i for i, r in enumerate(rows) if r["expert_action"] != 0]
+    swap = {"<answer>+": "<answer>@", "<answer>-": "<answer>+", "<answer>@": "<answer>-"}
+    inv = [right[i] for i in signed]
+    for a, b in swap.items():
+        inv = [c.replace(a, b) for c in inv]
+    sub = {k: [v[i] for i in signed] for k, v in kw.items()}
+    assert fn(None, inv, **sub) == plain(None, inv, **sub) == [-0.75] * len(signed)
