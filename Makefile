@@ -2,6 +2,8 @@
 VENV   ?= .venv
 PY     := $(VENV)/bin/python
 STAMP  := $(VENV)/.installed
+# test files run in this many pytest-xdist workers, one torch thread each (tests/conftest.py); 2 on a 2-core machine
+TEST_WORKERS ?= 2
 
 .PHONY: test demo lint bench clean
 
@@ -13,7 +15,7 @@ $(STAMP): pyproject.toml
 	touch $(STAMP)
 
 test: $(STAMP)
-	$(PY) -m pytest -q
+	$(PY) -m pytest -q -n $(TEST_WORKERS) --dist loadfile
 
 demo: $(STAMP)
 	$(VENV)/bin/rulealign run recipes/tiny-cpu
