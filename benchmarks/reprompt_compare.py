@@ -2,6 +2,12 @@
 hint, in one run (the same comparison the reprompt stage writes to reprompt_eval.json).
 
     python benchmarks/reprompt_compare.py --recipe_dir runs/tiny-cpu --retry_temperatures 0 1
+
+Does an action agent read hints? `--model DIR` replays the wrong answers of the checkpoint's own saved held-out
+decisions (DIR/heldout_decisions.jsonl, written by the SFT and GRPO stages) with the rule teacher's hints and a
+plain retry (no distilled agent needed):
+
+    python benchmarks/reprompt_compare.py --model runs/tiny-cpu-paper/grpo
 """
 
 from __future__ import annotations
@@ -12,17 +18,35 @@ from pathlib import Path
 
 from datasets import load_from_disk
 
-from pipeline.reprompting import EmptyRepromptAgent, ModelRepromptAgent, TeacherRepromptAgent, compare_reprompters
+from pipeline.reprompting import (
+    EmptyRepromptAgent,
+    ModelRepromptAgent,
+    TeacherRepromptAgent,
+    compare_reprompters,
+    wrong_answers,
+)
 from pipeline.teachers import RuleTeacher
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--recipe_dir", default="runs/tiny-cpu")
+    ap.add_argument("--model", default=None, help="replay this checkpoint's saved held-out wrong answers instead")
     ap.add_argument("--n", type=int, default=1000)
     ap.add_argument("--n_max", type=int, default=3)
     ap.add_argument("--retry_temperatures", type=float, nargs="+", default=[0.0, 1.0])
     args = ap.parse_args()
+    if args.model:
+        path = Path(args.model) / "heldout_decisions.jsonl"
+        if not path.is_file():
+            raise SystemExit(f"--model {args.model}: no {path.name} (an SFT or GRPO stage's output folder has one)")
+        rows = [json.loads(line) for line in path.read_text().splitlines()][: args.n]
+        fails = wrong_answers(rows, [r["completion"] for r in rows], [r["agent_action"] for r in rows], "heldout")
+        res, _ = compare_reprompters(args.model, {"rule_teacher": TeacherRepromptAgent(RuleTeacher()),
+                                                  "empty": EmptyRepromptAgent()}, fails, args.n_max,
+                                     args.retry_temperatures)
+        print(json.dumps({"model": args.model, "heldout": len(rows), **res}, indent=2))
+        return
     d = Path(args.recipe_dir)
     held = load_from_disk(str(d / "profile"))["heldout"].to_list()[: args.n]
     res, _ = compare_reprompters(str(d / "grpo"), {"distilled": ModelRepromptAgent.from_path(str(d / "reprompt")),

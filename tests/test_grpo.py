@@ -106,6 +106,26 @@ def test_near_threshold_prompts_follow_the_recipe_style_and_units():
     assert all(len(p) == 1 and p[0]["content"].startswith("T=") for p in compact["prompt"])
 
 
+def test_hinted_prompt_share_ends_that_share_of_prompts_with_a_rule_hint_and_nothing_else_changes():
+    from pipeline.stages.grpo import build_grpo_prompts
+    from pipeline.teachers import hint_ok
+
+    base = dict(prompt_source="near_threshold", prompt_pool=200, pass_rate_filter=False, prompt_pool_unit_share=0.5)
+    plain, _ = build_grpo_prompts(GRPOScriptArguments(**base), None, None, seed=3)
+    ds, stats = build_grpo_prompts(GRPOScriptArguments(**base, hinted_prompt_share=0.25), None, None, seed=3)
+    assert stats["hinted"] == sum(ds["hinted"]) == 50 and "hinted" not in plain.column_names
+    for a, b, hinted, truth, unit in zip(plain["prompt"], ds["prompt"], ds["hinted"], ds["expert_action"], ds["unit"]):
+        if not hinted:
+            assert a == b
+            continue
+        head, hint = b[-1]["content"].split("Hint: ")
+        assert b[:-1] == a[:-1] and head.rstrip() == a[-1]["content"].rstrip()
+        assert hint.startswith("Wait...") and hint_ok(hint.strip(), truth, unit)  # never the action itself
+    assert [c for c in ds.column_names if c != "hinted"] == plain.column_names and plain["unit"] == ds["unit"]
+    with pytest.raises(ValueError, match="hinted_prompt_share=1.5; allowed: a number in \\[0, 1\\]"):
+        GRPOScriptArguments(hinted_prompt_share=1.5)
+
+
 def test_pass_rate_filter_splits_the_pool_across_ranks_and_gathers_every_count(monkeypatch):
     """Under `accelerate launch` each rank samples its own slice of the prompt pool; the gathered counts are those
     of every row, so all ranks keep the same prompts (as one process would, with its own seeds per slice)."""

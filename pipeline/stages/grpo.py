@@ -61,6 +61,14 @@ class GRPOScriptArguments(ActionScriptArguments):
         "help": "near_threshold source: share of the pool drawn over the whole supported spec range."})
     prompt_pool_unit_share: float = field(default=0.0, metadata={
         "help": "near_threshold source: share of prompts whose unit comes from the training pool (never F)."})
+    hinted_prompt_share: float = field(default=0.0, metadata={
+        "help": "Share of the GRPO prompts whose user turn ends with a rule-teacher 'Wait...' hint, as a retry after "
+                "a failure gets (the traces stage's hinted rows, in GRPO): the agent keeps reading hints. 0: none."})
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if not 0.0 <= self.hinted_prompt_share <= 1.0:
+            raise ValueError(f"hinted_prompt_share={self.hinted_prompt_share!r}; allowed: a number in [0, 1]")
 
 
 def _table(script_args: GRPOScriptArguments) -> dict[str, float] | None:
@@ -165,10 +173,32 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
                     stats["unsure"], len(rows),
                     f"mean sampled pass rate {rate.mean():.3f}" if samples else "greedy errors only",
                     f", {stats['greedy_wrong']} wrong greedily" if "greedy_wrong" in stats else "", len(keep))
+    if script_args.hinted_prompt_share > 0 and len(pool):
+        pool = _with_hints(pool, script_args.hinted_prompt_share, seed)
+        stats["hinted"] = int(sum(pool["hinted"]))
     # the state beside the prompt: rewards that check the reasoning lines (rewards.reasoning_reward) read it
     cols = ["prompt", "expert_action", "rule", "unit",
             *(k for k in PROMPT_KEYS if k != "unit" and k in pool.column_names)]
-    return pool.select_columns(cols), stats
+    return pool.select_columns(cols + (["hinted"] if "hinted" in pool.column_names else [])), stats
+
+
+def _with_hints(pool: Any, share: float, seed: int) -> Any:
+    """A seeded `share` of the prompts get a rule-teacher hint at the end of the user turn (`hinted` column)."""
+    from ..teachers import RuleTeacher
+    from ..text import hint_suffix
+
+    k = int(round(share * len(pool)))
+    pick = set(np.random.default_rng(seed + 7).permutation(len(pool))[:k].tolist())
+    hints = RuleTeacher().hints(pool.select_columns(list(PROMPT_KEYS)).to_list(), seed)
+
+    def add(row, i):
+        if i not in pick:
+            return {"prompt": row["prompt"], "hinted": False}
+        msgs = [dict(m) for m in row["prompt"]]
+        msgs[-1]["content"] += hint_suffix(hints[i])
+        return {"prompt": msgs, "hinted": True}
+
+    return pool.map(add, with_indices=True)
 
 
 def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: Any) -> Path:

@@ -1,27 +1,27 @@
-# GRPO of the tiny SFT checkpoint with the docs/method.md §4 reward table, on CPU.
+# GRPO of the paper-budget warm-up with the docs/method.md §4 reward table, its right answers verified (CPU).
 # Model
 model_name_or_path: runs/tiny-cpu-paper/sft
 dtype: float32
-# Data: GRPO prompts are training states (never the held-out split), filtered by sampled pass rate
+# Data: fresh near-threshold states over the supported spec range, no teacher, each prompt seen once
+# (100 steps x 16 prompts); no pass-rate filter: the filtered runs (only the prompts the warm-up gets wrong or is
+# unsure of) made it worse everywhere (sessions 8-12: 52.70-76.35 % from 77.05 %; docs/method.md §8)
 train_data: runs/tiny-cpu-paper/states
 eval_states: runs/tiny-cpu-paper/states
 eval_n: 2000
-# sampled twice each by the pass-rate filter (the filter's cost); from the 600-step warm-up 674 of 2,000 came out unsure
-prompt_pool: 2000
+prompt_pool: 1600
 prompt_source: near_threshold
 prompt_spec_fraction: 0.75
 prompt_pool_unit_share: 0.5
+# a fifth of the prompts end with a rule-teacher "Wait..." hint (no API teacher), so GRPO keeps the hint reading the
+# warm-up learned (session 8: 300 unhinted GRPO steps took its hinted retries from 93.3 % to 16.9 % fixed)
+hinted_prompt_share: 0.2
 eval_families: [like_training, hot_setpoints, negative_setpoints, narrow_bands, wide_bands, unit_F, unseen_units]
 eval_family_n: 500
-pass_rate_filter: true
-pass_rate_samples: 2
-pass_rate_temperature: 1.0
-pass_rate_max: 0.99
-# and every pool prompt the greedy agent gets wrong, whatever its sampled pass rate
-pass_rate_greedy: true
-min_prompts: 128
-# Rewards (names from pipeline.rewards.REWARD_REGISTRY; scores are data)
-reward_funcs: [action, format]
+pass_rate_filter: false
+# Rewards (names from pipeline.rewards.REWARD_REGISTRY; scores are data). action_verified: the table, with a right
+# answer paid only through the rules' own reasoning lines (19.4 % of the warm-up's right answers came after a
+# miscopied digit; the action-only table paid them in full and GRPO reinforced the miscopies)
+reward_funcs: [action_verified, format]
 reward_weights: [1.0, 0.1]
 reward_table:
   correct: 1.0
@@ -35,16 +35,17 @@ use_cpu: true
 bf16: false
 activation_checkpointing: false
 num_generations: 8
-per_device_train_batch_size: 64
-generation_batch_size: 64
+per_device_train_batch_size: 128
+generation_batch_size: 128
 max_completion_length: 128
 temperature: 1.0
-learning_rate: 2.0e-5
+# session 13 (AMD host, from the 80.50 % warm-up): this config 81.00 % held-out, every family up 0.4-1.4 points;
+# without the hinted share (lr 3e-5) 81.70 %; 32 prompts a step at lr 5e-5 81.60 % in twice the time
+learning_rate: 3.0e-5
 lr_scheduler_type: constant_with_warmup
 warmup_steps: 10
 beta: 0.0
-# GRPO does the aligning here: fresh states over the supported range, no teacher
-max_steps: 300
+max_steps: 100
 logging_steps: 10
 log_completions: false
 save_strategy: steps

@@ -26,7 +26,11 @@ use_cpu: true
 bf16: false
 activation_checkpointing: false
 max_length: 256
-per_device_train_batch_size: 64
+# 64 rows a step in 4 length-balanced micro-batches (as the demo): the same 5,000 rows and 600 steps gave held-out
+# 80.50 % against 77.05 % with one batch of 64 (AMD host, session 12; docs/method.md §8)
+per_device_train_batch_size: 16
+gradient_accumulation_steps: 4
+train_sampling_strategy: batch_rebalance
 learning_rate: 2.0e-3
 lr_scheduler_type: cosine
 warmup_steps: 80
