@@ -166,8 +166,10 @@ def make_verified_action_reward(table: RewardTable | None = None) -> Callable[..
     def verified_action_reward(prompts=None, completions=None, **kwargs) -> list[float]:
         completions = list(completions or [])
         scores = action(prompts=prompts, completions=completions, **kwargs)
-        shares = _reasoning_shares(completions, _units(prompts, len(completions), kwargs), kwargs)
-        right = [s == table.correct for s in scores]
+        units = _units(prompts, len(completions), kwargs)
+        shares = _reasoning_shares(completions, units, kwargs)
+        pred = [parse_completion(c, u).action for c, u in zip(completions, units)]
+        right = (classify(pred, kwargs["expert_action"], kwargs["rule"]) == 0).tolist()  # by case, not by score
         lucky = [r and sh < 1.0 for r, sh in zip(right, shares)]
         log_metric = kwargs.get("log_metric")
         if callable(log_metric) and any(right):

@@ -124,3 +124,22 @@ def test_verified_action_reward_pays_a_right_answer_only_through_the_rules_lines
         inv = [c.replace(a, b) for c in inv]
     sub = {k: [v[i] for i in signed] for k, v in kw.items()}
     assert fn(None, inv, **sub) == plain(None, inv, **sub) == [-0.75] * len(signed)
+
+
+def test_verified_action_reward_gates_right_answers_by_case_not_by_score():
+    """A table may give a wrong case the score of `correct`; only right answers are checked against the lines."""
+    import re
+
+    from pipeline.rewards import REASONING_KEYS, get_reward_funcs
+    from pipeline.states import mixed_states, states_to_columns
+    from pipeline.teachers import RuleTeacher
+
+    (fn,) = get_reward_funcs(["action_verified"], {"latch_early_exit": 1.0})
+    cols = states_to_columns(mixed_states(400, 9, "train", 1.0, threshold_fraction=0.9), ["Q"], "compact", 9)
+    rows = [r for r in (dict(zip(cols, v)) for v in zip(*cols.values())) if r["rule"] in ("latch_heat", "latch_cool")]
+    assert rows
+    kw = {k: [r[k] for r in rows] for k in (*REASONING_KEYS, "unit", "expert_action", "rule")}
+    # a latch answered 0 (an early exit) after a miscopied first line: scored by the table, not turned into `other`
+    exits = [re.sub(r"<answer>.*</answer>", "<answer>0</answer>", RuleTeacher().trace(r)).replace("\n", "x\n", 2)
+             .replace("x\n", "\n", 1) for r in rows]
+    assert fn(None, exits, **kw) == [1.0] * len(rows)
