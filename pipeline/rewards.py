@@ -79,26 +79,36 @@ def _units(prompts: Sequence[Any] | None, n: int, kwargs: dict[str, Any]) -> lis
     return ["Q"] * n
 
 
+def _parse_and_classify(prompts: Any, completions: list[Any], kwargs: dict[str, Any]) -> tuple[list[Any], np.ndarray]:
+    """Each completion parsed in its prompt's unit, and its CASES index against the ground-truth columns."""
+    if "expert_action" not in kwargs or "rule" not in kwargs:
+        raise KeyError("action rewards need dataset columns 'expert_action' (ground truth) and 'rule' (rule id)")
+    units = _units(prompts, len(completions), kwargs)
+    parsed = [parse_completion(c, u) for c, u in zip(completions, units)]
+    return parsed, classify([p.action for p in parsed], kwargs["expert_action"], kwargs["rule"])
+
+
+def _log_cases(cases: np.ndarray, kwargs: dict[str, Any]) -> None:
+    """The share of each case and accuracy per rule id, when trl offers log_metric."""
+    log_metric = kwargs.get("log_metric")
+    if not callable(log_metric):
+        return
+    for name, share in case_shares(cases).items():
+        log_metric(f"cases/{name}", share)
+    rules = np.asarray(kwargs["rule"], dtype=object)
+    for r in RULES:
+        m = rules == r
+        if m.any():
+            log_metric(f"rule_acc/{r}", float((cases[m] == 0).mean()))
+
+
 def make_action_reward(table: RewardTable | None = None) -> Callable[..., list[float]]:
     """The docs/method.md §4 reward; logs the share of each case and accuracy per rule id when trl offers log_metric."""
     table = table or RewardTable()
 
     def action_reward(prompts=None, completions=None, **kwargs) -> list[float]:
-        completions = list(completions or [])
-        if "expert_action" not in kwargs or "rule" not in kwargs:
-            raise KeyError("action_reward needs dataset columns 'action' (ground truth) and 'rule' (rule id)")
-        units = _units(prompts, len(completions), kwargs)
-        pred = [parse_completion(c, u).action for c, u in zip(completions, units)]
-        cases = classify(pred, kwargs["expert_action"], kwargs["rule"])
-        log_metric = kwargs.get("log_metric")
-        if callable(log_metric):
-            for name, share in case_shares(cases).items():
-                log_metric(f"cases/{name}", share)
-            rules = np.asarray(kwargs["rule"], dtype=object)
-            for r in RULES:
-                m = rules == r
-                if m.any():
-                    log_metric(f"rule_acc/{r}", float((cases[m] == 0).mean()))
+        _, cases = _parse_and_classify(prompts, list(completions or []), kwargs)
+        _log_cases(cases, kwargs)
         return table.scores()[cases].tolist()
 
     action_reward.__name__ = "action_reward"
@@ -120,9 +130,10 @@ def format_reward(prompts=None, completions=None, **kwargs) -> list[float]:
 REASONING_KEYS: tuple[str, ...] = ("T", *THRESHOLD_KEYS, "a_prev")
 
 
-def _reasoning_shares(completions: Sequence[Any], units: Sequence[str], kwargs: dict[str, Any]) -> list[float]:
-    """Per completion: the share of the rules' `digits` reasoning lines it writes, from the first line to the first
-    that differs, over max(lines wanted, lines written) (1.0: exactly the rules' lines)."""
+def _reasoning_shares(parsed: Sequence[Any], units: Sequence[str], kwargs: dict[str, Any]) -> list[float]:
+    """Per parsed completion (`text.parse_completion`): the share of the rules' `digits` reasoning lines it writes,
+    from the first line to the first that differs, over max(lines wanted, lines written) (1.0: exactly the rules'
+    lines)."""
     from .states import state_of
     from .teachers import _digits_reasoning
 
@@ -131,10 +142,9 @@ def _reasoning_shares(completions: Sequence[Any], units: Sequence[str], kwargs: 
         raise KeyError(f"reasoning rewards need the state columns {list(REASONING_KEYS)} in the GRPO dataset; "
                        f"missing: {missing}")
     out = []
-    for i, (c, u) in enumerate(zip(completions, units)):
+    for i, (p, u) in enumerate(zip(parsed, units)):
         want = _digits_reasoning(state_of({k: kwargs[k][i] for k in REASONING_KEYS}), u)[0].split("\n")
-        think = parse_completion(c, u).reasoning
-        got = [ln.strip() for ln in think.strip().split("\n")] if think else []
+        got = [ln.strip() for ln in p.reasoning.strip().split("\n")] if p.reasoning else []
         n = 0
         while n < min(len(want), len(got)) and got[n] == want[n]:
             n += 1
@@ -150,7 +160,8 @@ def reasoning_reward(prompts=None, completions=None, **kwargs) -> list[float]:
     apart completions whose answers score alike (a right answer after a miscopied digit; a wrong answer after one
     wrong line against one after many). Needs the state columns (REASONING_KEYS) beside the prompt."""
     completions = list(completions or [])
-    return _reasoning_shares(completions, _units(prompts, len(completions), kwargs), kwargs)
+    units = _units(prompts, len(completions), kwargs)
+    return _reasoning_shares([parse_completion(c, u) for c, u in zip(completions, units)], units, kwargs)
 
 
 def make_verified_action_reward(table: RewardTable | None = None) -> Callable[..., list[float]]:
@@ -161,20 +172,18 @@ def make_verified_action_reward(table: RewardTable | None = None) -> Callable[..
     make the greedy agent's errors elsewhere; this one pays only the rules' path. Needs the state columns
     (REASONING_KEYS) beside the prompt; logs `verified/lucky` (share of right answers with wrong lines)."""
     table = table or RewardTable()
-    action = make_action_reward(table)
 
     def verified_action_reward(prompts=None, completions=None, **kwargs) -> list[float]:
         completions = list(completions or [])
-        scores = action(prompts=prompts, completions=completions, **kwargs)
-        units = _units(prompts, len(completions), kwargs)
-        shares = _reasoning_shares(completions, units, kwargs)
-        pred = [parse_completion(c, u).action for c, u in zip(completions, units)]
-        right = (classify(pred, kwargs["expert_action"], kwargs["rule"]) == 0).tolist()  # by case, not by score
-        lucky = [r and sh < 1.0 for r, sh in zip(right, shares)]
+        parsed, cases = _parse_and_classify(prompts, completions, kwargs)
+        _log_cases(cases, kwargs)
+        shares = _reasoning_shares(parsed, _units(prompts, len(completions), kwargs), kwargs)
+        right = cases == 0  # by case, not by score: a table may give a wrong case the score of `correct`
+        lucky = right & (np.asarray(shares) < 1.0)
         log_metric = kwargs.get("log_metric")
-        if callable(log_metric) and any(right):
-            log_metric("verified/lucky", sum(lucky) / sum(right))
-        return [table.other if lk else s for s, lk in zip(scores, lucky)]
+        if callable(log_metric) and right.any():
+            log_metric("verified/lucky", float(lucky.sum() / right.sum()))
+        return np.where(lucky, table.other, table.scores()[cases]).tolist()
 
     verified_action_reward.__name__ = "verified_action_reward"
     return verified_action_reward
