@@ -179,6 +179,13 @@ def hint_suffix(hint: str | None) -> str:
     return f"\nHint: {hint}" if hint else ""
 
 
+def with_hint(messages: list[dict[str, str]], hint: str | None) -> list[dict[str, str]]:
+    """A copy of chat messages whose last (user) turn ends with the hint, as `render_prompt(..., hint)` writes it."""
+    out = [dict(m) for m in messages]
+    out[-1]["content"] += hint_suffix(hint)
+    return out
+
+
 def render_prompt(
     T: int,
     T_low: int,

@@ -185,18 +185,15 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
 def _with_hints(pool: Any, share: float, seed: int) -> Any:
     """A seeded `share` of the prompts get a rule-teacher hint at the end of the user turn (`hinted` column)."""
     from ..teachers import RuleTeacher
-    from ..text import hint_suffix
+    from ..text import with_hint
 
     k = int(round(share * len(pool)))
     pick = set(np.random.default_rng(seed + 7).permutation(len(pool))[:k].tolist())
     hints = RuleTeacher().hints(pool.select_columns(list(PROMPT_KEYS)).to_list(), seed)
 
     def add(row, i):
-        if i not in pick:
-            return {"prompt": row["prompt"], "hinted": False}
-        msgs = [dict(m) for m in row["prompt"]]
-        msgs[-1]["content"] += hint_suffix(hints[i])
-        return {"prompt": msgs, "hinted": True}
+        hinted = i in pick
+        return {"prompt": with_hint(row["prompt"], hints[i]) if hinted else row["prompt"], "hinted": hinted}
 
     return pool.map(add, with_indices=True)
 

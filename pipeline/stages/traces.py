@@ -52,7 +52,7 @@ def _add_hinted(ds, cfg: TracesConfig):
     from datasets import concatenate_datasets
 
     from ..teachers import RuleTeacher
-    from ..text import hint_suffix
+    from ..text import with_hint
 
     rng = np.random.default_rng(cfg.seed + 1)
     k = int(round(cfg.hinted_fraction * len(ds)))
@@ -61,9 +61,7 @@ def _add_hinted(ds, cfg: TracesConfig):
     hints = RuleTeacher().hints(sub.select_columns(list(STATE_COLUMNS)).to_list(), cfg.seed)
 
     def add(row, i):
-        msgs = [dict(m) for m in row["prompt"]]
-        msgs[-1]["content"] += hint_suffix(hints[i])
-        return {"prompt": msgs, "hinted": True}
+        return {"prompt": with_hint(row["prompt"], hints[i]), "hinted": True}
 
     return concatenate_datasets([ds, sub.map(add, with_indices=True)])
 
