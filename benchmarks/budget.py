@@ -1,11 +1,15 @@
 """When does GRPO beat more teacher data? Teacher-trace budgets x {SFT only; SFT + GRPO; SFT + more SFT}.
 
-For each budget B (teacher-written rows, hinted rows included) the tiny recipe's stages run with their own configs
-(`--recipe`, default recipes/tiny-cpu) and these changes only:
+For each budget B (teacher-written rows, hinted rows included) a recipe's stages run with their own configs
+(`--recipe`, default recipes/tiny-cpu-paper: its GRPO, with the verified action reward on fresh states, is the one
+measured to move a weak warm-up; recipes/tiny-cpu's pass-rate-filtered GRPO finishes a near-perfect one) and these
+changes only:
 
 - traces: B rows (B / (1 + hinted_fraction) traces + their hinted copies), from one shared states dataset;
 - SFT warm-up: from one shared untrained tiny model, `--sft_epochs` passes over the B rows (steps = epochs x B /
-  batch, clipped to [--min_sft_steps, --max_sft_steps]);
+  rows a step, where a step is per_device_train_batch_size x gradient_accumulation_steps rows; clipped to
+  [--min_sft_steps, --max_sft_steps]; the defaults give the paper recipe's ~600 steps at 5k and the demo's 1,200
+  at 60k);
 - + GRPO: `--grpo_steps` steps with the reward table from the warm-up (its prompts are fresh states over the
   supported range: no teacher);
 - + more SFT: the same warm-up trained on for the *same minutes* GRPO took (pass-rate filter and training), at
@@ -16,7 +20,7 @@ Every checkpoint is scored by its stage on the same held-out states and generali
 decisions saved beside it). The table (held-out, all families together and per family, minutes) is printed and
 saved to `<out>/budget.json` and `<out>/budget.md`. Stages are resumable: a rerun skips what is finished.
 
-    python benchmarks/budget.py                                  # 1k, 5k, 20k, 60k: hours on a 2-core CPU
+    python benchmarks/budget.py                                  # 1k, 5k, 20k, 60k: ~4 hours on a 2-core CPU
     python benchmarks/budget.py --budgets 1000 5000 --grpo_steps 80
 """
 
@@ -59,7 +63,11 @@ def run(args) -> list[dict]:
     out.mkdir(parents=True, exist_ok=True)
     cfg = {f.stem: yaml.safe_load(f.read_text()) for f in rec.glob("*.yaml")}
     hinted = float(cfg["traces"].get("hinted_fraction", 0.0))
-    sft_batch = int(cfg["sft"]["per_device_train_batch_size"])
+    sft_overrides = dict(kv.split("=", 1) for kv in args.sft or [])
+    # rows an optimizer step trains on: micro-batch x accumulation (batch_rebalance splits a step's rows, it adds none)
+    step_rows = (int(sft_overrides.get("per_device_train_batch_size", cfg["sft"]["per_device_train_batch_size"]))
+                 * int(sft_overrides.get("gradient_accumulation_steps",
+                                         cfg["sft"].get("gradient_accumulation_steps", 1))))
     lr = float(cfg["sft"]["learning_rate"])
     sft_over, grpo_over = flags(args.sft), flags(args.grpo)
     states = out / "states"
@@ -72,7 +80,7 @@ def run(args) -> list[dict]:
         n = int(math.floor(b / (1 + hinted)))  # the traces stage adds round(hinted_fraction * n) hinted copies
         stage(["traces", "--config", str(rec / "traces.yaml"), "--states", str(states), "--out", str(d / "traces"),
                "--n", str(n)])
-        steps = min(max(int(math.ceil(args.sft_epochs * b / sft_batch)), args.min_sft_steps), args.max_sft_steps)
+        steps = min(max(int(math.ceil(args.sft_epochs * b / step_rows)), args.min_sft_steps), args.max_sft_steps)
         common = ["--train_data", str(d / "traces"), "--eval_states", str(states), *sft_over]
         stage(["sft", "--config", str(rec / "sft.yaml"), "--model_name_or_path", str(tiny), "--output_dir",
                str(d / "sft"), "--max_steps", str(steps), *common])
@@ -89,6 +97,7 @@ def run(args) -> list[dict]:
                "--copy_warmup_steps", "0", "--warmup_steps", "0", "--learning_rate", str(lr / 10),
                "--curve_every", "0", *common])
         row = {"budget": b, "traces": n, "hinted_rows": int(round(hinted * n)), "sft_steps": steps,
+               "sft_passes": round(steps * step_rows / b, 2),
                "sft_minutes": round(sft_m["train_seconds"] / 60, 2), "grpo_minutes": round(grpo_s / 60, 2),
                "more_sft_steps": more, "sft": scores(d / "sft"), "grpo": scores(d / "grpo"),
                "more_sft": scores(d / "sft_more")}
@@ -109,24 +118,32 @@ def pct(x) -> str:
 
 
 def table(rows: list[dict]) -> str:
-    head = ("| teacher rows | SFT steps (min) | SFT only: held-out / families | + GRPO (min) "
+    head = ("| teacher rows | SFT steps (passes, min) | SFT only: held-out / families | + GRPO (min) "
             "| + same minutes of SFT |\n|---|---|---|---|---|")
-    body = [f"| {r['budget']:,} | {r['sft_steps']} ({r['sft_minutes']}) | {pct(r['sft']['heldout'])} / "
-            f"{pct(r['sft']['families'])} | {pct(r['grpo']['heldout'])} / {pct(r['grpo']['families'])} "
+    body = [f"| {r['budget']:,} | {r['sft_steps']} ({r['sft_passes']}, {r['sft_minutes']}) | "
+            f"{pct(r['sft']['heldout'])} / {pct(r['sft']['families'])} | "
+            f"{pct(r['grpo']['heldout'])} / {pct(r['grpo']['families'])} "
             f"({r['grpo_minutes']}) | {pct(r['more_sft']['heldout'])} / {pct(r['more_sft']['families'])} "
             f"({r['more_sft_steps']} steps) |" for r in rows]
-    return "\n".join([head, *body])
+    fams = list(dict.fromkeys(f for r in rows for arm in ARMS for f in r[arm]["per_family"]))  # the stages' order
+    per = [f"| teacher rows | arm | {' | '.join(fams)} |", "|---|---|" + "---|" * len(fams)]
+    per += [f"| {r['budget']:,} | {label} | " + " | ".join(pct(r[arm]["per_family"].get(f)) for f in fams) + " |"
+            for r in rows for arm, label in ARMS.items()]
+    return "\n".join([head, *body, "", "Held-out accuracy per generalization family:", "", *per])
+
+
+ARMS = {"sft": "SFT only", "grpo": "+ GRPO", "more_sft": "+ same minutes of SFT"}
 
 
 def main(argv: list[str] | None = None) -> list[dict]:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--budgets", type=int, nargs="+", default=[1000, 5000, 20000, 60000])
-    ap.add_argument("--recipe", default="recipes/tiny-cpu")
+    ap.add_argument("--recipe", default="recipes/tiny-cpu-paper")
     ap.add_argument("--out", default="runs/budget")
-    ap.add_argument("--sft_epochs", type=float, default=4.0)
+    ap.add_argument("--sft_epochs", type=float, default=8.0)
     ap.add_argument("--min_sft_steps", type=int, default=200)
-    ap.add_argument("--max_sft_steps", type=int, default=1000)
-    ap.add_argument("--grpo_steps", type=int, default=80)
+    ap.add_argument("--max_sft_steps", type=int, default=1200)
+    ap.add_argument("--grpo_steps", type=int, default=100)
     ap.add_argument("--sft", nargs="*", metavar="KEY=VALUE", help="overrides of every SFT run (e.g. eval_n=500)")
     ap.add_argument("--grpo", nargs="*", metavar="KEY=VALUE", help="overrides of every GRPO run")
     ap.add_argument("--states", nargs="*", metavar="KEY=VALUE", help="overrides of the states stage (e.g. n_test=500)")

@@ -448,3 +448,86 @@ def _logits_loss_class() -> type:
             return (loss, outputs) if return_outputs else loss
 
     return LogitsLossSFTTrainer
+
+
+# ----------------------------------------------------------------------------------------------------------------
+# GRPO credit per token: where a completion leaves the rules' own trace
+# ----------------------------------------------------------------------------------------------------------------
+TOKEN_CREDITS = ("sequence", "rule_prefix")
+
+
+def rule_divergence(completion: str, expected: str) -> int | None:
+    """The character of `completion` where it first differs from `expected` (the rules' trace), ignoring the
+    whitespace around it; None when the two are the same."""
+    body = completion.strip()
+    if body == expected:
+        return None
+    lead = len(completion) - len(completion.lstrip())
+    n = min(len(body), len(expected))
+    i = 0
+    while i < n and body[i] == expected[i]:
+        i += 1
+    return lead + i
+
+
+def token_at(tok: Any, ids: list[int], char: int) -> int:
+    """Index of the token of `ids` whose decoded text holds character `char` (the last token when the text is
+    shorter: a completion that stopped before the rules' trace did)."""
+    lo, hi = 1, len(ids)  # the smallest k with len(decode(ids[:k])) > char; monotone in k
+    if len(tok.decode(ids, skip_special_tokens=True)) <= char:
+        return len(ids) - 1
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if len(tok.decode(ids[:mid], skip_special_tokens=True)) > char:
+            hi = mid
+        else:
+            lo = mid + 1
+    return lo - 1
+
+
+def credit_advantages(advantages: Any, length: int, divergence: list[int | None]) -> Any:
+    """Per-token advantages (B, length) from per-completion ones (B,): a completion that follows the rules' trace
+    to its end keeps its advantage on every token; one that leaves it at token j keeps max(A, 0) before j (its
+    right steps are never pushed down) and min(A, 0) from j on (its first wrong step and what follows are never
+    pushed up)."""
+    out = advantages.unsqueeze(1).expand(-1, length).clone()
+    for i, j in enumerate(divergence):
+        if j is not None:
+            out[i, :j] = advantages[i].clamp(min=0)
+            out[i, j:] = advantages[i].clamp(max=0)
+    return out
+
+
+@functools.cache
+def rule_credit_grpo_class() -> type:
+    """GRPOTrainer with `credit_advantages`: the rules' `digits` trace of each prompt's state (the rule teacher's,
+    computed, never a teacher call) locates the first token where a sampled completion goes wrong. A miscopied
+    digit is one token of ~45; with one advantage per completion, GRPO pushes the whole completion up or down
+    alike, so a right answer after a miscopy (or a wrong one after right steps) teaches little."""
+    from trl import GRPOTrainer
+
+    from .teachers import RuleTeacher
+    from .text import unit_of_prompt
+
+    teacher = RuleTeacher("digits")
+
+    class RuleCreditGRPOTrainer(GRPOTrainer):
+        def _generate_and_score_completions(self, inputs):
+            out = super()._generate_and_score_completions(inputs)
+            ids, mask = out["completion_ids"], out["completion_mask"]
+            tok = self.processing_class
+            divergence: list[int | None] = []
+            for row, seq, m in zip(inputs, ids, mask):
+                toks = seq[m.bool()].tolist()
+                unit = row.get("unit") or unit_of_prompt(row["prompt"])
+                d = rule_divergence(tok.decode(toks, skip_special_tokens=True), teacher.trace({**row, "unit": unit}))
+                divergence.append(None if d is None or not toks else token_at(tok, toks, d))
+            out["advantages"] = credit_advantages(out["advantages"], ids.size(1), divergence)
+            mode = "train" if self.model.training else "eval"
+            left = [j for j in divergence if j is not None]
+            self._metrics[mode]["credit/off_trace"].append(len(left) / max(len(divergence), 1))
+            if left:
+                self._metrics[mode]["credit/first_wrong_token"].append(sum(left) / len(left))
+            return out
+
+    return RuleCreditGRPOTrainer

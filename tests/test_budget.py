@@ -24,7 +24,8 @@ def test_budget_benchmark_micro(tmp_path, monkeypatch):
     monkeypatch.chdir(ROOT)
     out = tmp_path / "budget"
     rows = budget.main(["--budgets", "60", "120", "--out", str(out), "--min_sft_steps", "3", "--max_sft_steps", "6",
-                        "--grpo_steps", "2", "--sft", *SFT, "--grpo", *GRPO, "--states", "n_test=16"])
+                        "--sft_epochs", "2", "--grpo_steps", "2", "--sft", *SFT, "--grpo", *GRPO,
+                        "--states", "n_test=16"])
     assert [r["budget"] for r in rows] == [60, 120]
     for r in rows:
         # the teacher budget counts the hinted rows (the recipe adds 10 %)
@@ -33,7 +34,12 @@ def test_budget_benchmark_micro(tmp_path, monkeypatch):
         traces = load_from_disk(str(out / f"b{r['budget']}" / "traces"))["train"]
         assert len(traces) == r["traces"] + r["hinted_rows"] <= r["budget"]
         assert sum(traces["hinted"]) == r["hinted_rows"] > 0
-        assert 3 <= r["sft_steps"] <= 6 and r["more_sft_steps"] >= 1
+        # 2 passes over the budget's rows, a step being 16 x 4 rows (micro-batch x the recipe's accumulation):
+        # ceil(2 x 60 / 64) = 2 -> the minimum 3; ceil(2 x 120 / 64) = 4
+        assert r["sft_steps"] == {60: 3, 120: 4}[r["budget"]] and r["more_sft_steps"] >= 1
+        assert r["sft_passes"] == round(r["sft_steps"] * 64 / r["budget"], 2)
+        sft = json.loads((out / f"b{r['budget']}" / "sft" / "manifest.json").read_text())
+        assert sft["global_step"] == r["sft_steps"]
         for arm in ("sft", "grpo", "more_sft"):
             assert 0.0 <= r[arm]["heldout"] <= 1.0 and set(r[arm]["per_family"]) >= {"unit_F"}
         more = json.loads((out / f"b{r['budget']}" / "sft_more" / "manifest.json").read_text())

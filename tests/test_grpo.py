@@ -85,6 +85,50 @@ def test_grpo_wandb_offline(sft_model, monkeypatch, tmp_path):
     assert runs and any(p.suffix == ".wandb" for p in runs[0].iterdir())
 
 
+def test_rule_prefix_credit_trains_on_per_token_advantages_from_the_rules_trace(sft_model, monkeypatch):
+    import pipeline.training as training
+    from pipeline.teachers import RuleTeacher
+
+    calls, real_div, real_credit = [], training.rule_divergence, training.credit_advantages
+    texts = []
+    monkeypatch.setattr(training, "rule_divergence", lambda c, e: texts.append((c, e)) or real_div(c, e))
+    monkeypatch.setattr(training, "credit_advantages",
+                        lambda a, n, div: calls.append((a.clone(), div, real_credit(a, n, div))) or calls[-1][2])
+    d = sft_model
+    before = {k: v.clone() for k, v in AutoModelForCausalLM.from_pretrained(d / "sft").state_dict().items()}
+    script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
+                                 pass_rate_filter=False, prompt_pool=32, token_credit="rule_prefix")
+    run_grpo(script, grpo_args(d / "grpo_credit", max_steps=2), ModelConfig(model_name_or_path=str(d / "sft"),
+                                                                           dtype="float32"))
+    assert len(calls) == 2 and len(texts) == 32  # one generation batch of 16 a step
+    rules = {RuleTeacher("digits").trace(r) for r in _pool_rows(d)}
+    assert {e for _, e in texts} <= rules  # each completion is checked against its own state's rules' trace
+    for adv, div, out in calls:
+        assert out.shape[0] == len(div) == adv.shape[0] == 16 and out.dim() == 2
+        for a, j, row in zip(adv, div, out):
+            if j is None:
+                assert torch.all(row == a)
+            else:
+                assert torch.all(row[:j] == a.clamp(min=0)) and torch.all(row[j:] == a.clamp(max=0))
+    assert any(j is not None for _, div, _ in calls for j in div)  # a tiny model leaves the trace somewhere
+    after = AutoModelForCausalLM.from_pretrained(d / "grpo_credit").state_dict()
+    assert any(not torch.equal(before[k], after[k]) for k in before)
+    logs = [h for h in json.loads((d / "grpo_credit" / "manifest.json").read_text())["log_history"]
+            if "credit/off_trace" in h]
+    assert len(logs) == 2 and all(0.0 < h["credit/off_trace"] <= 1.0 for h in logs)
+
+
+def _pool_rows(d):
+    from datasets import load_from_disk
+
+    return list(load_from_disk(str(d / "states"))["train"])
+
+
+def test_token_credit_outside_its_values_is_an_error_naming_it():
+    with pytest.raises(ValueError, match=r"token_credit='token'; allowed: \['sequence', 'rule_prefix'\]"):
+        GRPOScriptArguments(token_credit="token")
+
+
 def test_grpo_missing_sft_checkpoint_names_the_field_and_the_fix(tmp_path):
     script = GRPOScriptArguments(train_data=str(tmp_path / "states"), eval_states=str(tmp_path / "states"))
     missing = str(tmp_path / "runs" / "tiny-cpu" / "sft")

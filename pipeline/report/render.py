@@ -193,12 +193,15 @@ def ablation_section(rows: list[dict[str, Any]]) -> str:
         else:
             rest = ["–"] * 4
         body.append([r["row"], *fam, *rest])
+    steps = next((r["n"] for r in rows if "n" in r), None)
+    scope = (f" over all its scenario sets together ({steps:,} steps: with `feasible` set, the paper set and the "
+             "feasible set; the protocol (i) table above shows the paper set alone)" if steps else "")
     return "\n".join(["## Stage ablation: what each stage adds", "",
                       "Same scenarios and seeds in every row. Families: greedy first answer on the published "
                       "held-out states of each family. Protocol (i): the stage's own closed-loop run (with the "
-                      "eval's reprompt agent and validator); the reprompt rows replay the main agent's wrong first "
-                      "answers of that run with each arm (N_max as in the eval): Acc after reprompting = (first-"
-                      "attempt passes + fixed) / steps, fallback = unfixed / steps.", "",
+                      f"eval's reprompt agent and validator){scope}; the reprompt rows replay the main agent's "
+                      "wrong first answers of that run with each arm (N_max as in the eval): Acc after "
+                      "reprompting = (first-attempt passes + fixed) / steps, fallback = unfixed / steps.", "",
                       table(["row", *fams, "(i) first attempt", "(i) after reprompting", "reprompts / step",
                              "fallback"], body), ""])
 

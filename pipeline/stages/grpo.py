@@ -26,6 +26,7 @@ from ..training import (
     format_families,
     heldout_rows,
     reuse_heldout,
+    rule_credit_grpo_class,
     train_resumable,
     trainer_stage_start,
     write_heldout,
@@ -64,9 +65,17 @@ class GRPOScriptArguments(ActionScriptArguments):
     hinted_prompt_share: float = field(default=0.0, metadata={
         "help": "Share of the GRPO prompts whose user turn ends with a rule-teacher 'Wait...' hint, as a retry after "
                 "a failure gets (the traces stage's hinted rows, in GRPO): the agent keeps reading hints. 0: none."})
+    token_credit: str = field(default="sequence", metadata={
+        "help": "'sequence': trl's one advantage per completion; 'rule_prefix': per token, from where the completion "
+                "first leaves the rules' own `digits` trace of its state (before it: max(A, 0), from it on: "
+                "min(A, 0); training.credit_advantages). The rules are computed, not a teacher call."})
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        from ..training import TOKEN_CREDITS
+
+        if self.token_credit not in TOKEN_CREDITS:
+            raise ValueError(f"token_credit={self.token_credit!r}; allowed: {list(TOKEN_CREDITS)}")
         if not 0.0 <= self.hinted_prompt_share <= 1.0:
             raise ValueError(f"hinted_prompt_share={self.hinted_prompt_share!r}; allowed: a number in [0, 1]")
 
@@ -237,8 +246,9 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
         print(f"grpo: held-out greedy accuracy before GRPO {before['accuracy']:.4f} on {before['n']} states"
               + (" (the input checkpoint's saved decisions)" if reused is not None else ""))
     train, prompt_stats = build_grpo_prompts(script_args, model, tok, training_args.seed)
-    trainer = GRPOTrainer(model=model, reward_funcs=reward_funcs, args=training_args, train_dataset=train,
-                          processing_class=tok)
+    trainer_class = rule_credit_grpo_class() if script_args.token_credit == "rule_prefix" else GRPOTrainer
+    trainer = trainer_class(model=model, reward_funcs=reward_funcs, args=training_args, train_dataset=train,
+                            processing_class=tok)
     _, train_seconds = train_resumable(trainer, tok, training_args, "grpo", key)
     extra: dict[str, Any] = {"train_seconds": round(train_seconds, 1), "global_step": trainer.state.global_step,
                              "prompts": prompt_stats, "log_history": trainer.state.log_history}

@@ -1,0 +1,66 @@
+"""GRPO credit per token (token_credit: rule_prefix): where a completion leaves the rules' own trace."""
+
+import pytest
+import torch
+
+from pipeline.states import draw_units, mixed_states, states_to_columns
+from pipeline.teachers import RuleTeacher
+from pipeline.training import credit_advantages, rule_divergence, token_at
+
+
+@pytest.fixture(scope="module")
+def tok():
+    from pipeline.models import build_tokenizer, task_corpus
+
+    return build_tokenizer(task_corpus(300, 0), 1024)
+
+
+def rows(n=40, seed=3):
+    arr = mixed_states(n, seed, "train", 0.75, threshold_fraction=0.9)  # negatives and 3-digit numbers too
+    cols = states_to_columns(arr, ["Q"], "compact", seed, draw_units(n, seed, ["Q"], 0.5))
+    return [dict(zip(cols, v)) for v in zip(*cols.values())]
+
+
+def test_rule_divergence_finds_the_first_wrong_character_and_ignores_surrounding_whitespace():
+    e = "<think>\nshi ++ 66 24 < no\n</think>\n<answer>+Q</answer>"
+    assert rule_divergence(e, e) is None
+    assert rule_divergence("\n " + e + "\n", e) is None
+    wrong = e.replace("66 24", "66 25")
+    assert rule_divergence(wrong, e) == e.index("66 24") + 4
+    assert rule_divergence("  " + wrong, e) == e.index("66 24") + 4 + 2  # an index into the completion as given
+    assert rule_divergence(e[:20], e) == 20  # stopped early: the first missing character
+    assert rule_divergence(e + " extra", e) == len(e)
+
+
+def test_token_at_names_the_token_that_holds_the_character(tok):
+    for r in rows():
+        text = RuleTeacher("digits").trace(r)
+        ids = tok(text, add_special_tokens=False)["input_ids"]
+        assert tok.decode(ids, skip_special_tokens=True) == text
+        for char in range(0, len(text), 7):
+            j = token_at(tok, ids, char)
+            assert len(tok.decode(ids[:j], skip_special_tokens=True)) <= char
+            assert len(tok.decode(ids[:j + 1], skip_special_tokens=True)) > char
+        assert token_at(tok, ids, len(text) + 5) == len(ids) - 1  # past the end: the last token
+
+
+def test_a_miscopied_digit_is_located_at_its_own_token(tok):
+    teacher = RuleTeacher("digits")
+    for r in rows():
+        want = teacher.trace(r)
+        i = next(k for k, c in enumerate(want) if c.isdigit())
+        got = want[:i] + str((int(want[i]) + 1) % 10) + want[i + 1:]
+        ids = tok(got, add_special_tokens=False)["input_ids"]
+        j = token_at(tok, ids, rule_divergence(got, want))
+        before = tok.decode(ids[:j], skip_special_tokens=True)
+        assert want.startswith(before) and not want.startswith(tok.decode(ids[:j + 1], skip_special_tokens=True))
+
+
+def test_credit_advantages_never_push_right_steps_down_or_wrong_steps_up():
+    adv = torch.tensor([0.8, -1.2, 0.5, -0.3])
+    out = credit_advantages(adv, 6, [None, 2, 4, None])
+    assert out.shape == (4, 6)
+    assert torch.equal(out[0], torch.full((6,), 0.8)) and torch.equal(out[3], torch.full((6,), -0.3))
+    assert torch.equal(out[1], torch.tensor([0.0, 0.0, -1.2, -1.2, -1.2, -1.2]))  # the right prefix is left alone
+    assert torch.equal(out[2], torch.tensor([0.5, 0.5, 0.5, 0.5, 0.0, 0.0]))  # the wrong tail is not pushed up
+    assert torch.equal(adv, torch.tensor([0.8, -1.2, 0.5, -0.3]))  # its input is not changed
