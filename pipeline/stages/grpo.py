@@ -68,7 +68,8 @@ class GRPOScriptArguments(ActionScriptArguments):
     token_credit: str = field(default="sequence", metadata={
         "help": "'sequence': trl's one advantage per completion; 'rule_prefix': per token, from where the completion "
                 "first leaves the rules' own `digits` trace of its state (before it: max(A, 0), from it on: "
-                "min(A, 0); training.credit_advantages). The rules are computed, not a teacher call."})
+                "min(A, 0); training.credit_advantages). The rules are computed, not a teacher call. For agents "
+                "trained on `digits` traces (the tiny recipes); another style would leave that trace at once."})
 
     def __post_init__(self) -> None:
         super().__post_init__()
