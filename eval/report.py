@@ -3,14 +3,13 @@
     python eval/report.py --eval_dir runs/tiny-cpu/eval --out runs/tiny-cpu/report
 """
 
-import logging
-
+from pipeline.cli import setup_logging
 from pipeline.commands import make_parser
 from pipeline.report import ReportConfig, build_report
 
 
 def main() -> None:
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    setup_logging()
     (cfg,) = make_parser((ReportConfig,)).parse_args_and_config()
     build_report(cfg)
 

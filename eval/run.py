@@ -4,14 +4,13 @@
     python eval/run.py --controllers hrbc runs/tiny-cpu/grpo openai:gpt-4o --api_base_url https://api.openai.com/v1
 """
 
-import logging
-
+from pipeline.cli import setup_logging
 from pipeline.commands import make_parser
 from pipeline.stages.evaluate import EvalConfig, run_evaluate
 
 
 def main() -> None:
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    setup_logging()
     (cfg,) = make_parser((EvalConfig,)).parse_args_and_config()
     run_evaluate(cfg)
 

@@ -45,6 +45,30 @@ def _one_line(e: BaseException) -> str:
     return " ".join(str(e).split()) or type(e).__name__
 
 
+class _DropMessage(logging.Filter):
+    def __init__(self, text: str) -> None:
+        super().__init__()
+        self.text = text
+
+    def filter(self, record: logging.LogRecord) -> bool:
+        return self.text not in record.getMessage()
+
+
+# INFO lines a library repeats every step: accelerate's gather_for_metrics says this for each micro-batch of a
+# length-less sampler (transformers' batch_rebalance), four lines a step in the demo's SFT
+_REPEATED = {"accelerate.accelerator": "The used dataset had no length"}
+
+
+def setup_logging() -> None:
+    """INFO logging for the stages (`rulealign`, the recipes' scripts), without library INFO lines repeated every
+    training step (they drowned the stages' own progress lines)."""
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    for name, text in _REPEATED.items():
+        log = logging.getLogger(name)
+        if not any(isinstance(f, _DropMessage) and f.text == text for f in log.filters):
+            log.addFilter(_DropMessage(text))
+
+
 def main(argv: list[str] | None = None) -> Any:
     argv = list(sys.argv[1:] if argv is None else argv)
     debug = "--debug" in argv
@@ -56,7 +80,7 @@ def main(argv: list[str] | None = None) -> Any:
     if name != "run" and name not in COMMANDS:
         print(f"rulealign: unknown command {name!r}; allowed: {sorted(COMMANDS)}\n\n{_usage()}", file=sys.stderr)
         return 2
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    setup_logging()
     try:
         if name == "run":
             from .runner import main as run_main

@@ -5,16 +5,15 @@
         --config recipes/qwen2.5-1.5b/grpo.yaml
 """
 
-import logging
-
 from trl import GRPOConfig, ModelConfig
 
+from pipeline.cli import setup_logging
 from pipeline.commands import make_parser
 from pipeline.stages.grpo import GRPOScriptArguments, run_grpo
 
 
 def main() -> None:
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    setup_logging()
     parser = make_parser((GRPOScriptArguments, GRPOConfig, ModelConfig))
     script_args, training_args, model_args = parser.parse_args_and_config()
     run_grpo(script_args, training_args, model_args)

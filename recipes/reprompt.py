@@ -3,16 +3,15 @@
     accelerate launch recipes/reprompt.py --config recipes/tiny-cpu/reprompt.yaml
 """
 
-import logging
-
 from trl import ModelConfig, SFTConfig
 
+from pipeline.cli import setup_logging
 from pipeline.commands import make_parser
 from pipeline.stages.reprompt import RepromptScriptArguments, run_reprompt
 
 
 def main() -> None:
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    setup_logging()
     parser = make_parser((RepromptScriptArguments, SFTConfig, ModelConfig))
     script_args, training_args, model_args = parser.parse_args_and_config()
     run_reprompt(script_args, training_args, model_args)

@@ -4,16 +4,15 @@
     python recipes/sft.py --config recipes/qwen2.5-1.5b/sft.yaml --use_peft true
 """
 
-import logging
-
 from trl import ModelConfig, SFTConfig
 
+from pipeline.cli import setup_logging
 from pipeline.commands import make_parser
 from pipeline.stages.sft import ActionScriptArguments, run_sft
 
 
 def main() -> None:
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(levelname)s %(message)s")
+    setup_logging()
     parser = make_parser((ActionScriptArguments, SFTConfig, ModelConfig))
     script_args, training_args, model_args = parser.parse_args_and_config()
     run_sft(script_args, training_args, model_args)

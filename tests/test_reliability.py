@@ -298,3 +298,21 @@ def test_every_script_prints_its_help(script):
                        timeout=120)
     assert r.returncode == 0, r.stderr[-2000:]
     assert r.stdout.startswith(f"usage: {Path(script).name}") and "(default:" in r.stdout
+
+
+def test_stage_logging_drops_a_library_line_repeated_every_step_and_keeps_the_rest(caplog):
+    import logging
+
+    from pipeline.cli import setup_logging
+
+    setup_logging()
+    setup_logging()  # idempotent: one filter, however often a process sets logging up
+    acc = logging.getLogger("accelerate.accelerator")
+    assert sum(type(f).__name__ == "_DropMessage" for f in acc.filters) == 1
+    with caplog.at_level(logging.INFO):
+        acc.info("[RANK 0] The used dataset had no length, returning gathered tensors. You should drop the remainder.")
+        acc.info("Gradient accumulation steps: 4")
+        logging.getLogger("pipeline.stages.sft").info("The used dataset had no length")  # only accelerate's is dropped
+    assert [(r.name, r.getMessage()) for r in caplog.records] == [
+        ("accelerate.accelerator", "Gradient accumulation steps: 4"),
+        ("pipeline.stages.sft", "The used dataset had no length")]
