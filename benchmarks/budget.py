@@ -18,7 +18,8 @@ changes only:
 
 Every checkpoint is scored by its stage on the same held-out states and generalization families (per-state
 decisions saved beside it). The table (held-out, all families together and per family, minutes) is printed and
-saved to `<out>/budget.json` and `<out>/budget.md`. Stages are resumable: a rerun skips what is finished.
+saved to `<out>/budget.json` and `<out>/budget.md`, with a plot of accuracy against the budget per arm
+(`<out>/budget.png`). Stages are resumable: a rerun skips what is finished.
 
     python benchmarks/budget.py                                  # 1k, 5k, 20k, 60k: ~4 hours on a 2-core CPU
     python benchmarks/budget.py --budgets 1000 5000 --grpo_steps 80
@@ -60,7 +61,6 @@ def scores(folder: Path) -> dict:
 
 def run(args) -> list[dict]:
     rec, out = Path(args.recipe), Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     cfg = {f.stem: yaml.safe_load(f.read_text()) for f in rec.glob("*.yaml")}
     hinted = float(cfg["traces"].get("hinted_fraction", 0.0))
     sft_overrides = dict(kv.split("=", 1) for kv in args.sft or [])
@@ -71,8 +71,13 @@ def run(args) -> list[dict]:
     lr = float(cfg["sft"]["learning_rate"])
     sft_over, grpo_over = flags(args.sft), flags(args.grpo)
     states = out / "states"
-    stage(["states", "--config", str(rec / "states.yaml"), "--out", str(states),
-           "--n", str(max(int(math.ceil(max(args.budgets) / (1 + hinted))), 1000)), *flags(args.states)])
+    n_states = states_n(args, hinted)
+    if n_states * (1 + hinted) < max(args.budgets):
+        raise SystemExit(f"budget: --states_n={n_states} gives at most {int(n_states * (1 + hinted))} teacher rows; "
+                         f"the largest of --budgets asks for {max(args.budgets)}")
+    out.mkdir(parents=True, exist_ok=True)
+    stage(["states", "--config", str(rec / "states.yaml"), "--out", str(states), "--n", str(n_states),
+           *flags(args.states)])
     tiny = out / "tiny-model"
     rows = []
     for b in args.budgets:
@@ -96,17 +101,58 @@ def run(args) -> list[dict]:
                str(d / "sft_more"), "--max_steps", str(more), "--build_tiny_model", "false",
                "--copy_warmup_steps", "0", "--warmup_steps", "0", "--learning_rate", str(lr / 10),
                "--curve_every", "0", *common])
+        more_m = manifest(d / "sft_more")
         row = {"budget": b, "traces": n, "hinted_rows": int(round(hinted * n)), "sft_steps": steps,
                "sft_passes": round(steps * step_rows / b, 2),
                "sft_minutes": round(sft_m["train_seconds"] / 60, 2), "grpo_minutes": round(grpo_s / 60, 2),
-               "more_sft_steps": more, "sft": scores(d / "sft"), "grpo": scores(d / "grpo"),
+               "more_sft_steps": more, "more_sft_minutes": round(more_m["train_seconds"] / 60, 2),
+               "sft": scores(d / "sft"), "grpo": scores(d / "grpo"),
                "more_sft": scores(d / "sft_more")}
         rows.append(row)
         tmp = out / "budget.json.tmp"
         tmp.write_text(json.dumps(rows, indent=2) + "\n")
         os.replace(tmp, out / "budget.json")
     (out / "budget.md").write_text(table(rows) + "\n")
+    plot(rows, out / "budget.png")
     return rows
+
+
+def plot(rows: list[dict], path: Path) -> None:
+    """Held-out and family error against the teacher budget, one line per arm, both axes log-scaled (a relative
+    error cut, GRPO's bar, is the same distance at every budget). An error of 0 is drawn at 0.01 %."""
+    import matplotlib.pyplot as plt
+
+    x = [r["budget"] for r in rows]
+    fig, axes = plt.subplots(1, 2, figsize=(9, 3.4), sharey=True)
+    for ax, key, title in zip(axes, ("heldout", "families"), ("held-out states", "generalization families")):
+        for (arm, label), style in zip(ARMS.items(), ("o-", "s-", "^--")):
+            ax.plot(x, [max(100 * (1 - r[arm][key]), 0.01) if r[arm][key] is not None else float("nan")
+                        for r in rows], style, label=label)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xticks(x, [f"{b:,}" for b in x])
+        ax.minorticks_off()
+        ax.set_xlabel("teacher rows (hinted included)")
+        ax.set_title(title, fontsize=10)
+        ax.grid(alpha=0.3)
+    axes[0].set_ylabel("greedy error, %")
+    axes[0].legend(fontsize=8)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
+# the default sweep's largest budget: the shared states' size must not follow the budgets a run asks for, or a
+# rerun with fewer of them (`--budgets 1000 5000` after the full sweep) would redraw the states and, through them,
+# retrain every finished budget
+STATES_FOR = 60000
+
+
+def states_n(args, hinted: float) -> int:
+    """Training states shared by every budget: --states_n, else enough for max(60,000, the largest budget) rows."""
+    if args.states_n is not None:
+        return args.states_n
+    return max(int(math.ceil(max(STATES_FOR, *args.budgets) / (1 + hinted))), 1000)
 
 
 def flags(pairs: list[str] | None) -> list[str]:
@@ -124,7 +170,7 @@ def table(rows: list[dict]) -> str:
             f"{pct(r['sft']['heldout'])} / {pct(r['sft']['families'])} | "
             f"{pct(r['grpo']['heldout'])} / {pct(r['grpo']['families'])} "
             f"({r['grpo_minutes']}) | {pct(r['more_sft']['heldout'])} / {pct(r['more_sft']['families'])} "
-            f"({r['more_sft_steps']} steps) |" for r in rows]
+            f"({r['more_sft_steps']} steps, {r['more_sft_minutes']} min) |" for r in rows]
     fams = list(dict.fromkeys(f for r in rows for arm in ARMS for f in r[arm]["per_family"]))  # the stages' order
     per = [f"| teacher rows | arm | {' | '.join(fams)} |", "|---|---|" + "---|" * len(fams)]
     per += [f"| {r['budget']:,} | {label} | " + " | ".join(pct(r[arm]["per_family"].get(f)) for f in fams) + " |"
@@ -144,14 +190,18 @@ def main(argv: list[str] | None = None) -> list[dict]:
     ap.add_argument("--min_sft_steps", type=int, default=200)
     ap.add_argument("--max_sft_steps", type=int, default=1200)
     ap.add_argument("--grpo_steps", type=int, default=100)
+    ap.add_argument("--states_n", type=int, default=None,
+                    help="training states shared by every budget (default: enough for max(60,000, the largest "
+                         "budget) teacher rows, the same whichever budgets a run asks for, so a rerun with fewer "
+                         "reuses every finished stage)")
     ap.add_argument("--sft", nargs="*", metavar="KEY=VALUE", help="overrides of every SFT run (e.g. eval_n=500)")
     ap.add_argument("--grpo", nargs="*", metavar="KEY=VALUE", help="overrides of every GRPO run")
     ap.add_argument("--states", nargs="*", metavar="KEY=VALUE", help="overrides of the states stage (e.g. n_test=500)")
     args = ap.parse_args(argv)
     if not args.budgets or min(args.budgets) < 1:
         ap.error(f"--budgets={args.budgets}; allowed: integers >= 1")
-    for name in ("sft_epochs", "min_sft_steps", "max_sft_steps", "grpo_steps"):
-        if getattr(args, name) <= 0:
+    for name in ("sft_epochs", "min_sft_steps", "max_sft_steps", "grpo_steps", "states_n"):
+        if getattr(args, name) is not None and getattr(args, name) <= 0:
             ap.error(f"--{name}={getattr(args, name)}; allowed: a number > 0")
     if args.min_sft_steps > args.max_sft_steps:
         ap.error(f"--min_sft_steps={args.min_sft_steps} > --max_sft_steps={args.max_sft_steps}")

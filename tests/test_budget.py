@@ -23,9 +23,9 @@ def test_budget_benchmark_micro(tmp_path, monkeypatch):
 
     monkeypatch.chdir(ROOT)
     out = tmp_path / "budget"
-    rows = budget.main(["--budgets", "60", "120", "--out", str(out), "--min_sft_steps", "3", "--max_sft_steps", "6",
-                        "--sft_epochs", "2", "--grpo_steps", "2", "--sft", *SFT, "--grpo", *GRPO,
-                        "--states", "n_test=16"])
+    flags = ["--out", str(out), "--min_sft_steps", "3", "--max_sft_steps", "6", "--sft_epochs", "2",
+             "--grpo_steps", "2", "--states_n", "1000", "--sft", *SFT, "--grpo", *GRPO, "--states", "n_test=16"]
+    rows = budget.main(["--budgets", "60", "120", *flags])
     assert [r["budget"] for r in rows] == [60, 120]
     for r in rows:
         # the teacher budget counts the hinted rows (the recipe adds 10 %)
@@ -44,7 +44,30 @@ def test_budget_benchmark_micro(tmp_path, monkeypatch):
             assert 0.0 <= r[arm]["heldout"] <= 1.0 and set(r[arm]["per_family"]) >= {"unit_F"}
         more = json.loads((out / f"b{r['budget']}" / "sft_more" / "manifest.json").read_text())
         assert more["global_step"] == r["more_sft_steps"]  # the same minutes GRPO took, in SFT steps
+        assert r["more_sft_minutes"] == round(more["train_seconds"] / 60, 2)  # what those steps took, measured
     saved = json.loads((out / "budget.json").read_text())
     assert saved == rows and "| 120 |" in (out / "budget.md").read_text()
+    assert (out / "budget.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"  # the plot of the table
+    # a rerun with fewer budgets reuses every finished stage: nothing is redrawn or retrained
+    done = {p: p.read_text() for p in out.rglob("manifest.json")}
+    assert budget.main(["--budgets", "60", *flags]) == rows[:1]
+    assert {p: p.read_text() for p in out.rglob("manifest.json")} == done
     with pytest.raises(SystemExit):
         budget.main(["--budgets", "0"])
+
+
+def test_budget_states_do_not_follow_the_budgets_a_run_asks_for():
+    import argparse
+
+    import budget
+
+    ns = lambda *b, n=None: argparse.Namespace(budgets=list(b), states_n=n)  # noqa: E731
+    full = budget.states_n(ns(1000, 5000, 20000, 60000), 1 / 9)
+    assert full == 54000 and budget.states_n(ns(1000, 5000), 1 / 9) == full == budget.states_n(ns(60000), 1 / 9)
+    assert budget.states_n(ns(120000), 0.0) == 120000  # a budget above the default sweep's gets enough states
+    assert budget.states_n(ns(1000, n=700), 0.1) == 700
+    # the paper recipe adds 11.12 % hinted rows: 700 states make at most 777 rows
+    with pytest.raises(SystemExit, match=r"--states_n=700 gives at most 777 teacher rows; the largest of "
+                                         r"--budgets asks for 1000"):
+        budget.main(["--budgets", "1000", "--states_n", "700", "--out", "/nonexistent/never-made"])
+    assert not Path("/nonexistent").exists()  # refused before anything was made
