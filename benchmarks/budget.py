@@ -18,7 +18,7 @@ changes only:
 
 Every checkpoint is scored by its stage on the same held-out states and generalization families (per-state
 decisions saved beside it). The table (held-out, all families together and per family, minutes) is printed and
-saved to `<out>/budget.json` and `<out>/budget.md`, with a plot of accuracy against the budget per arm
+saved to `<out>/budget.json` and `<out>/budget.md`, with a plot of the error against the budget per arm
 (`<out>/budget.png`). Stages are resumable: a rerun skips what is finished.
 
     python benchmarks/budget.py                                  # 1k, 5k, 20k, 60k: ~4 hours on a 2-core CPU
