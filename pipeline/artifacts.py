@@ -73,14 +73,43 @@ def read_manifest(out: str | Path) -> dict[str, Any] | None:
         return None
 
 
+def _is_checkpoint(folder: Path) -> bool:
+    return (folder / "trainer_state.json").is_file()
+
+
+def content_digest(folder: str | Path) -> str:
+    """SHA-256 of what an artifact holds: every file's path and bytes, except the manifests (they carry a finish
+    time), the cards (README.md: descriptions, not data) and trainer checkpoints (folders holding
+    trainer_state.json: resumption points that no later stage reads). Two makings of the same data by the same
+    code (a redrawn states set, retraced traces) give the same digest."""
+    root = Path(folder)
+    h = hashlib.sha256()
+    for dirpath, dirnames, filenames in os.walk(root):
+        d = Path(dirpath)
+        dirnames[:] = sorted(n for n in dirnames if not n.startswith(".") and not _is_checkpoint(d / n))
+        for name in sorted(filenames):
+            if name in (MANIFEST, "README.md") or name.startswith("."):
+                continue
+            rel = (d / name).relative_to(root).as_posix()
+            with open(d / name, "rb") as f:
+                h.update(rel.encode() + b"\0" + hashlib.file_digest(f, "sha256").digest())
+    return h.hexdigest()[:16]
+
+
 def input_identity(*paths: Any) -> list[dict[str, Any] | None]:
-    """What an output was made from: each input artifact's config hash and finish time (None: not an artifact).
-    Part of a stage's freshness key, so a rebuilt input makes its outputs stale."""
+    """What an output was made from: each input artifact's config hash and content digest (None: not an artifact).
+    Part of a stage's freshness key, so an input rebuilt with other content makes its outputs stale, and one rebuilt
+    with the same content (a forced or flip-flopped upstream stage that made the same data) does not. An artifact
+    written before manifests carried a digest is known by its finish time, as then."""
     out = []
     for p in paths:
         m = read_manifest(p) if p else None
-        out.append(None if m is None else {"path": str(p), "config_hash": m.get("config_hash"),
-                                           "finished_at": m.get("finished_at")})
+        if m is None:
+            out.append(None)
+        elif m.get("content_digest"):
+            out.append({"path": str(p), "config_hash": m.get("config_hash"), "content": m["content_digest"]})
+        else:
+            out.append({"path": str(p), "config_hash": m.get("config_hash"), "finished_at": m.get("finished_at")})
     return out
 
 
@@ -202,6 +231,7 @@ def write_manifest(folder: str | Path, config: Any, stage: str, extra: dict | No
         "config_hash": config_hash(config, ignore),
         "versions": versions(),
         "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+        "content_digest": content_digest(folder),
         "complete": True,
         **(extra or {}),
     }

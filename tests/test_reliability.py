@@ -103,6 +103,55 @@ def test_traces_rerun_when_the_states_were_rebuilt(tmp_path, capsys):
     assert all((r["T"], r["T_low"], r["a_prev"]) in new for r in load_from_disk(str(t))["train"])
 
 
+def test_traces_kept_when_the_states_were_remade_with_the_same_content(tmp_path, capsys):
+    """A states folder deleted and made again by the same config holds the same data: its traces stay fresh
+    (found in the budget sweep: a redrawn states set retrained every budget)."""
+    import shutil
+
+    s, t = tmp_path / "s", tmp_path / "t"
+    main(["states", "--n", "50", "--n_test", "0", "--seed", "1", "--out", str(s)])
+    main(["traces", "--states", str(s), "--out", str(t), "--n", "20"])
+    before = (t / "manifest.json").read_text()
+    digest = json.loads((s / "manifest.json").read_text())["content_digest"]
+    shutil.rmtree(s)
+    import time
+
+    time.sleep(1.1)  # a new finish time
+    main(["states", "--n", "50", "--n_test", "0", "--seed", "1", "--out", str(s)])
+    assert json.loads((s / "manifest.json").read_text())["content_digest"] == digest
+    capsys.readouterr()
+    main(["traces", "--states", str(s), "--out", str(t), "--n", "20"])
+    assert (t / "manifest.json").read_text() == before
+
+
+def test_content_digest_covers_data_not_manifests_cards_or_checkpoints(tmp_path):
+    from pipeline.artifacts import content_digest, input_identity, write_manifest
+
+    a = tmp_path / "a"
+    (a / "train").mkdir(parents=True)
+    (a / "train" / "data.arrow").write_bytes(b"rows")
+    (a / "checkpoint-5").mkdir()
+    (a / "checkpoint-5" / "trainer_state.json").write_text("{}")
+    write_manifest(a, {"k": 1}, "states")
+    d = content_digest(a)
+    (a / "README.md").write_text("a new card")
+    (a / "checkpoint-5" / "optimizer.pt").write_bytes(b"moments")
+    write_manifest(a, {"k": 1}, "states")
+    assert content_digest(a) == d
+    assert input_identity(a) == [{"path": str(a), "config_hash": json.loads((a / "manifest.json").read_text())
+                                  ["config_hash"], "content": d}]
+    (a / "train" / "data.arrow").write_bytes(b"rowz")
+    assert content_digest(a) != d
+    (a / "train" / "data.arrow").write_bytes(b"rows")
+    (a / "train" / "data.arrow").rename(a / "train" / "data2.arrow")  # a file's name is content too
+    assert content_digest(a) != d
+    # an artifact written before manifests carried a digest is known by its finish time
+    m = json.loads((a / "manifest.json").read_text())
+    del m["content_digest"]
+    (a / "manifest.json").write_text(json.dumps(m))
+    assert input_identity(a)[0]["finished_at"] == m["finished_at"] and "content" not in input_identity(a)[0]
+
+
 # ---- D7: the gym env follows Gymnasium's conventions -------------------------------------------------------
 def test_env_conventions():
     import gymnasium as gym
