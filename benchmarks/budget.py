@@ -19,7 +19,8 @@ changes only:
 Every checkpoint is scored by its stage on the same held-out states and generalization families (per-state
 decisions saved beside it). The table (held-out, all families together and per family, minutes) is printed and
 saved to `<out>/budget.json` and `<out>/budget.md`, with a plot of the error against the budget per arm
-(`<out>/budget.png`). Stages are resumable: a rerun skips what is finished.
+(`<out>/budget.png`). Stages are resumable: a rerun skips what is finished. The table keeps the rows of earlier
+runs in the same `--out` made with the same settings, so budgets can be run a few at a time.
 
     python benchmarks/budget.py                                  # 1k, 5k, 20k, 60k: ~4 hours on a 2-core CPU
     python benchmarks/budget.py --budgets 1000 5000 --grpo_steps 80
@@ -79,6 +80,8 @@ def run(args) -> list[dict]:
     stage(["states", "--config", str(rec / "states.yaml"), "--out", str(states), "--n", str(n_states),
            *flags(args.states)])
     tiny = out / "tiny-model"
+    settings = sweep_settings(args, cfg, n_states)
+    earlier = earlier_rows(out, settings, args.budgets)
     rows = []
     for b in args.budgets:
         d = out / f"b{b}"
@@ -107,14 +110,44 @@ def run(args) -> list[dict]:
                "sft_minutes": round(sft_m["train_seconds"] / 60, 2), "grpo_minutes": round(grpo_s / 60, 2),
                "more_sft_steps": more, "more_sft_minutes": round(more_m["train_seconds"] / 60, 2),
                "sft": scores(d / "sft"), "grpo": scores(d / "grpo"),
-               "more_sft": scores(d / "sft_more")}
+               "more_sft": scores(d / "sft_more"), "settings": settings}
         rows.append(row)
         tmp = out / "budget.json.tmp"
-        tmp.write_text(json.dumps(rows, indent=2) + "\n")
+        tmp.write_text(json.dumps(merged(earlier, rows), indent=2) + "\n")
         os.replace(tmp, out / "budget.json")
-    (out / "budget.md").write_text(table(rows) + "\n")
-    plot(rows, out / "budget.png")
+    table_rows = merged(earlier, rows)
+    (out / "budget.md").write_text(table(table_rows) + "\n")
+    plot(table_rows, out / "budget.png")
     return rows
+
+
+def sweep_settings(args, cfg: dict, n_states: int) -> dict:
+    """What makes a row comparable with another: the recipe's configs and every flag of the sweep but the budgets."""
+    from pipeline.artifacts import config_hash
+
+    return {"recipe": config_hash(cfg), "states_n": n_states, "sft_epochs": args.sft_epochs,
+            "min_sft_steps": args.min_sft_steps, "max_sft_steps": args.max_sft_steps, "grpo_steps": args.grpo_steps,
+            "sft": args.sft or [], "grpo": args.grpo or [], "states": args.states or []}
+
+
+def earlier_rows(out: Path, settings: dict, budgets: list[int]) -> list[dict]:
+    """The rows of an earlier run in `out` that this one keeps in its table: made with the same settings, for the
+    budgets this run does not ask for (so `--budgets 20000 60000` after `--budgets 1000 5000` tables all four). An
+    earlier budget.json holding rows made otherwise is kept aside as budget.<n>.json, never overwritten."""
+    path = out / "budget.json"
+    if not path.is_file():
+        return []
+    prev = json.loads(path.read_text())
+    keep = [r for r in prev if r.get("settings") == settings and r["budget"] not in budgets]
+    if any(r.get("settings") != settings for r in prev):
+        n = 1 + sum(1 for _ in out.glob("budget.*.json"))
+        os.replace(path, out / f"budget.{n}.json")
+        print(f"budget: {path} held rows made with other settings; kept as {out / f'budget.{n}.json'}")
+    return keep
+
+
+def merged(earlier: list[dict], rows: list[dict]) -> list[dict]:
+    return sorted(earlier + rows, key=lambda r: r["budget"])
 
 
 def plot(rows: list[dict], path: Path) -> None:
@@ -209,7 +242,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     if bad:
         ap.error(f"--states/--sft/--grpo entry {bad[0]!r}; allowed: KEY=VALUE")
     rows = run(args)
-    print(table(rows))
+    print(table(json.loads((Path(args.out) / "budget.json").read_text())))
     return rows
 
 

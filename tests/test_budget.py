@@ -52,6 +52,8 @@ def test_budget_benchmark_micro(tmp_path, monkeypatch):
     done = {p: p.read_text() for p in out.rglob("manifest.json")}
     assert budget.main(["--budgets", "60", *flags]) == rows[:1]
     assert {p: p.read_text() for p in out.rglob("manifest.json")} == done
+    # ... and its table keeps the other budget's row of the earlier run (same settings)
+    assert json.loads((out / "budget.json").read_text()) == rows and "| 120 |" in (out / "budget.md").read_text()
     with pytest.raises(SystemExit):
         budget.main(["--budgets", "0"])
 
@@ -71,3 +73,20 @@ def test_budget_states_do_not_follow_the_budgets_a_run_asks_for():
                                          r"--budgets asks for 1000"):
         budget.main(["--budgets", "1000", "--states_n", "700", "--out", "/nonexistent/never-made"])
     assert not Path("/nonexistent").exists()  # refused before anything was made
+
+
+def test_budget_table_keeps_only_rows_made_with_the_same_settings(tmp_path, capsys):
+    import budget
+
+    same, other = {"grpo_steps": 100}, {"grpo_steps": 80}
+    rows = [{"budget": 1000, "settings": same}, {"budget": 5000, "settings": same}]
+    (tmp_path / "budget.json").write_text(json.dumps(rows))
+    # budgets this run makes again are its own; the others are carried over, in budget order
+    assert budget.earlier_rows(tmp_path, same, [5000, 20000]) == rows[:1]
+    assert budget.merged(rows[:1], [{"budget": 500}]) == [{"budget": 500}, rows[0]]
+    assert (tmp_path / "budget.json").exists()
+    # rows made otherwise are not tabled with this run's, and the file holding them is kept aside, not lost
+    assert budget.earlier_rows(tmp_path, other, [20000]) == []
+    assert json.loads((tmp_path / "budget.1.json").read_text()) == rows and not (tmp_path / "budget.json").exists()
+    assert "other settings" in capsys.readouterr().out
+    assert budget.earlier_rows(tmp_path / "none", same, [1000]) == []
