@@ -91,8 +91,11 @@ def content_digest(folder: str | Path) -> str:
             if name in (MANIFEST, "README.md") or name.startswith("."):
                 continue
             rel = (d / name).relative_to(root).as_posix()
-            with open(d / name, "rb") as f:
-                h.update(rel.encode() + b"\0" + hashlib.file_digest(f, "sha256").digest())
+            f = hashlib.sha256()
+            with open(d / name, "rb") as fh:
+                for chunk in iter(lambda: fh.read(1 << 20), b""):
+                    f.update(chunk)
+            h.update(rel.encode() + b"\0" + f.digest())
     return h.hexdigest()[:16]
 
 
