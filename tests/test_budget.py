@@ -56,6 +56,20 @@ def test_budget_benchmark_micro(tmp_path, monkeypatch):
     assert json.loads((out / "budget.json").read_text()) == rows and "| 120 |" in (out / "budget.md").read_text()
     with pytest.raises(SystemExit):
         budget.main(["--budgets", "0"])
+    # self-training on the budget's warm-up: the teacher's rows plus the kept self-written ones, each verified
+    import self_train
+
+    st = tmp_path / "self"
+    args = ["--model", str(out / "b60" / "sft"), "--traces", str(out / "b60" / "traces"), "--states",
+            str(out / "states"), "--n", "24", "--start", "0", "--samples", "1", "--batch_size", "8",
+            "--max_new_tokens", "64", "--out", str(st)]
+    stats = self_train.main(args)
+    ds = load_from_disk(str(st))["train"]
+    teacher = load_from_disk(str(out / "b60" / "traces"))["train"]
+    assert stats["rows"] == len(ds) == len(teacher) + stats["kept"] and stats["states"] <= 24
+    assert ds["teacher"].count("self") == stats["kept"] and (st / "spec_range.json").is_file()
+    assert json.loads((st / "manifest.json").read_text())["stage"] == "self_train"
+    assert self_train.main(args)["rows"] == stats["rows"]  # its own earlier output is replaced, not refused
 
 
 def test_budget_states_do_not_follow_the_budgets_a_run_asks_for():
@@ -90,3 +104,29 @@ def test_budget_table_keeps_only_rows_made_with_the_same_settings(tmp_path, caps
     assert json.loads((tmp_path / "budget.1.json").read_text()) == rows and not (tmp_path / "budget.json").exists()
     assert "other settings" in capsys.readouterr().out
     assert budget.earlier_rows(tmp_path / "none", same, [1000]) == []
+
+
+def test_self_train_keeps_only_answers_through_the_rules_lines(tmp_path):
+    """benchmarks/self_train.py's filter: the rules' own trace is kept; an answer after a miscopied digit, a wrong
+    answer and an unparsable one are not."""
+    import re
+
+    import self_train
+    from datasets import load_from_disk
+
+    from pipeline.cli import main as cli
+    from pipeline.rewards import make_verified_action_reward
+    from pipeline.teachers import RuleTeacher
+
+    cli(["states", "--n", "40", "--n_test", "0", "--seed", "3", "--out", str(tmp_path / "s")])
+    rows = load_from_disk(str(tmp_path / "s"))["train"].to_list()
+    good = RuleTeacher().traces(rows)
+    reward = make_verified_action_reward()
+    assert self_train.verified(reward, rows, good).all()
+    # the same answers after a changed digit in the first reasoning line: whatever the action, wrong lines
+    miscopied = [re.sub(r"\d", lambda m: str((int(m.group()) + 1) % 10), g, count=1) for g in good]
+    assert not self_train.verified(reward, rows, miscopied).any()
+    wrong = [g.replace(f"<answer>{g.split('<answer>')[1].split('</answer>')[0]}</answer>", "<answer>9</answer>")
+             for g in good]
+    assert not self_train.verified(reward, rows, wrong).any()
+    assert not self_train.verified(reward, rows, ["no answer"] * len(rows)).any()
