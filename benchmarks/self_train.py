@@ -90,7 +90,9 @@ def run(args) -> dict:
               f"({time.perf_counter() - t0:.0f} s)", flush=True)
     mine = [{**rows[i], "completion": [{"role": "assistant", "content": c}], "teacher": "self", "hinted": False}
             for i, c in sorted(kept.items())]
-    both = concatenate_datasets([teacher, Dataset.from_list(mine, features=teacher.features)]).shuffle(seed=args.seed)
+    # from_dict, not from_list: an agent that verifies nothing keeps no rows, and from_list([]) has no columns
+    own = Dataset.from_dict({k: [r[k] for r in mine] for k in teacher.features}, features=teacher.features)
+    both = concatenate_datasets([teacher, own]).shuffle(seed=args.seed)
     stats = {"states": len(rows), "greedy_right": right, "greedy_verified": int(ok.sum()), "others": len(others),
              "kept_by_sampling": sum(1 for i in others if i in kept), "kept": len(kept),
              "teacher_rows": len(teacher), "rows": len(both), "seconds": round(time.perf_counter() - t0, 1)}
