@@ -179,15 +179,57 @@ def train_resumable(trainer: Any, tok: Any, training_args: Any, stage: str, key:
     out = str(training_args.output_dir)
     if resume is _FIND:
         resume = resume_checkpoint(out, key, training_args.resume_from_checkpoint)
+    before = 0.0
     if resume:
         logger.info("%s: resuming from %s", stage, resume)
+        before = checkpoint_seconds(resume)
+        if before is None:
+            logger.warning("%s: %s does not record the seconds its steps took (made before checkpoints did): the "
+                           "stage's train_seconds counts this run's steps only", stage, resume)
+            before = 0.0
+    trainer.add_callback(train_clock(before))
     t0 = time.perf_counter()
     result = trainer.train(resume_from_checkpoint=resume)
-    seconds = time.perf_counter() - t0
+    seconds = before + time.perf_counter() - t0
     trainer.save_model(out)  # the main process writes (trainer.save_model knows the ranks)
     if trainer.is_world_process_zero():
         tok.save_pretrained(out)
     return result, seconds
+
+
+SECONDS_FILE = "train_seconds.json"
+
+
+def checkpoint_seconds(folder: str | Path) -> float | None:
+    """The training seconds a checkpoint's steps took, all runs that made them together (None: not recorded)."""
+    try:
+        return float(json.loads((Path(folder) / SECONDS_FILE).read_text())["train_seconds"])
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+
+
+def train_clock(before: float = 0.0) -> Any:
+    """A trainer callback that writes into every checkpoint the training seconds its steps took (those of the run
+    it resumed from included), so a resumed stage reports the time of all its steps, not of its last run's only
+    (the budget benchmark turns a stage's seconds per step into another arm's "same minutes")."""
+    from transformers import TrainerCallback
+
+    class TrainClock(TrainerCallback):
+        def __init__(self) -> None:
+            self.t0 = time.perf_counter()
+
+        def on_train_begin(self, args, state, control, **kwargs):
+            self.t0 = time.perf_counter()
+
+        def on_save(self, args, state, control, **kwargs):
+            folder = Path(args.output_dir) / f"checkpoint-{state.global_step}"
+            if state.is_world_process_zero and folder.is_dir():
+                from .artifacts import write_json_atomic
+
+                write_json_atomic(folder / SECONDS_FILE, {"train_seconds": before + time.perf_counter() - self.t0,
+                                                          "global_step": state.global_step})
+
+    return TrainClock()
 
 
 def resume_checkpoint(out: str, key: Any = None, explicit: str | None = None) -> str | None:

@@ -65,12 +65,19 @@ def test_grpo_resumes_from_checkpoint(sft_model, caplog):
                                  pass_rate_filter=False, prompt_pool=64)
     run_grpo(script, grpo_args(out, max_steps=2, save_strategy="steps", save_steps=2), model)
     assert (out / "checkpoint-2").is_dir()
+    # the checkpoint records the seconds its steps took, so a resumed stage counts them in its train_seconds
+    clock = json.loads((out / "checkpoint-2" / "train_seconds.json").read_text())
+    first = json.loads((out / "manifest.json").read_text())["train_seconds"]
+    assert clock["global_step"] == 2 and 0 < clock["train_seconds"] <= first + 0.1
+    (out / "checkpoint-2" / "train_seconds.json").write_text(json.dumps({"train_seconds": 1000.0}))  # a long run
     (out / "manifest.json").unlink()  # as if the run had been killed after its checkpoint
     import logging
     caplog.set_level(logging.INFO)
     run_grpo(script, grpo_args(out, max_steps=3, save_strategy="steps", save_steps=2), model)
     assert "resuming from" in caplog.text and "checkpoint-2" in caplog.text
-    assert json.loads((out / "manifest.json").read_text())["global_step"] == 3
+    m = json.loads((out / "manifest.json").read_text())
+    assert m["global_step"] == 3
+    assert 1000.0 < m["train_seconds"] < 1000.0 + 10 * first  # the resumed-from steps' seconds + this run's step
 
 
 def test_grpo_wandb_offline(sft_model, monkeypatch, tmp_path):
