@@ -29,13 +29,11 @@ import numpy as np
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-STATE_KEYS = ("T", "T_set", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev", "expert_action",
-              "rule", "unit")
-
-
 def verified(reward, rows: list[dict], completions: list[str]) -> np.ndarray:
     """True where the verified reward scores the completion `correct` (1.0 in its table)."""
-    kw = {k: [r[k] for r in rows] for k in STATE_KEYS}
+    from pipeline.stages.traces import STATE_COLUMNS  # the state and ground-truth columns a reward reads
+
+    kw = {k: [r[k] for r in rows] for k in STATE_COLUMNS}
     scores = reward(prompts=[r["prompt"] for r in rows],
                     completions=[[{"role": "assistant", "content": c}] for c in completions], **kw)
     return np.asarray(scores) == 1.0
