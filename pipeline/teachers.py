@@ -214,6 +214,33 @@ _HINT_TEMPLATES = {
 }
 
 
+HINT_LINE = "hint"  # a hinted completion's first reasoning line names the hint's rule: `hint upper_band`
+
+
+def with_hint_line(completion: str, rule: str) -> str:
+    """The completion with `hint <rule>` as the first line of its reasoning: the agent says which rule the hint
+    points at before the rules' own lines, so what a hint says reaches the answer (docs/method.md §5)."""
+    if rule not in RULES:
+        raise ValueError(f"hint line rule={rule!r}; allowed: {list(RULES)}")
+    head, sep, rest = completion.partition("<think>")
+    if not sep:
+        raise ValueError("hint line: the completion has no <think> block to open with the hint's rule")
+    return f"{head}<think>\n{HINT_LINE} {rule}\n{rest.lstrip(chr(10))}"
+
+
+def random_wrong_rules(rows: Sequence[dict[str, Any]], seed: int) -> list[str | None]:
+    """For each row, the rule a uniformly drawn wrong action points at (`rules.rule_of_action`; None for +-1), as
+    a failure's hint gets it ("It is not X.")."""
+    from .rules import ACTIONS, rule_of_action
+
+    rng = np.random.default_rng(seed)
+    out = []
+    for r in rows:
+        wrong = [a for a in ACTIONS if a != int(r["expert_action"])]
+        out.append(rule_of_action(int(wrong[int(rng.integers(len(wrong)))])))
+    return out
+
+
 def rule_hint(rule: str, wrong_rule: str | None, variant: int = 0) -> str:
     """A hint that names the overlooked boundary or rule; never the action."""
     t = _HINT_TEMPLATES[rule]

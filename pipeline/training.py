@@ -548,10 +548,14 @@ def rule_credit_grpo_class() -> type:
     alike, so a right answer after a miscopy (or a wrong one after right steps) teaches little."""
     from trl import GRPOTrainer
 
-    from .teachers import RuleTeacher
+    from .teachers import RuleTeacher, with_hint_line
     from .text import unit_of_prompt
 
     teacher = RuleTeacher("digits")
+
+    def expected(row: dict) -> str:  # a hinted prompt of a `hint_line` agent: the trace opens with the hint's rule
+        trace = teacher.trace(row)
+        return with_hint_line(trace, row["hint_rule"]) if row.get("hint_rule") else trace
 
     class RuleCreditGRPOTrainer(GRPOTrainer):
         def _generate_and_score_completions(self, inputs):
@@ -562,7 +566,7 @@ def rule_credit_grpo_class() -> type:
             for row, seq, m in zip(inputs, ids, mask):
                 toks = seq[m.bool()].tolist()
                 unit = row.get("unit") or unit_of_prompt(row["prompt"])
-                d = rule_divergence(tok.decode(toks, skip_special_tokens=True), teacher.trace({**row, "unit": unit}))
+                d = rule_divergence(tok.decode(toks, skip_special_tokens=True), expected({**row, "unit": unit}))
                 divergence.append(None if d is None or not toks else token_at(tok, toks, d))
             out["advantages"] = credit_advantages(out["advantages"], ids.size(1), divergence)
             mode = "train" if self.model.training else "eval"

@@ -228,3 +228,17 @@ def test_unit_copy_drills_rule_rows_copy_the_unit_from_the_prompt():
     assert any(r["prompt"][0]["content"].startswith("prev=0 ") for r in rule_rows)
     with pytest.raises(ValueError, match="rule_share"):
         unit_copy_drills(4, rule_share=1.5)
+
+
+def test_with_hint_line_opens_the_reasoning_and_refuses_what_it_cannot_mark():
+    from pipeline.teachers import RuleTeacher, with_hint_line
+    from pipeline.text import parse_completion
+
+    row = dict(T=253, T_low=200, T_high=240, T_safe_low=150, T_safe_high=290, a_prev=0, unit="Q")
+    c = with_hint_line(RuleTeacher().trace(row), "upper_band")
+    p = parse_completion(c, "Q")
+    assert p.action == -1 and p.reasoning.strip().split("\n")[0] == "hint upper_band"
+    with pytest.raises(ValueError, match="rule='up'; allowed: \\['safety_high'"):
+        with_hint_line(c, "up")
+    with pytest.raises(ValueError, match="no <think> block"):
+        with_hint_line("<answer>-Q</answer>", "upper_band")

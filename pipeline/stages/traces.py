@@ -33,6 +33,11 @@ class TracesConfig:
     hinted_fraction: float = field(default=0.0, metadata={
         "help": "Off by default (the paper's claim is zero-shot correction): add this share of extra rows whose "
                 "prompt carries a rule-teacher Wait... hint, so the action agent learns to read hints."})
+    hint_line: bool = field(default=False, metadata={
+        "help": "Hinted rows' completions open their reasoning with `hint <rule>`, the rule the hint points at, "
+                "before the rules' own lines, and their hints say what the answer is not (`It is not X.`) as a "
+                "failure's hint does; so the agent learns to act on what a hint says, not only to tolerate it. "
+                "Off: the hinted rows keep the unhinted completion."})
     push_to_hub: str | None = field(default=None, metadata={"help": "Hub dataset repo id to push to."})
     overwrite: bool = field(default=False, metadata={"help": "Rebuild even if a fresh artifact exists."})
 
@@ -48,20 +53,28 @@ class TracesConfig:
 
 
 def _add_hinted(ds, cfg: TracesConfig):
-    """Extra rows whose user turn ends with a rule-teacher hint (as a failure would get), same completion."""
+    """Extra rows whose user turn ends with a rule-teacher hint (as a failure would get): the same completion, or
+    with `hint_line` the completion opening with the hint's rule and a hint that names a wrong rule as well."""
     from datasets import concatenate_datasets
 
-    from ..teachers import RuleTeacher
+    from ..teachers import RuleTeacher, random_wrong_rules, with_hint_line
     from ..text import with_hint
 
     rng = np.random.default_rng(cfg.seed + 1)
     k = int(round(cfg.hinted_fraction * len(ds)))
     pick = rng.permutation(len(ds))[:k].tolist()
     sub = ds.select(pick)
-    hints = RuleTeacher().hints(sub.select_columns(list(STATE_COLUMNS)).to_list(), cfg.seed)
+    rows = sub.select_columns(list(STATE_COLUMNS)).to_list()
+    if cfg.hint_line:
+        rows = [{**r, "wrong_rule": w} for r, w in zip(rows, random_wrong_rules(rows, cfg.seed + 2))]
+    hints = RuleTeacher().hints(rows, cfg.seed)
 
     def add(row, i):
-        return {"prompt": with_hint(row["prompt"], hints[i]), "hinted": True}
+        out = {"prompt": with_hint(row["prompt"], hints[i]), "hinted": True}
+        if cfg.hint_line:
+            msg = row["completion"][0]
+            out["completion"] = [{**msg, "content": with_hint_line(msg["content"], row["rule"])}]
+        return out
 
     return concatenate_datasets([ds, sub.map(add, with_indices=True)])
 
