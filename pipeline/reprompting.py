@@ -95,11 +95,30 @@ class ModelRepromptAgent:
     def from_path(cls, path: str, device: str | None = None, **kw: Any) -> ModelRepromptAgent:
         from .agents import TransformersBackend
 
-        return cls(TransformersBackend.from_path(path, device, max_new_tokens=48, **kw))
+        return cls(TransformersBackend.from_path(path, device, max_new_tokens=reprompt_max_new_tokens(path), **kw))
 
     def hints(self, failures, seed: int = 0) -> list[str | None]:
         gens = self.backend.generate([reprompt_prompt(f) for f in failures], do_sample=False)
-        return [g.text.strip() or None for g in gens]
+        return [hint_of(g.text) for g in gens]
+
+
+# a hint is ~25 tokens; an agent trained with `hints.reasoning` writes the rules' lines (~50) before it
+HINT_MAX_NEW_TOKENS, REASONED_HINT_MAX_NEW_TOKENS = 48, 128
+REPROMPT_AGENT_FILE = "reprompt_agent.json"  # beside a distilled Reprompt Agent: {"reasoning", "max_new_tokens"}
+
+
+def reprompt_max_new_tokens(path: str | Path) -> int:
+    """The completion budget a distilled Reprompt Agent was trained for (its REPROMPT_AGENT_FILE; 48 without)."""
+    import json
+
+    f = Path(path) / REPROMPT_AGENT_FILE
+    return int(json.loads(f.read_text())["max_new_tokens"]) if f.is_file() else HINT_MAX_NEW_TOKENS
+
+
+def hint_of(text: str) -> str | None:
+    """The hint in a Reprompt Agent's output: what follows its reasoning (`</think>`), or all of it."""
+    head, sep, tail = text.rpartition("</think>")
+    return (tail if sep else text).strip() or None
 
 
 def hint_quality(agent: ModelRepromptAgent, failures: list[dict[str, Any]]) -> dict[str, float]:

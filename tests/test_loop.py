@@ -307,3 +307,37 @@ def test_evaluate_lockstep_pool_saves_the_same_runs(tmp_path):
                                                                       "remap_twin"]
     pooled = load_from_disk(str(tmp_path / "b" / "hrbc" / "closed_loop" / "records")).to_list()
     assert {r["batch_size"] for r in pooled if r["step"] < 4} == {4 + 14 + 4 + 4}
+
+
+def test_a_reasoning_reprompt_agent_hands_on_only_its_hint(tmp_path):
+    import json
+
+    from pipeline.agents import Generation
+    from pipeline.reprompting import (
+        REPROMPT_AGENT_FILE,
+        ModelRepromptAgent,
+        failure_record,
+        hint_of,
+        reprompt_max_new_tokens,
+    )
+    from pipeline.stages.hints import reasoned_hint
+
+    row = dict(T=253, T_low=200, T_high=240, T_safe_low=150, T_safe_high=290, a_prev=0, unit="Q", T_out=0, T_set=220)
+    f = failure_record(row, "<think>\nshi ++ 22 59 < no\n</think>\n<answer>0 Q</answer>", 0)
+    hint = RuleTeacher().hint(f)
+    done = reasoned_hint(f, hint)
+    lines = RuleTeacher().trace(row).split("<think>")[1].split("</think>")[0].strip()
+    assert done == f"<think>\n{lines}\n</think>\n{hint}"
+    assert "hi ++ 22 54 > yes upper_band" in done and hint_of(done) == hint and hint_of(hint) == hint
+    assert hint_of("<think>\nno hint</think>  ") is None
+
+    class Canned:
+        name = "canned"
+
+        def generate(self, prompts, do_sample=None, seed=None):
+            return [Generation(done, 40, 0.1) for _ in prompts]
+
+    assert ModelRepromptAgent(Canned()).hints([f, f]) == [hint, hint]
+    assert reprompt_max_new_tokens(tmp_path) == 48  # an agent distilled before the file existed
+    (tmp_path / REPROMPT_AGENT_FILE).write_text(json.dumps({"reasoning": True, "max_new_tokens": 128}))
+    assert reprompt_max_new_tokens(tmp_path) == 128

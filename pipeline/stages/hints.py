@@ -31,7 +31,21 @@ class HintsConfig:
     max_new_tokens: int = field(default=160, metadata={"help": "Completion budget."})
     device: str | None = field(default=None, metadata={"help": "cpu / cuda."})
     prompt_style: str = field(default="compact", metadata={"help": "Action agent prompt style (compact | full)."})
+    reasoning: bool = field(default=False, metadata={
+        "help": "The kept rows' completions work the rules out first: the rules' own `digits` lines of the "
+                "failure's state in a <think> block, then the hint (computed from the state, not a teacher call). "
+                "The distilled Reprompt Agent then reasons before it writes a hint; the action agent is shown the "
+                "hint alone (reprompting.ModelRepromptAgent keeps what follows </think>)."})
     overwrite: bool = field(default=False, metadata={"help": "Rebuild even if fresh."})
+
+
+def reasoned_hint(failure: dict, hint: str) -> str:
+    """A Reprompt Agent completion that works the rules out before the hint: the rules' `digits` lines of the
+    failure's state in <think>, then the hint."""
+    from ..states import state_of
+    from ..teachers import _digits_reasoning
+
+    return f"<think>\n{_digits_reasoning(state_of(failure), failure['unit'])[0]}\n</think>\n{hint}"
 
 
 def run_hints(cfg: HintsConfig, api: APITeacherConfig | None = None) -> Path:
@@ -63,7 +77,8 @@ def run_hints(cfg: HintsConfig, api: APITeacherConfig | None = None) -> Path:
                             cfg.prompt_style)
         dec = agent.act([f for f, _ in cand], [h for _, h in cand], do_sample=False)
         kept_mask = [d.action == f["expert_action"] for d, (f, _) in zip(dec, cand)]
-    rows = [{**f, "hint": h, "prompt": reprompt_prompt(f), "completion": [{"role": "assistant", "content": h}]}
+    rows = [{**f, "hint": h, "prompt": reprompt_prompt(f),
+             "completion": [{"role": "assistant", "content": reasoned_hint(f, h) if cfg.reasoning else h}]}
             for (f, h), k in zip(cand, kept_mask) if k]
     stats = {"failures": len(fails), "leaked": int(sum(leaked)), "candidates": len(cand), "kept": len(rows),
              "kept_fraction": round(len(rows) / max(len(cand), 1), 4), "teacher": teacher.name,

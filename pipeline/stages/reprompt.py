@@ -12,6 +12,9 @@ from pathlib import Path
 from typing import Any
 
 from ..reprompting import (
+    HINT_MAX_NEW_TOKENS,
+    REASONED_HINT_MAX_NEW_TOKENS,
+    REPROMPT_AGENT_FILE,
     EmptyRepromptAgent,
     ModelRepromptAgent,
     TeacherRepromptAgent,
@@ -58,16 +61,22 @@ def run_reprompt(script_args: RepromptScriptArguments, training_args: Any, model
         raise ValueError(f"reprompt: {script_args.hints} holds no kept hints (the STaR filter kept none); see its "
                          "card. The action agent cannot use hints zero-shot; consider traces.hinted_fraction.")
     train = train.select_columns(["prompt", "completion"])
+    # hints.reasoning: the agent writes the rules' lines before the hint, so it needs a longer completion
+    reasoning = any("</think>" in c[0]["content"] for c in train["completion"])
+    max_new = REASONED_HINT_MAX_NEW_TOKENS if reasoning else HINT_MAX_NEW_TOKENS
     model, tok = load_model(model_args)
     trainer = sft_trainer(model=model, args=training_args, train_dataset=train, processing_class=tok)
     _, seconds = train_resumable(trainer, tok, training_args, "reprompt", key)
+    if trainer.is_world_process_zero():
+        write_json_atomic(out / REPROMPT_AGENT_FILE, {"reasoning": reasoning, "max_new_tokens": max_new})
     extra: dict[str, Any] = {"train_seconds": round(seconds, 1), "train_rows": len(train),
                              "log_history": trainer.state.log_history}
     if trainer.is_world_process_zero():
         held = load_from_disk(script_args.profile)["heldout"].to_list()
         from ..agents import TransformersBackend
 
-        distilled = ModelRepromptAgent(TransformersBackend(trainer.model.eval(), tok, max_new_tokens=48,
+        distilled = ModelRepromptAgent(TransformersBackend(trainer.model.eval(), tok,
+                                                           max_new_tokens=max_new,
                                                            batch_size=script_args.eval_batch_size))
         quality = hint_quality(distilled, held[:2000]) if held else {}
         summary: dict[str, Any] = {"hint_quality_heldout": quality}
