@@ -44,10 +44,30 @@ def jsonable(obj: Any) -> Any:
     return str(obj)
 
 
+# options added after artifacts were made, with the value that does what the code did before them: at that value
+# they are left out of the config hash, so upgrading the package leaves every finished stage fresh (an option that
+# is new but inert must not retrain a pipeline); any other value is part of it as usual
+NEUTRAL_DEFAULTS: dict[str, Any] = {
+    "hinted_completion": "same",  # traces, grpo (session 17)
+    "reasoning": False,  # hints (session 17)
+}
+
+
+def _drop_neutral(d: Any) -> Any:
+    """`d` without the NEUTRAL_DEFAULTS entries at their neutral value, at every depth (a stage key nests configs)."""
+    if isinstance(d, dict):
+        return {k: _drop_neutral(v) for k, v in d.items()
+                if not (k in NEUTRAL_DEFAULTS and v == NEUTRAL_DEFAULTS[k] and type(v) is type(NEUTRAL_DEFAULTS[k]))}
+    if isinstance(d, list):
+        return [_drop_neutral(v) for v in d]
+    return d
+
+
 def config_hash(config: Any, ignore: tuple[str, ...] = ()) -> str:
     d = jsonable(config)
     if isinstance(d, dict):
         d = {k: v for k, v in d.items() if k not in ignore and k not in NON_SEMANTIC}
+    d = _drop_neutral(d)
     return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
@@ -77,11 +97,25 @@ def _is_checkpoint(folder: Path) -> bool:
     return (folder / "trainer_state.json").is_file()
 
 
+def _datasets_state(path: Path) -> bytes | None:
+    """A `datasets` split's state.json without its `_fingerprint` (a hash of the code that made the data, not of
+    the data: editing a stage's map function would change it for the same rows); None if it is not one."""
+    try:
+        d = json.loads(path.read_text())
+    except (OSError, ValueError):
+        return None
+    if not isinstance(d, dict) or "_fingerprint" not in d or "_data_files" not in d:
+        return None
+    d.pop("_fingerprint")
+    return json.dumps(d, sort_keys=True).encode()
+
+
 def content_digest(folder: str | Path) -> str:
     """SHA-256 of what an artifact holds: every file's path and bytes, except the manifests (they carry a finish
     time), the cards (README.md: descriptions, not data) and trainer checkpoints (folders holding
-    trainer_state.json: resumption points that no later stage reads). Two makings of the same data by the same
-    code (a redrawn states set, retraced traces) give the same digest."""
+    trainer_state.json: resumption points that no later stage reads), and without a `datasets` split's
+    fingerprint (a hash of the code that made it). Two makings of the same data (a redrawn states set, retraced
+    traces) give the same digest."""
     root = Path(folder)
     h = hashlib.sha256()
     for dirpath, dirnames, filenames in os.walk(root):
@@ -92,9 +126,12 @@ def content_digest(folder: str | Path) -> str:
                 continue
             rel = (d / name).relative_to(root).as_posix()
             f = hashlib.sha256()
-            with open(d / name, "rb") as fh:
-                for chunk in iter(lambda: fh.read(1 << 20), b""):
-                    f.update(chunk)
+            if name == "state.json" and _datasets_state(d / name) is not None:
+                f.update(_datasets_state(d / name))
+            else:
+                with open(d / name, "rb") as fh:
+                    for chunk in iter(lambda: fh.read(1 << 20), b""):
+                        f.update(chunk)
             h.update(rel.encode() + b"\0" + f.digest())
     return h.hexdigest()[:16]
 

@@ -133,21 +133,22 @@ REASONING_KEYS: tuple[str, ...] = ("T", *THRESHOLD_KEYS, "a_prev")
 def _reasoning_shares(parsed: Sequence[Any], units: Sequence[str], kwargs: dict[str, Any]) -> list[float]:
     """Per parsed completion (`text.parse_completion`): the share of the rules' `digits` reasoning lines it writes,
     from the first line to the first that differs, over max(lines wanted, lines written) (1.0: exactly the rules'
-    lines). Where the optional column `hint_rule` names a rule (a hinted prompt of a `hint_line` agent), the
-    wanted lines open with `hint <rule>`."""
+    lines). Where the optional column `hint_rule` names a rule (a hinted prompt of an agent trained with
+    `hinted_completion` acknowledge / follow, column `hinted_completion`), the wanted lines are that answer's."""
     from .states import state_of
-    from .teachers import HINT_LINE, _digits_reasoning
+    from .teachers import _digits_reasoning, hinted_reasoning
 
     missing = [k for k in REASONING_KEYS if kwargs.get(k) is None]
     if missing:
         raise KeyError(f"reasoning rewards need the state columns {list(REASONING_KEYS)} in the GRPO dataset; "
                        f"missing: {missing}")
-    hint_rules = kwargs.get("hint_rule")
+    hint_rules, modes = kwargs.get("hint_rule"), kwargs.get("hinted_completion")
     out = []
     for i, (p, u) in enumerate(zip(parsed, units)):
-        want = _digits_reasoning(state_of({k: kwargs[k][i] for k in REASONING_KEYS}), u)[0].split("\n")
+        want = _digits_reasoning(state_of({k: kwargs[k][i] for k in REASONING_KEYS}), u)[0]
         if hint_rules is not None and hint_rules[i]:
-            want = [f"{HINT_LINE} {hint_rules[i]}", *want]
+            want = hinted_reasoning(want, hint_rules[i], modes[i] if modes is not None else "acknowledge")
+        want = want.split("\n")
         got = [ln.strip() for ln in p.reasoning.strip().split("\n")] if p.reasoning else []
         n = 0
         while n < min(len(want), len(got)) and got[n] == want[n]:

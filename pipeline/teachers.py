@@ -215,17 +215,30 @@ _HINT_TEMPLATES = {
 
 
 HINT_LINE = "hint"  # a hinted completion's first reasoning line names the hint's rule: `hint upper_band`
+# what a hinted training row's completion is (traces.hinted_completion, grpo.hinted_completion):
+# same: the unhinted completion; acknowledge: `hint <rule>`, then the rules' lines; follow: `hint <rule>` alone
+HINTED_COMPLETIONS = ("same", "acknowledge", "follow")
 
 
-def with_hint_line(completion: str, rule: str) -> str:
-    """The completion with `hint <rule>` as the first line of its reasoning: the agent says which rule the hint
-    points at before the rules' own lines, so what a hint says reaches the answer (docs/method.md §5)."""
+def hinted_reasoning(reasoning: str, rule: str, mode: str) -> str:
+    """The reasoning a hinted prompt's answer writes under `mode` (HINTED_COMPLETIONS), from the unhinted one."""
+    if mode not in HINTED_COMPLETIONS:
+        raise ValueError(f"hinted_completion={mode!r}; allowed: {list(HINTED_COMPLETIONS)}")
+    if mode == "same":
+        return reasoning
     if rule not in RULES:
         raise ValueError(f"hint line rule={rule!r}; allowed: {list(RULES)}")
+    return f"{HINT_LINE} {rule}" + (f"\n{reasoning.strip()}" if mode == "acknowledge" else "")
+
+
+def with_hint_line(completion: str, rule: str, mode: str = "acknowledge") -> str:
+    """The completion with `hint <rule>` as the first line of its reasoning (and, under `follow`, its only line):
+    the agent says which rule the hint points at, so what a hint says reaches the answer (docs/method.md §5)."""
     head, sep, rest = completion.partition("<think>")
-    if not sep:
+    body, sep2, tail = rest.partition("</think>")
+    if not sep or not sep2:
         raise ValueError("hint line: the completion has no <think> block to open with the hint's rule")
-    return f"{head}<think>\n{HINT_LINE} {rule}\n{rest.lstrip(chr(10))}"
+    return f"{head}<think>\n{hinted_reasoning(body.strip(), rule, mode)}\n</think>{tail}"
 
 
 def random_wrong_rules(rows: Sequence[dict[str, Any]], seed: int) -> list[str | None]:

@@ -553,9 +553,9 @@ def rule_credit_grpo_class() -> type:
 
     teacher = RuleTeacher("digits")
 
-    def expected(row: dict) -> str:  # a hinted prompt of a `hint_line` agent: the trace opens with the hint's rule
+    def expected(row: dict) -> str:  # a hinted prompt (grpo.hinted_completion): the answer opens with the hint's rule
         trace = teacher.trace(row)
-        return with_hint_line(trace, row["hint_rule"]) if row.get("hint_rule") else trace
+        return with_hint_line(trace, row["hint_rule"], row["hinted_completion"]) if row.get("hint_rule") else trace
 
     class RuleCreditGRPOTrainer(GRPOTrainer):
         def _generate_and_score_completions(self, inputs):

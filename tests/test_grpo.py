@@ -177,20 +177,23 @@ def test_hinted_prompt_share_ends_that_share_of_prompts_with_a_rule_hint_and_not
         GRPOScriptArguments(hinted_prompt_share=1.5)
 
 
-def test_hint_line_prompts_carry_the_hints_rule_for_the_rewards_and_name_a_wrong_rule():
+def test_hinted_completion_prompts_carry_the_hints_rule_for_the_rewards_and_name_a_wrong_rule():
     from pipeline.rules import RULES
     from pipeline.stages.grpo import build_grpo_prompts
 
     base = dict(prompt_source="near_threshold", prompt_pool=200, pass_rate_filter=False, hinted_prompt_share=0.5)
     plain, _ = build_grpo_prompts(GRPOScriptArguments(**base), None, None, seed=3)
-    ds, stats = build_grpo_prompts(GRPOScriptArguments(**base, hint_line=True), None, None, seed=3)
+    ds, stats = build_grpo_prompts(GRPOScriptArguments(**base, hinted_completion="follow"), None, None, seed=3)
     assert "hint_rule" not in plain.column_names and stats["hinted"] == 100
+    assert set(ds["hinted_completion"]) == {"follow"}
     assert ds["hinted"] == plain["hinted"] and ds["expert_action"] == plain["expert_action"]
     assert [r if h else "" for r, h in zip(ds["rule"], ds["hinted"])] == ds["hint_rule"]
     wrong = [(p[-1]["content"].split(" It is not ")[1].rstrip("."), r) for p, h, r in
              zip(ds["prompt"], ds["hinted"], ds["rule"]) if h and " It is not " in p[-1]["content"]]
     assert 20 < len(wrong) < 100 and all(w in RULES and w != r for w, r in wrong)
     assert not any(" It is not " in p[-1]["content"] for p in plain["prompt"])
+    with pytest.raises(ValueError, match="hinted_completion='yes'; allowed: \\['same', 'acknowledge', 'follow'\\]"):
+        GRPOScriptArguments(hinted_completion="yes")
 
 
 def test_pass_rate_filter_splits_the_pool_across_ranks_and_gathers_every_count(monkeypatch):

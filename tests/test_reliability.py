@@ -152,6 +152,45 @@ def test_content_digest_covers_data_not_manifests_cards_or_checkpoints(tmp_path)
     assert input_identity(a)[0]["finished_at"] == m["finished_at"] and "content" not in input_identity(a)[0]
 
 
+def test_content_digest_ignores_a_datasets_fingerprint_but_not_its_columns(tmp_path):
+    """A split's `_fingerprint` hashes the code that made it: the same rows made by an edited map function are the
+    same content."""
+    from pipeline.artifacts import content_digest
+
+    a = tmp_path / "a" / "train"
+    a.mkdir(parents=True)
+    (a / "data-00000-of-00001.arrow").write_bytes(b"rows")
+    state = {"_data_files": [{"filename": "data-00000-of-00001.arrow"}], "_fingerprint": "0fc020695912efab",
+             "_format_columns": ["prompt", "completion"], "_format_type": None}
+    (a / "state.json").write_text(json.dumps(state))
+    d = content_digest(a.parent)
+    (a / "state.json").write_text(json.dumps({**state, "_fingerprint": "1234"}, indent=2))
+    assert content_digest(a.parent) == d
+    (a / "state.json").write_text(json.dumps({**state, "_format_columns": ["prompt"]}))
+    assert content_digest(a.parent) != d
+    (a / "state.json").write_text("not json")  # any other state.json is bytes like every file
+    assert content_digest(a.parent) != d
+
+
+def test_an_option_added_at_its_neutral_value_leaves_the_config_hash_as_it_was():
+    """Upgrading the package must not make finished stages stale: a new option at the value that does what the code
+    did before it (artifacts.NEUTRAL_DEFAULTS) is not part of the hash; any other value is."""
+    import dataclasses
+
+    from pipeline.artifacts import NEUTRAL_DEFAULTS, config_hash
+    from pipeline.stages.hints import HintsConfig
+    from pipeline.stages.traces import TracesConfig
+
+    for cfg, name in ((TracesConfig(n=7), "hinted_completion"), (HintsConfig(target=9), "reasoning")):
+        before = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg) if f.name != name}
+        assert getattr(cfg, name) == NEUTRAL_DEFAULTS[name]
+        assert config_hash(cfg) == config_hash(before)
+        assert config_hash({"stage": cfg}) == config_hash({"stage": before})  # nested in a stage key too
+    assert config_hash(TracesConfig(hinted_completion="follow")) != config_hash(TracesConfig())
+    assert config_hash(HintsConfig(reasoning=True)) != config_hash(HintsConfig())
+    assert config_hash({"reasoning": 0}) != config_hash({})  # only the neutral value itself, of its type
+
+
 # ---- D7: the gym env follows Gymnasium's conventions -------------------------------------------------------
 def test_env_conventions():
     import gymnasium as gym

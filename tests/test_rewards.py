@@ -145,7 +145,8 @@ def test_verified_action_reward_gates_right_answers_by_case_not_by_score():
     assert fn(None, exits, **kw) == [1.0] * len(rows)
 
 
-def test_reasoning_rewards_want_the_hint_line_where_hint_rule_names_one():
+@pytest.mark.parametrize("mode", ["acknowledge", "follow"])
+def test_reasoning_rewards_want_the_hinted_answer_where_hint_rule_names_one(mode):
     from pipeline.rewards import REASONING_KEYS, get_reward_funcs
     from pipeline.states import mixed_states, states_to_columns
     from pipeline.teachers import RuleTeacher, with_hint_line
@@ -156,14 +157,16 @@ def test_reasoning_rewards_want_the_hint_line_where_hint_rule_names_one():
     rows = [dict(zip(cols, v)) for v in zip(*cols.values())]
     kw = {k: cols[k] for k in (*REASONING_KEYS, "unit", "expert_action", "rule")}
     plain = [RuleTeacher().trace(r) for r in rows]
-    hinted = [with_hint_line(c, r["rule"]) for c, r in zip(plain, rows)]
-    wrong_line = [with_hint_line(c, "default" if r["rule"] != "default" else "safety_high")
+    hinted = [with_hint_line(c, r["rule"], mode) for c, r in zip(plain, rows)]
+    other = "follow" if mode == "acknowledge" else "acknowledge"
+    wrong_line = [with_hint_line(c, "default" if r["rule"] != "default" else "safety_high", mode)
                   for c, r in zip(plain, rows)]
-    want = {**kw, "hint_rule": list(cols["rule"])}
     n = len(rows)
+    want = {**kw, "hint_rule": list(cols["rule"]), "hinted_completion": [mode] * n}
     assert verified(None, hinted, **want) == [1.0] * n and lines(None, hinted, **want) == [1.0] * n
     assert verified(None, plain, **want) == [-0.2] * n  # the hinted prompt's answer must say the hint's rule
     assert verified(None, wrong_line, **want) == [-0.2] * n and lines(None, wrong_line, **want) == [0.0] * n
-    unhinted = {**kw, "hint_rule": [""] * n}  # an unhinted prompt: the rules' lines alone, as without the column
+    assert verified(None, [with_hint_line(c, r["rule"], other) for c, r in zip(plain, rows)], **want) == [-0.2] * n
+    unhinted = {**kw, "hint_rule": [""] * n, "hinted_completion": [mode] * n}  # the rules' lines alone
     assert verified(None, plain, **unhinted) == verified(None, plain, **kw) == [1.0] * n
     assert verified(None, hinted, **unhinted) == [-0.2] * n

@@ -235,10 +235,16 @@ def test_with_hint_line_opens_the_reasoning_and_refuses_what_it_cannot_mark():
     from pipeline.text import parse_completion
 
     row = dict(T=253, T_low=200, T_high=240, T_safe_low=150, T_safe_high=290, a_prev=0, unit="Q")
-    c = with_hint_line(RuleTeacher().trace(row), "upper_band")
+    trace = RuleTeacher().trace(row)
+    c = with_hint_line(trace, "upper_band")
     p = parse_completion(c, "Q")
-    assert p.action == -1 and p.reasoning.strip().split("\n")[0] == "hint upper_band"
+    assert p.action == -1 and p.reasoning.strip().split("\n") == ["hint upper_band", *trace.split("\n")[1:4]]
+    f = with_hint_line(trace, "upper_band", "follow")
+    assert f == "<think>\nhint upper_band\n</think>\n<answer>-Q</answer>" and parse_completion(f, "Q").action == -1
+    assert with_hint_line(trace, "upper_band", "same") == trace
     with pytest.raises(ValueError, match="rule='up'; allowed: \\['safety_high'"):
         with_hint_line(c, "up")
+    with pytest.raises(ValueError, match="hinted_completion='both'; allowed: \\['same', 'acknowledge', 'follow'\\]"):
+        with_hint_line(trace, "upper_band", "both")
     with pytest.raises(ValueError, match="no <think> block"):
         with_hint_line("<answer>-Q</answer>", "upper_band")

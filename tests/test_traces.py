@@ -45,14 +45,15 @@ def test_missing_states_is_clear(tmp_path):
         build_traces(TracesConfig(states=str(tmp_path / "nope"), out=str(tmp_path / "o")))
 
 
-def test_hint_line_rows_open_with_the_hints_rule_and_name_a_wrong_one(states, tmp_path):
+@pytest.mark.parametrize("mode", ["acknowledge", "follow"])
+def test_hinted_completion_rows_open_with_the_hints_rule_and_name_a_wrong_one(states, tmp_path, mode):
     from pipeline.rules import RULES
     from pipeline.teachers import hint_ok
 
-    plain_out, line_out = tmp_path / "plain", tmp_path / "line"
+    plain_out, line_out = tmp_path / "plain", tmp_path / mode
     main(["traces", "--states", str(states), "--out", str(plain_out), "--n", "400", "--hinted_fraction", "0.5"])
     main(["traces", "--states", str(states), "--out", str(line_out), "--n", "400", "--hinted_fraction", "0.5",
-          "--hint_line", "true"])
+          "--hinted_completion", mode])
     plain, line = load_from_disk(str(plain_out))["train"], load_from_disk(str(line_out))["train"]
     assert len(plain) == len(line) == 600
     not_x = 0
@@ -62,7 +63,10 @@ def test_hint_line_rows_open_with_the_hints_rule_and_name_a_wrong_one(states, tm
         if not q["hinted"]:  # the unhinted rows are the same rows
             assert q == p
             continue
-        assert c == c_plain.replace("<think>\n", f"<think>\nhint {q['rule']}\n", 1) != c_plain
+        if mode == "acknowledge":
+            assert c == c_plain.replace("<think>\n", f"<think>\nhint {q['rule']}\n", 1) != c_plain
+        else:  # the hint's rule is the whole reasoning, then the same answer
+            assert c == f"<think>\nhint {q['rule']}\n</think>" + c_plain.split("</think>")[1]
         assert parse_completion(q["completion"], q["unit"]).action == q["expert_action"]
         hint = q["prompt"][-1]["content"].split("Hint: ")[1]
         assert hint_ok(hint, q["expert_action"], q["unit"])
@@ -71,3 +75,4 @@ def test_hint_line_rows_open_with_the_hints_rule_and_name_a_wrong_one(states, tm
             assert wrong in RULES and wrong != q["rule"]
             not_x += 1
     assert 40 < not_x < 200  # about half: a wrong -2/0/+2 names its rule, a wrong +-1 names none
+    assert main(["traces", "--states", str(states), "--out", str(tmp_path / "x"), "--hinted_completion", "all"]) == 2

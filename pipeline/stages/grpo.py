@@ -65,10 +65,10 @@ class GRPOScriptArguments(ActionScriptArguments):
     hinted_prompt_share: float = field(default=0.0, metadata={
         "help": "Share of the GRPO prompts whose user turn ends with a rule-teacher 'Wait...' hint, as a retry after "
                 "a failure gets (the traces stage's hinted rows, in GRPO): the agent keeps reading hints. 0: none."})
-    hint_line: bool = field(default=False, metadata={
-        "help": "For agents whose traces had `hint_line` (traces stage): the hinted prompts' hints also name a wrong "
-                "rule, and the reasoning rewards want `hint <rule>` as the first line of a hinted prompt's answer "
-                "(column `hint_rule`)."})
+    hinted_completion: str = field(default="same", metadata={
+        "help": "What the agent's traces taught a hinted prompt's answer to be (the traces stage's option of the same "
+                "name): other than 'same', the hinted prompts' hints also name a wrong rule, and the reasoning "
+                "rewards want that answer's reasoning (`hint <rule>` first; columns hint_rule, hinted_completion)."})
     token_credit: str = field(default="sequence", metadata={
         "help": "'sequence': trl's one advantage per completion; 'rule_prefix': per token, from where the completion "
                 "first leaves the rules' own `digits` trace of its state (before it: max(A, 0), from it on: "
@@ -81,6 +81,10 @@ class GRPOScriptArguments(ActionScriptArguments):
 
         if self.token_credit not in TOKEN_CREDITS:
             raise ValueError(f"token_credit={self.token_credit!r}; allowed: {list(TOKEN_CREDITS)}")
+        from ..teachers import HINTED_COMPLETIONS
+
+        if self.hinted_completion not in HINTED_COMPLETIONS:
+            raise ValueError(f"hinted_completion={self.hinted_completion!r}; allowed: {list(HINTED_COMPLETIONS)}")
         if not 0.0 <= self.hinted_prompt_share <= 1.0:
             raise ValueError(f"hinted_prompt_share={self.hinted_prompt_share!r}; allowed: a number in [0, 1]")
 
@@ -188,33 +192,36 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
                     f"mean sampled pass rate {rate.mean():.3f}" if samples else "greedy errors only",
                     f", {stats['greedy_wrong']} wrong greedily" if "greedy_wrong" in stats else "", len(keep))
     if script_args.hinted_prompt_share > 0 and len(pool):
-        pool = _with_hints(pool, script_args.hinted_prompt_share, seed, script_args.hint_line)
+        pool = _with_hints(pool, script_args.hinted_prompt_share, seed, script_args.hinted_completion)
         stats["hinted"] = int(sum(pool["hinted"]))
     # the state beside the prompt: rewards that check the reasoning lines (rewards.reasoning_reward) read it
     cols = ["prompt", "expert_action", "rule", "unit",
             *(k for k in PROMPT_KEYS if k != "unit" and k in pool.column_names)]
-    extra = [c for c in ("hinted", "hint_rule") if c in pool.column_names]
+    extra = [c for c in ("hinted", "hint_rule", "hinted_completion") if c in pool.column_names]
     return pool.select_columns(cols + extra), stats
 
 
-def _with_hints(pool: Any, share: float, seed: int, hint_line: bool = False) -> Any:
-    """A seeded `share` of the prompts get a rule-teacher hint at the end of the user turn (`hinted` column); with
-    `hint_line` the hints name a wrong rule too and `hint_rule` holds the rule a hinted answer opens with."""
+def _with_hints(pool: Any, share: float, seed: int, mode: str = "same") -> Any:
+    """A seeded `share` of the prompts get a rule-teacher hint at the end of the user turn (`hinted` column); under
+    a `mode` other than 'same' the hints name a wrong rule too, `hint_rule` holds the rule a hinted answer opens
+    with ('' when unhinted) and `hinted_completion` the mode."""
     from ..teachers import RuleTeacher, random_wrong_rules
     from ..text import with_hint
 
     k = int(round(share * len(pool)))
     pick = set(np.random.default_rng(seed + 7).permutation(len(pool))[:k].tolist())
     rows = pool.select_columns(list(PROMPT_KEYS) + ["expert_action"]).to_list()
-    if hint_line:
+    marked = mode != "same"
+    if marked:
         rows = [{**r, "wrong_rule": w} for r, w in zip(rows, random_wrong_rules(rows, seed + 8))]
     hints = RuleTeacher().hints(rows, seed)
 
     def add(row, i):
         hinted = i in pick
         out = {"prompt": with_hint(row["prompt"], hints[i]) if hinted else row["prompt"], "hinted": hinted}
-        if hint_line:
+        if marked:
             out["hint_rule"] = row["rule"] if hinted else ""
+            out["hinted_completion"] = mode
         return out
 
     return pool.map(add, with_indices=True)

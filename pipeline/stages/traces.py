@@ -33,11 +33,11 @@ class TracesConfig:
     hinted_fraction: float = field(default=0.0, metadata={
         "help": "Off by default (the paper's claim is zero-shot correction): add this share of extra rows whose "
                 "prompt carries a rule-teacher Wait... hint, so the action agent learns to read hints."})
-    hint_line: bool = field(default=False, metadata={
-        "help": "Hinted rows' completions open their reasoning with `hint <rule>`, the rule the hint points at, "
-                "before the rules' own lines, and their hints say what the answer is not (`It is not X.`) as a "
-                "failure's hint does; so the agent learns to act on what a hint says, not only to tolerate it. "
-                "Off: the hinted rows keep the unhinted completion."})
+    hinted_completion: str = field(default="same", metadata={
+        "help": "The hinted rows' completions: 'same' (the unhinted one: nothing in it depends on the hint), "
+                "'acknowledge' (`hint <rule>`, the rule the hint points at, then the rules' own lines) or 'follow' "
+                "(`hint <rule>` alone, then the answer: the agent acts on what a hint says). Other than 'same', the "
+                "hints also say what the answer is not (`It is not X.`), as a failure's hint does."})
     push_to_hub: str | None = field(default=None, metadata={"help": "Hub dataset repo id to push to."})
     overwrite: bool = field(default=False, metadata={"help": "Rebuild even if a fresh artifact exists."})
 
@@ -46,6 +46,10 @@ class TracesConfig:
             raise ValueError(f"teacher={self.teacher!r}; allowed: ['rule', 'api']")
         if self.reasoning_style not in REASONING_STYLES:
             raise ValueError(f"reasoning_style={self.reasoning_style!r}; allowed: {list(REASONING_STYLES)}")
+        from ..teachers import HINTED_COMPLETIONS
+
+        if self.hinted_completion not in HINTED_COMPLETIONS:
+            raise ValueError(f"hinted_completion={self.hinted_completion!r}; allowed: {list(HINTED_COMPLETIONS)}")
         if not 0.0 <= self.hinted_fraction <= 1.0:
             raise ValueError(f"hinted_fraction={self.hinted_fraction!r}; allowed: a number in [0, 1]")
         if self.n < 1:
@@ -54,7 +58,8 @@ class TracesConfig:
 
 def _add_hinted(ds, cfg: TracesConfig):
     """Extra rows whose user turn ends with a rule-teacher hint (as a failure would get): the same completion, or
-    with `hint_line` the completion opening with the hint's rule and a hint that names a wrong rule as well."""
+    with `hinted_completion` acknowledge / follow the completion opening with the hint's rule and a hint that names
+    a wrong rule as well."""
     from datasets import concatenate_datasets
 
     from ..teachers import RuleTeacher, random_wrong_rules, with_hint_line
@@ -65,15 +70,16 @@ def _add_hinted(ds, cfg: TracesConfig):
     pick = rng.permutation(len(ds))[:k].tolist()
     sub = ds.select(pick)
     rows = sub.select_columns(list(STATE_COLUMNS)).to_list()
-    if cfg.hint_line:
+    marked = cfg.hinted_completion != "same"
+    if marked:
         rows = [{**r, "wrong_rule": w} for r, w in zip(rows, random_wrong_rules(rows, cfg.seed + 2))]
     hints = RuleTeacher().hints(rows, cfg.seed)
 
     def add(row, i):
         out = {"prompt": with_hint(row["prompt"], hints[i]), "hinted": True}
-        if cfg.hint_line:
+        if marked:
             msg = row["completion"][0]
-            out["completion"] = [{**msg, "content": with_hint_line(msg["content"], row["rule"])}]
+            out["completion"] = [{**msg, "content": with_hint_line(msg["content"], row["rule"], cfg.hinted_completion)}]
         return out
 
     return concatenate_datasets([ds, sub.map(add, with_indices=True)])
