@@ -214,9 +214,12 @@ _HINT_TEMPLATES = {
 }
 
 
-HINT_LINE = "hint"  # a hinted completion's first reasoning line names the hint's rule: `hint upper_band`
+# a hinted completion's first reasoning line names the hint's rule: `Wait upper_band`. One token in the tiny
+# tokenizer; `hint` was `hin` + `t`, a letter token whose input vector SFT deals out anew each step (unit symbols,
+# `symbol_embeddings: shuffled`), and the agent wrote `hinR`, `hinf`, `hinS` (session 17)
+HINT_LINE = "Wait"
 # what a hinted training row's completion is (traces.hinted_completion, grpo.hinted_completion):
-# same: the unhinted completion; acknowledge: `hint <rule>`, then the rules' lines; follow: `hint <rule>` alone
+# same: the unhinted completion; acknowledge: `Wait <rule>`, then the rules' lines; follow: `Wait <rule>` alone
 HINTED_COMPLETIONS = ("same", "acknowledge", "follow")
 
 
@@ -232,8 +235,9 @@ def hinted_reasoning(reasoning: str, rule: str, mode: str) -> str:
 
 
 def with_hint_line(completion: str, rule: str, mode: str = "acknowledge") -> str:
-    """The completion with `hint <rule>` as the first line of its reasoning (and, under `follow`, its only line):
-    the agent says which rule the hint points at, so what a hint says reaches the answer (docs/method.md §5)."""
+    """The completion with `Wait <rule>` (HINT_LINE) as the first line of its reasoning (under `follow`, its only
+    line): the agent says which rule the hint points at, so what a hint says reaches the answer (docs/method.md
+    §5)."""
     head, sep, rest = completion.partition("<think>")
     body, sep2, tail = rest.partition("</think>")
     if not sep or not sep2:

@@ -238,9 +238,9 @@ def test_with_hint_line_opens_the_reasoning_and_refuses_what_it_cannot_mark():
     trace = RuleTeacher().trace(row)
     c = with_hint_line(trace, "upper_band")
     p = parse_completion(c, "Q")
-    assert p.action == -1 and p.reasoning.strip().split("\n") == ["hint upper_band", *trace.split("\n")[1:4]]
+    assert p.action == -1 and p.reasoning.strip().split("\n") == ["Wait upper_band", *trace.split("\n")[1:4]]
     f = with_hint_line(trace, "upper_band", "follow")
-    assert f == "<think>\nhint upper_band\n</think>\n<answer>-Q</answer>" and parse_completion(f, "Q").action == -1
+    assert f == "<think>\nWait upper_band\n</think>\n<answer>-Q</answer>" and parse_completion(f, "Q").action == -1
     assert with_hint_line(trace, "upper_band", "same") == trace
     with pytest.raises(ValueError, match="rule='up'; allowed: \\['safety_high'"):
         with_hint_line(c, "up")

@@ -64,9 +64,9 @@ def test_hinted_completion_rows_open_with_the_hints_rule_and_name_a_wrong_one(st
             assert q == p
             continue
         if mode == "acknowledge":
-            assert c == c_plain.replace("<think>\n", f"<think>\nhint {q['rule']}\n", 1) != c_plain
+            assert c == c_plain.replace("<think>\n", f"<think>\nWait {q['rule']}\n", 1) != c_plain
         else:  # the hint's rule is the whole reasoning, then the same answer
-            assert c == f"<think>\nhint {q['rule']}\n</think>" + c_plain.split("</think>")[1]
+            assert c == f"<think>\nWait {q['rule']}\n</think>" + c_plain.split("</think>")[1]
         assert parse_completion(q["completion"], q["unit"]).action == q["expert_action"]
         hint = q["prompt"][-1]["content"].split("Hint: ")[1]
         assert hint_ok(hint, q["expert_action"], q["unit"])

@@ -68,7 +68,7 @@ class GRPOScriptArguments(ActionScriptArguments):
     hinted_completion: str = field(default="same", metadata={
         "help": "What the agent's traces taught a hinted prompt's answer to be (the traces stage's option of the same "
                 "name): other than 'same', the hinted prompts' hints also name a wrong rule, and the reasoning "
-                "rewards want that answer's reasoning (`hint <rule>` first; columns hint_rule, hinted_completion)."})
+                "rewards want that answer's reasoning (`Wait <rule>` first; columns hint_rule, hinted_completion)."})
     token_credit: str = field(default="sequence", metadata={
         "help": "'sequence': trl's one advantage per completion; 'rule_prefix': per token, from where the completion "
                 "first leaves the rules' own `digits` trace of its state (before it: max(A, 0), from it on: "

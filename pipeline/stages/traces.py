@@ -35,8 +35,8 @@ class TracesConfig:
                 "prompt carries a rule-teacher Wait... hint, so the action agent learns to read hints."})
     hinted_completion: str = field(default="same", metadata={
         "help": "The hinted rows' completions: 'same' (the unhinted one: nothing in it depends on the hint), "
-                "'acknowledge' (`hint <rule>`, the rule the hint points at, then the rules' own lines) or 'follow' "
-                "(`hint <rule>` alone, then the answer: the agent acts on what a hint says). Other than 'same', the "
+                "'acknowledge' (`Wait <rule>`, the rule the hint points at, then the rules' own lines) or 'follow' "
+                "(`Wait <rule>` alone, then the answer: the agent acts on what a hint says). Other than 'same', the "
                 "hints also say what the answer is not (`It is not X.`), as a failure's hint does."})
     push_to_hub: str | None = field(default=None, metadata={"help": "Hub dataset repo id to push to."})
     overwrite: bool = field(default=False, metadata={"help": "Rebuild even if a fresh artifact exists."})
