@@ -76,3 +76,28 @@ def test_hinted_completion_rows_open_with_the_hints_rule_and_name_a_wrong_one(st
             not_x += 1
     assert 40 < not_x < 200  # about half: a wrong -2/0/+2 names its rule, a wrong +-1 names none
     assert main(["traces", "--states", str(states), "--out", str(tmp_path / "x"), "--hinted_completion", "all"]) == 2
+
+
+def test_hinted_completion_acknowledge_needs_a_think_block_and_follow_does_not(monkeypatch, states, tmp_path):
+    """An API teacher may answer without <think>: `follow` writes its own reasoning, `acknowledge` says it needs one."""
+    from pipeline.teachers import RuleTeacher
+
+    original = RuleTeacher.traces
+
+    def bare(self, rows, seed=0):  # the answers alone, as a terse API model might write them
+        return [t.split("</think>")[1].strip() for t in original(self, rows, seed)]
+
+    monkeypatch.setattr(RuleTeacher, "traces", bare)
+    main(["traces", "--states", str(states), "--out", str(tmp_path / "f"), "--n", "50", "--hinted_fraction", "0.5",
+          "--hinted_completion", "follow"])
+    ds = load_from_disk(str(tmp_path / "f"))["train"]
+    for r in ds.filter(lambda x: x["hinted"]):
+        assert r["completion"][0]["content"].startswith(f"<think>\nWait {r['rule']}\n</think>\n<answer>")
+        assert parse_completion(r["completion"], r["unit"]).action == r["expert_action"]
+    assert "<think>" not in ds.filter(lambda x: not x["hinted"])[0]["completion"][0]["content"]
+    with pytest.raises(ValueError, match="hinted_completion='acknowledge' opens the teacher's <think> block.*allowed "
+                                         "here: 'same' or 'follow'"):
+        from pipeline.stages.traces import TracesConfig, build_traces
+
+        build_traces(TracesConfig(states=str(states), out=str(tmp_path / "a"), n=50, hinted_fraction=0.5,
+                                  hinted_completion="acknowledge"))

@@ -62,7 +62,7 @@ def _add_hinted(ds, cfg: TracesConfig):
     a wrong rule as well."""
     from datasets import concatenate_datasets
 
-    from ..teachers import RuleTeacher, random_wrong_rules, with_hint_line
+    from ..teachers import RuleTeacher, format_completion, hinted_reasoning, random_wrong_rules, with_hint_line
     from ..text import with_hint
 
     rng = np.random.default_rng(cfg.seed + 1)
@@ -79,7 +79,16 @@ def _add_hinted(ds, cfg: TracesConfig):
         out = {"prompt": with_hint(row["prompt"], hints[i]), "hinted": True}
         if marked:
             msg = row["completion"][0]
-            out["completion"] = [{**msg, "content": with_hint_line(msg["content"], row["rule"], cfg.hinted_completion)}]
+            if cfg.hinted_completion == "follow":  # the hint's rule, then the answer: whatever the teacher's style
+                content = format_completion(hinted_reasoning("", row["rule"], "follow"), row["expert_action"],
+                                            row["unit"])
+            elif "<think>" in msg["content"] and "</think>" in msg["content"]:
+                content = with_hint_line(msg["content"], row["rule"], cfg.hinted_completion)
+            else:
+                raise ValueError(f"traces: hinted_completion={cfg.hinted_completion!r} opens the teacher's <think> "
+                                 f"block with the hint's rule, and the {row['teacher']} teacher's trace has none; "
+                                 "allowed here: 'same' or 'follow'")
+            out["completion"] = [{**msg, "content": content}]
         return out
 
     return concatenate_datasets([ds, sub.map(add, with_indices=True)])
