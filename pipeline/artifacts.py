@@ -126,8 +126,9 @@ def content_digest(folder: str | Path) -> str:
                 continue
             rel = (d / name).relative_to(root).as_posix()
             f = hashlib.sha256()
-            if name == "state.json" and _datasets_state(d / name) is not None:
-                f.update(_datasets_state(d / name))
+            state = _datasets_state(d / name) if name == "state.json" else None
+            if state is not None:
+                f.update(state)
             else:
                 with open(d / name, "rb") as fh:
                     for chunk in iter(lambda: fh.read(1 << 20), b""):

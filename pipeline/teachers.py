@@ -245,16 +245,16 @@ def with_hint_line(completion: str, rule: str, mode: str = "acknowledge") -> str
     return f"{head}<think>\n{hinted_reasoning(body.strip(), rule, mode)}\n</think>{tail}"
 
 
-def random_wrong_rules(rows: Sequence[dict[str, Any]], seed: int) -> list[str | None]:
-    """For each row, the rule a uniformly drawn wrong action points at (`rules.rule_of_action`; None for +-1), as
-    a failure's hint gets it ("It is not X.")."""
+def with_wrong_rules(rows: Sequence[dict[str, Any]], seed: int) -> list[dict[str, Any]]:
+    """The rows, each with the `wrong_rule` a uniformly drawn wrong action points at (`rules.rule_of_action`; None
+    for +-1), as a failure's hint gets it ("It is not X.")."""
     from .rules import ACTIONS, rule_of_action
 
     rng = np.random.default_rng(seed)
     out = []
     for r in rows:
         wrong = [a for a in ACTIONS if a != int(r["expert_action"])]
-        out.append(rule_of_action(int(wrong[int(rng.integers(len(wrong)))])))
+        out.append({**r, "wrong_rule": rule_of_action(int(wrong[int(rng.integers(len(wrong)))]))})
     return out
 
 

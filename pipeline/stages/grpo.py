@@ -205,7 +205,7 @@ def _with_hints(pool: Any, share: float, seed: int, mode: str = "same") -> Any:
     """A seeded `share` of the prompts get a rule-teacher hint at the end of the user turn (`hinted` column); under
     a `mode` other than 'same' the hints name a wrong rule too, `hint_rule` holds the rule a hinted answer opens
     with ('' when unhinted) and `hinted_completion` the mode."""
-    from ..teachers import RuleTeacher, random_wrong_rules
+    from ..teachers import RuleTeacher, with_wrong_rules
     from ..text import with_hint
 
     k = int(round(share * len(pool)))
@@ -213,7 +213,7 @@ def _with_hints(pool: Any, share: float, seed: int, mode: str = "same") -> Any:
     rows = pool.select_columns(list(PROMPT_KEYS) + ["expert_action"]).to_list()
     marked = mode != "same"
     if marked:
-        rows = [{**r, "wrong_rule": w} for r, w in zip(rows, random_wrong_rules(rows, seed + 8))]
+        rows = with_wrong_rules(rows, seed + 8)
     hints = RuleTeacher().hints(rows, seed)
 
     def add(row, i):

@@ -67,11 +67,10 @@ def run_reprompt(script_args: RepromptScriptArguments, training_args: Any, model
     model, tok = load_model(model_args)
     trainer = sft_trainer(model=model, args=training_args, train_dataset=train, processing_class=tok)
     _, seconds = train_resumable(trainer, tok, training_args, "reprompt", key)
-    if trainer.is_world_process_zero():
-        write_json_atomic(out / REPROMPT_AGENT_FILE, {"reasoning": reasoning, "max_new_tokens": max_new})
     extra: dict[str, Any] = {"train_seconds": round(seconds, 1), "train_rows": len(train),
                              "log_history": trainer.state.log_history}
     if trainer.is_world_process_zero():
+        write_json_atomic(out / REPROMPT_AGENT_FILE, {"reasoning": reasoning, "max_new_tokens": max_new})
         held = load_from_disk(script_args.profile)["heldout"].to_list()
         from ..agents import TransformersBackend
 

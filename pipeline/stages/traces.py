@@ -62,7 +62,7 @@ def _add_hinted(ds, cfg: TracesConfig):
     a wrong rule as well."""
     from datasets import concatenate_datasets
 
-    from ..teachers import RuleTeacher, format_completion, hinted_reasoning, random_wrong_rules, with_hint_line
+    from ..teachers import RuleTeacher, format_completion, hinted_reasoning, with_hint_line, with_wrong_rules
     from ..text import with_hint
 
     rng = np.random.default_rng(cfg.seed + 1)
@@ -72,7 +72,7 @@ def _add_hinted(ds, cfg: TracesConfig):
     rows = sub.select_columns(list(STATE_COLUMNS)).to_list()
     marked = cfg.hinted_completion != "same"
     if marked:
-        rows = [{**r, "wrong_rule": w} for r, w in zip(rows, random_wrong_rules(rows, cfg.seed + 2))]
+        rows = with_wrong_rules(rows, cfg.seed + 2)
     hints = RuleTeacher().hints(rows, cfg.seed)
 
     def add(row, i):
