@@ -15,6 +15,9 @@ prompt_pool_unit_share: 0.5
 # a fifth of the prompts end with a rule-teacher "Wait..." hint (no API teacher), so GRPO keeps the hint reading the
 # warm-up learned (session 8: 300 unhinted GRPO steps took its hinted retries from 93.3 % to 16.9 % fixed)
 hinted_prompt_share: 0.2
+# as the warm-up's hinted rows (traces.yaml): a hinted prompt's wanted answer is `Wait <rule>`, then the answer, and
+# the verified reward wants that answer's reasoning
+hinted_completion: follow
 eval_families: [like_training, hot_setpoints, negative_setpoints, narrow_bands, wide_bands, unit_F, unseen_units]
 eval_family_n: 500
 pass_rate_filter: false
