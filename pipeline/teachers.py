@@ -223,11 +223,16 @@ HINT_LINE = "Wait"
 HINTED_COMPLETIONS = ("same", "acknowledge", "follow")
 
 
-def hinted_reasoning(reasoning: str, rule: str, mode: str) -> str:
-    """The reasoning a hinted prompt's answer writes under `mode` (HINTED_COMPLETIONS), from the unhinted one."""
+def check_hinted_completion(mode: str) -> str:
+    """`mode` if it is one of HINTED_COMPLETIONS, else a ValueError naming the field and the allowed values."""
     if mode not in HINTED_COMPLETIONS:
         raise ValueError(f"hinted_completion={mode!r}; allowed: {list(HINTED_COMPLETIONS)}")
-    if mode == "same":
+    return mode
+
+
+def hinted_reasoning(reasoning: str, rule: str, mode: str) -> str:
+    """The reasoning a hinted prompt's answer writes under `mode` (HINTED_COMPLETIONS), from the unhinted one."""
+    if check_hinted_completion(mode) == "same":
         return reasoning
     if rule not in RULES:
         raise ValueError(f"hint line rule={rule!r}; allowed: {list(RULES)}")

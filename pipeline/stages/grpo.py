@@ -81,10 +81,9 @@ class GRPOScriptArguments(ActionScriptArguments):
 
         if self.token_credit not in TOKEN_CREDITS:
             raise ValueError(f"token_credit={self.token_credit!r}; allowed: {list(TOKEN_CREDITS)}")
-        from ..teachers import HINTED_COMPLETIONS
+        from ..teachers import check_hinted_completion
 
-        if self.hinted_completion not in HINTED_COMPLETIONS:
-            raise ValueError(f"hinted_completion={self.hinted_completion!r}; allowed: {list(HINTED_COMPLETIONS)}")
+        check_hinted_completion(self.hinted_completion)
         if not 0.0 <= self.hinted_prompt_share <= 1.0:
             raise ValueError(f"hinted_prompt_share={self.hinted_prompt_share!r}; allowed: a number in [0, 1]")
 

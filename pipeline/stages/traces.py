@@ -46,10 +46,9 @@ class TracesConfig:
             raise ValueError(f"teacher={self.teacher!r}; allowed: ['rule', 'api']")
         if self.reasoning_style not in REASONING_STYLES:
             raise ValueError(f"reasoning_style={self.reasoning_style!r}; allowed: {list(REASONING_STYLES)}")
-        from ..teachers import HINTED_COMPLETIONS
+        from ..teachers import check_hinted_completion
 
-        if self.hinted_completion not in HINTED_COMPLETIONS:
-            raise ValueError(f"hinted_completion={self.hinted_completion!r}; allowed: {list(HINTED_COMPLETIONS)}")
+        check_hinted_completion(self.hinted_completion)
         if not 0.0 <= self.hinted_fraction <= 1.0:
             raise ValueError(f"hinted_fraction={self.hinted_fraction!r}; allowed: a number in [0, 1]")
         if self.n < 1:
