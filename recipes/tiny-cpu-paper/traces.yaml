@@ -12,5 +12,7 @@ hinted_fraction: 0.1112
 # a hinted row's completion is `Wait <the hint's rule>`, then the answer (docs/method.md §5). Session 17, the same
 # 5,000 rows and 625 steps, each warm-up's own held-out wrong answers replayed with rule-teacher hints: `same` (the
 # unhinted completion) 85.40 % held-out, hints fix 37.3 % greedily against 41.1 % for a plain sampled retry;
-# `follow` 93.10 % held-out, hints fix 59.4 % against 29.7 %; its distilled Reprompt Agent (marker `hint`) 93.2 %
+# `follow` 93.10 % held-out, hints fix 59.4 % against 29.7 % (with the marker `hint`, its distilled agent: 93.2 %)
+# (README). The recipe with it, session 18: the distilled Reprompt Agent fixes 77.3 % of the GRPO agent's protocol (i)
+# wrong first answers (session 14, `same`: 41 %), Acc after reprompting 98.23 % (96.23 %)
 hinted_completion: follow
