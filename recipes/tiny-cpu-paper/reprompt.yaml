@@ -16,11 +16,13 @@ per_device_train_batch_size: 32
 learning_rate: 1.0e-3
 lr_scheduler_type: cosine
 warmup_steps: 20
-# the loss flattens by step 120-140 on the demo's ~60 kept hints (200 steps: the same hints, 94 s against ~65 s)
-max_steps: 140
+# ~1,300 STaR-kept hints here (the demo: ~60): session 18, the recipe's protocol (i) wrong first answers of the GRPO
+# agent (2,341) replayed with greedy retries: 140 steps fixed 77.3 %, 280 steps 80.4 %, 140 steps from the GRPO
+# agent instead of the SFT one 76.9 %
+max_steps: 280
 logging_steps: 20
 save_strategy: steps
-save_steps: 70
+save_steps: 140
 save_total_limit: 1
 report_to: none
 seed: 42
