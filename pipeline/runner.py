@@ -1,10 +1,12 @@
 """`rulealign run RECIPE_DIR`: every stage of a recipe, in order, resumable.
 
 A recipe folder holds `pipeline.yaml` (the stage list) and one YAML per stage. A stage is skipped
-when its stamp (the hash of its YAML, its overrides and every upstream stamp) is unchanged; a
-changed config reruns it and everything after it; a stage that was interrupted (no stamp yet)
-runs again and resumes from what it left (trainers from their last checkpoint, API teachers from
-their request cache).
+at once when its stamp (the hash of its parsed YAML, its overrides and every upstream stamp) is
+unchanged; otherwise the stage runs and checks its own artifact: it skips when the artifact's key
+(its parsed config and its inputs' content) still matches, and else rebuilds, and so does every
+later stage whose inputs' content changed. Nothing finished is deleted by the runner. A stage that
+was interrupted (no stamp yet) runs again and resumes from what it left (trainers from their last
+checkpoint, API teachers from their request cache).
 """
 
 from __future__ import annotations
@@ -12,7 +14,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import shutil
 import sys
 import time
 from dataclasses import dataclass, field
@@ -36,7 +37,12 @@ class RunConfig:
 
 
 def _stamp(prev: str, cfg_text: str, overrides: list[str]) -> str:
-    return hashlib.sha256(json.dumps([prev, cfg_text, overrides]).encode()).hexdigest()[:16]
+    """The runner's quick check: the stage's parsed YAML (its values: comments and layout are not part of it), its
+    overrides and the stamp of the stage before it."""
+    import yaml
+
+    data = yaml.safe_load(cfg_text)
+    return hashlib.sha256(json.dumps([prev, data, overrides], sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 
 def load_pipeline(recipe: Path) -> dict[str, Any]:
@@ -117,10 +123,11 @@ def run_pipeline(cfg: RunConfig) -> dict[str, Any]:
             timings.append((name, "skipped", 0.0))
             continue
         if old and old.get("stamp") != stamp and Path(st["output"]).exists():
-            # config (or something upstream) changed: what this stage made is stale
-            logger.info("run: %s changed, removing %s", name, st["output"])
-            p = Path(st["output"])
-            shutil.rmtree(p) if p.is_dir() else p.unlink()
+            # its config or something upstream changed. Nothing is removed here: the stage compares its finished
+            # artifact's key (its parsed config and its inputs' content) itself, skips what is still up to date
+            # and replaces the rest atomically (a trainer moves stale checkpoints aside), so a changed comment, an
+            # upgrade that changes this stamp, or an upstream remade with the same data costs no finished work
+            logger.info("run: %s: config or upstream changed; the stage checks %s itself", name, st["output"])
             stamp_file.unlink()
         print(f"{head}: running ({kind}, {cfg_path})", flush=True)
         t0 = time.perf_counter()

@@ -59,6 +59,35 @@ def test_bad_override_removes_nothing(tmp_path, capsys):
         assert (states / "manifest.json").read_text() == before and stamp.exists()
 
 
+def test_runner_deletes_nothing_a_stage_still_finds_fresh(tmp_path, capsys):
+    """A comment edited in a stage's YAML, or a stamp written by another version of the runner, costs no finished
+    artifact (session 18: a comment added to traces.yaml made the runner delete the traces and a finished SFT)."""
+    import yaml
+    from test_e2e import micro_recipe
+
+    rec = micro_recipe(tmp_path)
+    runs = tmp_path / "runs"
+    assert main(["run", str(rec), "--only", "states", "traces"]) == 0
+    before = {n: (runs / n / "manifest.json").read_text() for n in ("states", "traces")}
+    (rec / "traces.yaml").write_text("# a comment: the same values\n" + (rec / "traces.yaml").read_text())
+    capsys.readouterr()
+    assert main(["run", str(rec), "--only", "states", "traces"]) == 0
+    assert capsys.readouterr().out.count("up to date, skipped") == 2
+    # a stamp this runner does not recognise (another version's): the stage finds its own artifact fresh
+    (runs / ".stamps" / "traces.json").write_text(json.dumps({"stamp": "from-another-version"}))
+    assert main(["run", str(rec), "--only", "states", "traces"]) == 0
+    assert {n: (runs / n / "manifest.json").read_text() for n in ("states", "traces")} == before
+    assert main(["run", str(rec), "--only", "states", "traces"]) == 0  # and the stamp is renewed
+    assert capsys.readouterr().out.count("up to date, skipped") == 3  # states twice, traces once
+    # a changed value still rebuilds the stage
+    cfg = yaml.safe_load((rec / "traces.yaml").read_text())
+    cfg["seed"] = int(cfg.get("seed", 7)) + 1
+    (rec / "traces.yaml").write_text(yaml.safe_dump(cfg))
+    assert main(["run", str(rec), "--only", "states", "traces"]) == 0
+    assert (runs / "traces" / "manifest.json").read_text() != before["traces"]
+    assert (runs / "states" / "manifest.json").read_text() == before["states"]
+
+
 # ---- D5: huge or non-finite numbers are refused where they enter -------------------------------------------
 @pytest.mark.parametrize("line", [{"T": 1e308, "T_set": 25}, {"T": 20, "T_low": 1e300, "T_high": 27,
                                                                 "T_safe_low": 20, "T_safe_high": 30},
