@@ -8,6 +8,9 @@
 - decision_cache: the protocol (i) loop with and without the greedy decision cache (same actions).
 - kv_cache: batched generate with transformers' DynamicCache (a torch.cat per token and layer) against
   pipeline.kvcache.GrowingCache (written in place), batch 1 / 30 / 512, greedy and sampled; same completions.
+- drop_finished: greedy decisions with transformers' `generate` (every row decoded until the batch's longest ends)
+  against pipeline.decoding.greedy_generate (answered rows leave the batch), 512 and 2,000 prompts (the seven
+  generalization families) at batch 512; same completions.
 The model sections need a trained checkpoint (default runs/tiny-cpu/grpo; `make demo` makes it).
 """
 
@@ -129,7 +132,8 @@ def bench_kv_cache(model: str = "runs/tiny-cpu/grpo"):
 
     rows = load_eval_set("generalization/unseen_units")[:512]
     out = []
-    agents = {g: ActionAgent(TransformersBackend.from_path(model, "cpu", batch_size=512, growing_cache=g))
+    agents = {g: ActionAgent(TransformersBackend.from_path(model, "cpu", batch_size=512, growing_cache=g,
+                                                           drop_finished=False))
               for g in (False, True)}
     for n, sample in ((1, False), (30, False), (512, False), (512, True)):
         secs, comp = {}, {}
@@ -148,9 +152,35 @@ def bench_kv_cache(model: str = "runs/tiny-cpu/grpo"):
     return out
 
 
+def bench_drop_finished(model: str = "runs/tiny-cpu/grpo"):
+    """Greedy batched decisions: `generate` against `greedy_generate` (finished rows dropped); same completions."""
+    from pipeline.agents import ActionAgent, TransformersBackend
+    from pipeline.data import load_eval_set
+    from pipeline.states import FAMILIES
+
+    rows = [r for f in FAMILIES for r in load_eval_set(f"generalization/{f}")[:286]][:2000]
+    backend = TransformersBackend.from_path(model, "cpu", batch_size=512)
+    agent = ActionAgent(backend)
+    agent.act(rows[:8])
+    out = []
+    for n in (512, 2000):
+        secs, comp = {}, {}
+        for drop in (False, True, False, True):  # interleaved, best of two: the host's speed drifts
+            backend.drop_finished = drop
+            t = time.perf_counter()
+            dec = agent.act(rows[:n], do_sample=False)
+            secs[drop] = min(secs.get(drop, float("inf")), time.perf_counter() - t)
+            comp[drop] = [(d.completion, d.tokens) for d in dec]
+        tokens = np.mean([t for _, t in comp[False]])
+        out.append((f"greedy {n} prompts, generate", secs[False], f"{tokens:.1f} tokens a decision"))
+        out.append((f"greedy {n} prompts, finished rows dropped", secs[True],
+                    f"{secs[False] / secs[True]:.2f}x faster; same completions: {comp[False] == comp[True]}"))
+    return out
+
+
 SECTIONS = {"states": bench_states, "lockstep": bench_lockstep, "latency": bench_latency,
             "decision_cache": bench_decision_cache,
-            "kv_cache": bench_kv_cache}
+            "kv_cache": bench_kv_cache, "drop_finished": bench_drop_finished}
 
 
 def main() -> None:

@@ -32,12 +32,15 @@ class Generation:
 class TransformersBackend:
     def __init__(self, model: Any, tokenizer: Any, max_new_tokens: int = 160, batch_size: int = 256,
                  do_sample: bool = False, temperature: float = 1.0, top_p: float = 1.0,
-                 min_new_tokens: int | None = None, growing_cache: bool | None = None) -> None:
+                 min_new_tokens: int | None = None, growing_cache: bool | None = None,
+                 drop_finished: bool = True) -> None:
         """`min_new_tokens`: generate at least this many tokens (benchmarks force a decision's length with
         min_new_tokens = max_new_tokens; None: stop at the end-of-turn token). `growing_cache`: decode with
         `pipeline.kvcache.GrowingCache` (the KV cache written in place, not concatenated per token: the same
-        completions, 1.6-2x faster batched generate on CPU); None: on CPU only."""
-        self.growing_cache = growing_cache
+        completions, 1.6-2x faster batched generate on CPU); None: on CPU only. `drop_finished`: greedy calls
+        decode with `pipeline.decoding.greedy_generate`, which takes the rows that have answered out of the batch
+        (the same tokens as `generate`); sampled calls and forced lengths always use `generate`."""
+        self.growing_cache, self.drop_finished = growing_cache, drop_finished
         self.model, self.tok = model, tokenizer
         self.max_new_tokens, self.batch_size, self.min_new_tokens = max_new_tokens, batch_size, min_new_tokens
         self.do_sample, self.temperature, self.top_p = do_sample, temperature, top_p
@@ -80,19 +83,24 @@ class TransformersBackend:
 
                 extra["cache"] = growing_cache(self.max_new_tokens + 1)
             t0 = time.perf_counter()
-            with torch.no_grad():
-                gen = self.model.generate(
-                    **enc, **extra, max_new_tokens=self.max_new_tokens, min_new_tokens=self.min_new_tokens,
-                    do_sample=do_sample,
-                    temperature=self.temperature if do_sample else None, top_p=self.top_p if do_sample else None,
-                    top_k=None, eos_token_id=self.eos_ids, pad_token_id=self.tok.pad_token_id,
-                )
+            if self.drop_finished and not do_sample and not self.min_new_tokens:
+                from .decoding import greedy_generate
+
+                rows = greedy_generate(self.model, enc["input_ids"], enc["attention_mask"], self.max_new_tokens,
+                                       self.eos_ids, cache=extra.get("cache"))
+            else:
+                with torch.no_grad():
+                    gen = self.model.generate(
+                        **enc, **extra, max_new_tokens=self.max_new_tokens, min_new_tokens=self.min_new_tokens,
+                        do_sample=do_sample, temperature=self.temperature if do_sample else None,
+                        top_p=self.top_p if do_sample else None, top_k=None, eos_token_id=self.eos_ids,
+                        pad_token_id=self.tok.pad_token_id,
+                    )
+                rows = gen[:, enc["input_ids"].shape[1]:].tolist()
             if device.type == "cuda":
                 torch.cuda.synchronize()
             dt = time.perf_counter() - t0
-            new = gen[:, enc["input_ids"].shape[1]:]
-            for row in new:
-                ids = row.tolist()
+            for ids in rows:
                 floor = self.min_new_tokens or 0  # no end-of-turn is generated before min_new_tokens
                 n = next((i + 1 for i, t in enumerate(ids) if t in self.eos_ids and i + 1 > floor), len(ids))
                 out.append(Generation(self.tok.decode(ids[:n], skip_special_tokens=True), n, dt))
