@@ -495,7 +495,7 @@ def _logits_loss_class() -> type:
 # ----------------------------------------------------------------------------------------------------------------
 # GRPO credit per token: where a completion leaves the rules' own trace
 # ----------------------------------------------------------------------------------------------------------------
-TOKEN_CREDITS = ("sequence", "rule_prefix")
+TOKEN_CREDITS = ("sequence", "rule_prefix", "verified_positive")
 
 
 def rule_divergence(completion: str, expected: str) -> int | None:
@@ -527,21 +527,29 @@ def token_at(tok: Any, ids: list[int], char: int) -> int:
     return lo - 1
 
 
-def credit_advantages(advantages: Any, length: int, divergence: list[int | None]) -> Any:
-    """Per-token advantages (B, length) from per-completion ones (B,): a completion that follows the rules' trace
-    to its end keeps its advantage on every token; one that leaves it at token j keeps max(A, 0) before j (its
-    right steps are never pushed down) and min(A, 0) from j on (its first wrong step and what follows are never
-    pushed up)."""
+def credit_advantages(advantages: Any, length: int, divergence: list[int | None], mode: str = "rule_prefix") -> Any:
+    """Per-token advantages (B, length) from per-completion ones (B,).
+
+    'rule_prefix': a completion that follows the rules' trace to its end keeps its advantage on every token; one
+    that leaves it at token j keeps max(A, 0) before j (its right steps are never pushed down) and min(A, 0) from j
+    on (its first wrong step and what follows are never pushed up).
+    'verified_positive': only a completion that is the rules' trace to its end is pushed up, by max(A, 0) on every
+    token; every other completion gets 0 (nothing is pushed down): the reward's own filter, online, as rejection
+    sampling fine-tuning weighted by the group-relative advantage."""
+    if mode not in TOKEN_CREDITS[1:]:
+        raise ValueError(f"credit mode {mode!r}; allowed: {list(TOKEN_CREDITS[1:])}")
     out = advantages.unsqueeze(1).expand(-1, length).clone()
     for i, j in enumerate(divergence):
-        if j is not None:
+        if mode == "verified_positive":
+            out[i] = advantages[i].clamp(min=0) if j is None else 0.0
+        elif j is not None:
             out[i, :j] = advantages[i].clamp(min=0)
             out[i, j:] = advantages[i].clamp(max=0)
     return out
 
 
 @functools.cache
-def rule_credit_grpo_class() -> type:
+def rule_credit_grpo_class(credit: str = "rule_prefix") -> type:
     """GRPOTrainer with `credit_advantages`: the rules' `digits` trace of each prompt's state (the rule teacher's,
     computed, never a teacher call) locates the first token where a sampled completion goes wrong. A miscopied
     digit is one token of ~45; with one advantage per completion, GRPO pushes the whole completion up or down
@@ -568,7 +576,7 @@ def rule_credit_grpo_class() -> type:
                 unit = row.get("unit") or unit_of_prompt(row["prompt"])
                 d = rule_divergence(tok.decode(toks, skip_special_tokens=True), expected({**row, "unit": unit}))
                 divergence.append(None if d is None or not toks else token_at(tok, toks, d))
-            out["advantages"] = credit_advantages(out["advantages"], ids.size(1), divergence)
+            out["advantages"] = credit_advantages(out["advantages"], ids.size(1), divergence, credit)
             mode = "train" if self.model.training else "eval"
             left = [j for j in divergence if j is not None]
             self._metrics[mode]["credit/off_trace"].append(len(left) / max(len(divergence), 1))

@@ -99,8 +99,8 @@ def test_rule_prefix_credit_trains_on_per_token_advantages_from_the_rules_trace(
     calls, real_div, real_credit = [], training.rule_divergence, training.credit_advantages
     texts = []
     monkeypatch.setattr(training, "rule_divergence", lambda c, e: texts.append((c, e)) or real_div(c, e))
-    monkeypatch.setattr(training, "credit_advantages",
-                        lambda a, n, div: calls.append((a.clone(), div, real_credit(a, n, div))) or calls[-1][2])
+    monkeypatch.setattr(training, "credit_advantages", lambda a, n, div, mode: calls.append(
+        (a.clone(), div, real_credit(a, n, div, mode))) or calls[-1][2])
     d = sft_model
     before = {k: v.clone() for k, v in AutoModelForCausalLM.from_pretrained(d / "sft").state_dict().items()}
     script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,

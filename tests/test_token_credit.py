@@ -64,3 +64,13 @@ def test_credit_advantages_never_push_right_steps_down_or_wrong_steps_up():
     assert torch.equal(out[1], torch.tensor([0.0, 0.0, -1.2, -1.2, -1.2, -1.2]))  # the right prefix is left alone
     assert torch.equal(out[2], torch.tensor([0.5, 0.5, 0.5, 0.5, 0.0, 0.0]))  # the wrong tail is not pushed up
     assert torch.equal(adv, torch.tensor([0.8, -1.2, 0.5, -0.3]))  # its input is not changed
+
+
+def test_verified_positive_credit_pushes_up_only_the_rules_own_traces():
+    adv = torch.tensor([0.8, -1.2, 0.5, -0.3, 0.0])
+    out = credit_advantages(adv, 4, [None, 2, 1, None, None], "verified_positive")
+    assert torch.equal(out[0], torch.full((4,), 0.8))  # the rules' trace, above its group: pushed up everywhere
+    assert torch.equal(out[1], torch.zeros(4)) and torch.equal(out[2], torch.zeros(4))  # off the trace: untouched,
+    assert torch.equal(out[3], torch.zeros(4)) and torch.equal(out[4], torch.zeros(4))  # also when above its group
+    with pytest.raises(ValueError, match="credit mode"):
+        credit_advantages(adv, 4, [None] * 5, "sequence")

@@ -72,8 +72,10 @@ class GRPOScriptArguments(ActionScriptArguments):
     token_credit: str = field(default="sequence", metadata={
         "help": "'sequence': trl's one advantage per completion; 'rule_prefix': per token, from where the completion "
                 "first leaves the rules' own `digits` trace of its state (before it: max(A, 0), from it on: "
-                "min(A, 0); training.credit_advantages). The rules are computed, not a teacher call. For agents "
-                "trained on `digits` traces (the tiny recipes); another style would leave that trace at once."})
+                "min(A, 0); training.credit_advantages); 'verified_positive': only completions that are the rules' "
+                "trace to the end are pushed up (max(A, 0)), nothing is pushed down. The rules are computed, not a "
+                "teacher call. For agents trained on `digits` traces (the tiny recipes); another style would leave "
+                "that trace at once."})
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -265,7 +267,8 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
         print(f"grpo: held-out greedy accuracy before GRPO {before['accuracy']:.4f} on {before['n']} states"
               + (" (the input checkpoint's saved decisions)" if reused is not None else ""))
     train, prompt_stats = build_grpo_prompts(script_args, model, tok, training_args.seed)
-    trainer_class = rule_credit_grpo_class() if script_args.token_credit == "rule_prefix" else GRPOTrainer
+    trainer_class = (GRPOTrainer if script_args.token_credit == "sequence"
+                     else rule_credit_grpo_class(script_args.token_credit))
     trainer = trainer_class(model=model, reward_funcs=reward_funcs, args=training_args, train_dataset=train,
                             processing_class=tok)
     _, train_seconds = train_resumable(trainer, tok, training_args, "grpo", key)
