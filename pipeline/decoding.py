@@ -33,7 +33,7 @@ def greedy_generate(model: Any, input_ids: Any, attention_mask: Any, max_new_tok
         raise ValueError(f"compact_share must be in [0, 1], got {compact_share}")
     cache = DynamicCache() if cache is None else cache
     device = input_ids.device
-    n_rows, prompt_len = input_ids.shape
+    n_rows = input_ids.shape[0]
     out: list[list[int]] = [[] for _ in range(n_rows)]
     if max_new_tokens <= 0 or n_rows == 0:
         return out

@@ -132,7 +132,8 @@ def _pool_rows(d):
 
 
 def test_token_credit_outside_its_values_is_an_error_naming_it():
-    with pytest.raises(ValueError, match=r"token_credit='token'; allowed: \['sequence', 'rule_prefix'\]"):
+    with pytest.raises(ValueError,
+                       match=r"token_credit='token'; allowed: \['sequence', 'rule_prefix', 'verified_positive'\]"):
         GRPOScriptArguments(token_credit="token")
 
 
