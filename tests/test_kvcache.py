@@ -1,17 +1,13 @@
 import pytest
 import torch
+from tiny_models import random_qwen
 
 from pipeline.kvcache import growing_cache
 
 
 @pytest.fixture(scope="module")
 def model():
-    from transformers import AutoModelForCausalLM, Qwen2Config
-
-    torch.manual_seed(0)
-    cfg = Qwen2Config(vocab_size=64, hidden_size=32, intermediate_size=64, num_hidden_layers=2, num_attention_heads=2,
-                      num_key_value_heads=1, max_position_embeddings=128, pad_token_id=0, eos_token_id=1)
-    return AutoModelForCausalLM.from_config(cfg).eval()
+    return random_qwen(64)
 
 
 def _inputs():
