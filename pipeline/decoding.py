@@ -8,8 +8,9 @@ and argmax as `generate`; `tests/test_decoding.py` checks the tokens against `ge
 the finished rows out of the batch and the cache once enough of them have ended.
 
 Measured (AMD EPYC 2-core host, session 19, `python benchmarks/bench.py --only drop_finished`; 2,048 prompts of
-the generalization families at batch 512, 160 new tokens at most): 1.20-1.35x faster than `generate` with the
-same `GrowingCache`, every completion identical (the demo's agent and the paper-budget warm-up). Dropping rows as
+the generalization families at batch 512, 160 new tokens at most): 1.20-1.55x faster than `generate` with the
+same `GrowingCache` over several runs (1.04x at batch 1, 1.16x at 30), every completion identical (the demo's agent
+and the paper-budget warm-up). Dropping rows as
 soon as one ends (`compact_share` 0) was slower than `generate` (0.93x): each drop copies the cache of the rows
 that stay; 0.25-0.5 were alike (1.33-1.34x). Most decisions end between 30 and 55 tokens, so the batch is full
 for most of its steps; the prefill is a fifth of a call and attention over the cache a third of the rest.

@@ -71,6 +71,7 @@ def test_verified_positive_credit_pushes_up_only_the_rules_own_traces():
     out = credit_advantages(adv, 4, [None, 2, 1, None, None], "verified_positive")
     assert torch.equal(out[0], torch.full((4,), 0.8))  # the rules' trace, above its group: pushed up everywhere
     assert torch.equal(out[1], torch.zeros(4)) and torch.equal(out[2], torch.zeros(4))  # off the trace: untouched,
-    assert torch.equal(out[3], torch.zeros(4)) and torch.equal(out[4], torch.zeros(4))  # also when above its group
+    # also when above its group (out[2]); the rules' trace at or below its group mean is not pushed down either
+    assert torch.equal(out[3], torch.zeros(4)) and torch.equal(out[4], torch.zeros(4))
     with pytest.raises(ValueError, match="credit mode"):
         credit_advantages(adv, 4, [None] * 5, "sequence")
