@@ -5,7 +5,8 @@ The agent answers `--n` training states that the teacher's traces do not hold, g
 verified reward scores it `correct` (the right action through the rules' own reasoning lines, `action_verified`:
 computed from the state, no teacher call). The states it gets wrong get up to `--samples` sampled tries (T = 1), the
 first verified one kept. The output is a traces dataset (the same columns, `teacher: self` on the kept rows): the
-teacher traces plus the kept rows, shuffled, ready for the SFT stage's `--train_data`:
+teacher traces plus the kept rows (`--self_only`: the kept rows alone), shuffled, ready for the SFT stage's
+`--train_data`:
 
     python benchmarks/self_train.py --model runs/budget/b5000/sft --traces runs/budget/b5000/traces \\
         --states runs/budget/states --n 20000 --out runs/self_train/b5000
@@ -86,14 +87,17 @@ def run(args) -> dict:
                 kept[i] = d.completion
         print(f"self_train: sampled try {s + 1}: {len(todo)} asked, {len(kept)} kept in all "
               f"({time.perf_counter() - t0:.0f} s)", flush=True)
+    if args.self_only and not kept:  # an empty dataset saved by `datasets` cannot be loaded again
+        raise SystemExit(f"self_train: kept no verified answer of {len(rows)} states (--self_only): nothing to write")
     mine = [{**rows[i], "completion": [{"role": "assistant", "content": c}], "teacher": "self", "hinted": False}
             for i, c in sorted(kept.items())]
     # from_dict, not from_list: an agent that verifies nothing keeps no rows, and from_list([]) has no columns
     own = Dataset.from_dict({k: [r[k] for r in mine] for k in teacher.features}, features=teacher.features)
-    both = concatenate_datasets([teacher, own]).shuffle(seed=args.seed)
+    both = (own if args.self_only else concatenate_datasets([teacher, own])).shuffle(seed=args.seed)
     stats = {"states": len(rows), "greedy_right": right, "greedy_verified": int(ok.sum()), "others": len(others),
              "kept_by_sampling": sum(1 for i in others if i in kept), "kept": len(kept),
-             "teacher_rows": len(teacher), "rows": len(both), "seconds": round(time.perf_counter() - t0, 1)}
+             "teacher_rows": 0 if args.self_only else len(teacher), "rows": len(both),
+             "seconds": round(time.perf_counter() - t0, 1)}
     with atomic_dir(args.out, "self_train") as tmp:
         DatasetDict({"train": both}).save_to_disk(str(tmp))
         spec = Path(args.traces) / "spec_range.json"
@@ -120,6 +124,8 @@ def main(argv: list[str] | None = None) -> dict:
     ap.add_argument("--max_new_tokens", type=int, default=160)
     ap.add_argument("--batch_size", type=int, default=256)
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--self_only", action="store_true",
+                    help="keep only the kept self-written rows, not the teacher's (self_train_rounds.py)")
     args = ap.parse_args(argv)
     for name in ("n", "batch_size", "max_new_tokens"):
         if getattr(args, name) < 1:

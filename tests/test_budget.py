@@ -70,6 +70,54 @@ def test_budget_benchmark_micro(tmp_path, monkeypatch):
     assert ds["teacher"].count("self") == stats["kept"] and (st / "spec_range.json").is_file()
     assert json.loads((st / "manifest.json").read_text())["stage"] == "self_train"
     assert self_train.main(args)["rows"] == stats["rows"]  # its own earlier output is replaced, not refused
+    # --self_only keeps the self-written rows alone; this micro agent verifies none, so there is nothing to write
+    with pytest.raises(SystemExit, match="kept no verified answer of"):
+        self_train.main([*args[:-1], str(tmp_path / "own"), "--self_only"])
+    assert not (tmp_path / "own").exists()
+    # rounds of it: each round trains the last round's agent on its own verified answers alone, scored held out.
+    # This micro agent verifies nothing, so a round stops with a clear message...
+    import self_train_rounds
+
+    rounds = tmp_path / "rounds"
+    rargs = ["--model", str(out / "b60" / "sft"), "--traces", str(out / "b60" / "traces"), "--states",
+             str(out / "states"), "--rounds", "1", "--n", "24", "--start", "0", "--samples", "1", "--max_steps", "2",
+             "--out", str(rounds), "--sft", "eval_n=16", "eval_family_n=8", "per_device_train_batch_size=8",
+             "max_new_tokens=64", "save_steps=2", "logging_steps=1"]
+    with pytest.raises(SystemExit, match="kept no verified answer of"):
+        self_train_rounds.main(rargs)
+    # ... and with self_train's kept rows standing in for a trained agent's (the rules' own traces of its states),
+    # the round fine-tunes on them, scores the agent and tables it; a rerun resumes
+    import shutil
+
+    from datasets import Dataset, DatasetDict
+
+    from pipeline.teachers import RuleTeacher
+
+    def kept_rows(argv):
+        a = dict(zip(argv[::2], argv[1::2]))
+        pool = load_from_disk(a["--states"])["train"].select(range(int(a["--start"]), int(a["--start"]) + 24))
+        rows = pool.to_list()
+        done = [{**r, "completion": [{"role": "assistant", "content": c}], "teacher": "self", "hinted": False}
+                for r, c in zip(rows, RuleTeacher().traces(rows))]
+        shutil.rmtree(a["--out"], ignore_errors=True)
+        DatasetDict({"train": Dataset.from_dict({k: [r[k] for r in done] for k in teacher.features},
+                                                features=teacher.features)}).save_to_disk(a["--out"])
+        return {"states": 24, "kept": 24}
+
+    monkeypatch.setattr(self_train, "main", lambda argv: kept_rows([x for x in argv if x != "--self_only"]))
+    table = self_train_rounds.main(rargs)
+    assert [r["round"] for r in table] == [0, 1] and table[0]["kept"] is None and table[1]["kept"] == 24
+    assert table[1]["heldout_n"] == 16 and table[1]["n_all"] == 16 + 7 * 8
+    assert table[1]["checkpoint"] == str(rounds / "r1_sft") and (rounds / "r1_sft" / "model.safetensors").is_file()
+    assert json.loads((rounds / "rounds.json").read_text()) == table and (rounds / "rounds.png").is_file()
+    assert "| 1 | 24 → 24 |" in (rounds / "rounds.md").read_text()
+    monkeypatch.setattr(self_train, "main", None)  # a rerun resumes: round 1 is not made again
+    assert self_train_rounds.main(rargs) == table
+    with pytest.raises(SystemExit, match="other settings"):
+        self_train_rounds.main([*rargs, "--learning_rate", "1e-4"])
+    with pytest.raises(SystemExit):
+        self_train_rounds.main([*rargs[:6], "--rounds", "100", "--out", str(tmp_path / "r2")])
+    assert not (tmp_path / "r2").exists()  # refused before anything was made
 
 
 def test_budget_states_do_not_follow_the_budgets_a_run_asks_for():

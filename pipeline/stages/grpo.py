@@ -289,9 +289,9 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
         write_heldout(out, res, rows, summary)
         write_heldout(out, before, rows, {}, name="heldout_before")
         extra.update(heldout_accuracy=res["accuracy"], heldout_accuracy_before=before["accuracy"])
+        change = f"{100 * (err_a - err_b) / err_b:+.1f} % relative change" if rel is not None else None
         print(f"grpo: held-out greedy accuracy {before['accuracy']:.4f} -> {res['accuracy']:.4f} "
-              f"(error {err_b:.4f} -> {err_a:.4f}, " + (f"{100 * -rel:+.1f} % relative change)" if rel is not None
-                                                        else "no held-out error before GRPO to reduce)"))
+              f"(error {err_b:.4f} -> {err_a:.4f}, {change or 'no held-out error before GRPO to reduce'})")
     if trainer.is_world_process_zero():
         if local:
             copy_spec_range(name, out)
