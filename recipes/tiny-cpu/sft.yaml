@@ -21,8 +21,9 @@ symbol_embeddings: shuffled
 # learned it, 0.05 94.5 %, 0.1 87.7 %, 0.2 62.7 %, 0.5 never)
 symbol_embedding_std: 0.05
 # 300 steps of unit-copy drills (short synthetic rows) before the traces: copying a symbol is learned first.
-# 300 against 600 (session 20, the same traces and 1,200 trace steps): shipped agent any spec 100 % / all 9,000
-# 99.96 %, 100 % parsable (600: 99.90 % / 99.90 %), ~45 s less; with 900 trace steps it fell to 99.80 % parsable
+# 300 against 600 (session 20, one host, the same traces and 1,200 trace steps; benchmarks/generalization.py on the
+# shipped agent): any spec 100 % / all 9,000 99.96 % against 99.95 % / 99.83 %, 100 % parsable both, held-out 99.70
+# against 99.90 %, ~45 s less; 300 drills with 900 trace steps (session 18) fell to 99.80 % parsable
 copy_warmup_steps: 300
 # half the drill rows copy the unit from the prompt's `unit=` field into the answer after a rule line (`yes
 # safety_low` -> `+2HaW`): the shipped agent's unparsable answers were such copies (HaW -> HaH, rU -> rUU)
