@@ -56,7 +56,7 @@ def table(rows: list[dict]) -> str:
     base = rows[0]["errors_all"] if rows else 0
     head = ("| round | states answered → kept (verified) | held-out | " + " / ".join(fams)
             + " | errors in all | change from round 0 | minutes |")
-    out = [head, "|" + "---|" * (6 + 1)]
+    out = [head, "|" + "---|" * 7]
     for r in rows:
         change = "–" if r["round"] == 0 or not base else f"{100 * (r['errors_all'] - base) / base:+.1f} %"
         kept = "–" if r["kept"] is None else f"{r['states_answered']:,} → {r['kept']:,}"
@@ -150,10 +150,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
         stats = self_train.main(["--model", str(prev), "--traces", args.traces, "--states", args.states,
                                  "--n", str(args.n), "--start", str(args.start + (k - 1) * args.n),
                                  "--samples", str(args.samples), "--seed", str(args.seed), "--self_only",
-                                 "--out", str(data)])
-        if not stats["kept"]:
-            raise SystemExit(f"self_train_rounds: round {k} kept no verified answer of {stats['states']}: "
-                             "nothing to train on")
+                                 "--out", str(data)])  # --self_only: stops when it keeps no answer
         stage(["sft", "--config", args.sft_config, "--model_name_or_path", str(prev), "--train_data", str(data),
                "--eval_states", args.states, "--output_dir", str(sft), "--max_steps", str(args.max_steps),
                "--learning_rate", str(args.learning_rate), "--build_tiny_model", "false",
