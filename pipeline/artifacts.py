@@ -50,6 +50,8 @@ def jsonable(obj: Any) -> Any:
 NEUTRAL_DEFAULTS: dict[str, Any] = {
     "hinted_completion": "same",  # traces, grpo (session 17)
     "reasoning": False,  # hints (session 17)
+    "verified_bonus": 0.0,  # grpo (session 21)
+    "symbol_shuffle": False,  # grpo (session 21)
 }
 
 

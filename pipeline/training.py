@@ -527,29 +527,51 @@ def token_at(tok: Any, ids: list[int], char: int) -> int:
     return lo - 1
 
 
-def credit_advantages(advantages: Any, length: int, divergence: list[int | None], mode: str = "rule_prefix") -> Any:
+def credit_advantages(advantages: Any, length: int, divergence: list[int | None], mode: str = "rule_prefix",
+                      verified_bonus: float = 0.0) -> Any:
     """Per-token advantages (B, length) from per-completion ones (B,).
 
+    'sequence': every token keeps its completion's advantage (trl's own credit; only with a `verified_bonus`).
     'rule_prefix': a completion that follows the rules' trace to its end keeps its advantage on every token; one
     that leaves it at token j keeps max(A, 0) before j (its right steps are never pushed down) and min(A, 0) from j
     on (its first wrong step and what follows are never pushed up).
     'verified_positive': only a completion that is the rules' trace to its end is pushed up, by max(A, 0) on every
     token; every other completion gets 0 (nothing is pushed down): the reward's own filter, online, as rejection
-    sampling fine-tuning weighted by the group-relative advantage."""
-    if mode not in TOKEN_CREDITS[1:]:
-        raise ValueError(f"credit mode {mode!r}; allowed: {list(TOKEN_CREDITS[1:])}")
+    sampling fine-tuning weighted by the group-relative advantage.
+
+    `verified_bonus` b is then added on every token of each completion that is the rules' trace to its end, in every
+    group, the groups whose completions all scored alike (advantage 0) included. With one optimisation pass per
+    generation batch (ratio 1) the policy-gradient term b * ratio has the gradient of b times the completion's NLL,
+    so the loss becomes GRPO's plus b x the SFT loss on the batch's verified completions (normalised as trl
+    normalises the rest): the self-training that halved the warm-up's error (benchmarks/self_train_rounds.py), online
+    and inside GRPO's step."""
+    if mode not in TOKEN_CREDITS or (mode == "sequence" and not verified_bonus):
+        raise ValueError(f"credit mode {mode!r}; allowed: {list(TOKEN_CREDITS[1:])}, or 'sequence' with a "
+                         "verified_bonus other than 0")
     out = advantages.unsqueeze(1).expand(-1, length).clone()
     for i, j in enumerate(divergence):
         if mode == "verified_positive":
             out[i] = advantages[i].clamp(min=0) if j is None else 0.0
-        elif j is not None:
+        elif mode == "rule_prefix" and j is not None:
             out[i, :j] = advantages[i].clamp(min=0)
             out[i, j:] = advantages[i].clamp(max=0)
+        if j is None and verified_bonus:
+            out[i] += verified_bonus
     return out
 
 
+def fit_advantages(inputs: dict[str, Any]) -> dict[str, Any]:
+    """trl cuts a generation batch into `steps_per_generation` batches and drops each one's trailing completion
+    columns that are padding in all its rows; per-token (B, T) advantages are not among the tensors it cuts, so cut
+    them alike (the dropped columns are padding everywhere). One advantage per completion passes unchanged."""
+    adv, width = inputs["advantages"], inputs["completion_ids"].size(1)
+    if adv.dim() == 2 and adv.size(1) > width:
+        return {**inputs, "advantages": adv[:, :width]}
+    return inputs
+
+
 @functools.cache
-def rule_credit_grpo_class(credit: str = "rule_prefix") -> type:
+def rule_credit_grpo_class(credit: str = "rule_prefix", verified_bonus: float = 0.0) -> type:
     """GRPOTrainer with `credit_advantages`: the rules' `digits` trace of each prompt's state (the rule teacher's,
     computed, never a teacher call) locates the first token where a sampled completion goes wrong. A miscopied
     digit is one token of ~45; with one advantage per completion, GRPO pushes the whole completion up or down
@@ -576,12 +598,15 @@ def rule_credit_grpo_class(credit: str = "rule_prefix") -> type:
                 unit = row.get("unit") or unit_of_prompt(row["prompt"])
                 d = rule_divergence(tok.decode(toks, skip_special_tokens=True), expected({**row, "unit": unit}))
                 divergence.append(None if d is None or not toks else token_at(tok, toks, d))
-            out["advantages"] = credit_advantages(out["advantages"], ids.size(1), divergence, credit)
+            out["advantages"] = credit_advantages(out["advantages"], ids.size(1), divergence, credit, verified_bonus)
             mode = "train" if self.model.training else "eval"
             left = [j for j in divergence if j is not None]
             self._metrics[mode]["credit/off_trace"].append(len(left) / max(len(divergence), 1))
             if left:
                 self._metrics[mode]["credit/first_wrong_token"].append(sum(left) / len(left))
             return out
+
+        def _compute_loss(self, model, inputs):
+            return super()._compute_loss(model, fit_advantages(inputs))
 
     return RuleCreditGRPOTrainer

@@ -2,6 +2,7 @@ import json
 
 import pytest
 import torch
+import transformers
 from transformers import AutoModelForCausalLM
 from trl import GRPOConfig, ModelConfig, SFTConfig
 
@@ -99,8 +100,8 @@ def test_rule_prefix_credit_trains_on_per_token_advantages_from_the_rules_trace(
     calls, real_div, real_credit = [], training.rule_divergence, training.credit_advantages
     texts = []
     monkeypatch.setattr(training, "rule_divergence", lambda c, e: texts.append((c, e)) or real_div(c, e))
-    monkeypatch.setattr(training, "credit_advantages", lambda a, n, div, mode: calls.append(
-        (a.clone(), div, real_credit(a, n, div, mode))) or calls[-1][2])
+    monkeypatch.setattr(training, "credit_advantages", lambda a, n, div, mode, bonus: calls.append(
+        (a.clone(), div, real_credit(a, n, div, mode, bonus))) or calls[-1][2])
     d = sft_model
     before = {k: v.clone() for k, v in AutoModelForCausalLM.from_pretrained(d / "sft").state_dict().items()}
     script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
@@ -123,6 +124,74 @@ def test_rule_prefix_credit_trains_on_per_token_advantages_from_the_rules_trace(
     logs = [h for h in json.loads((d / "grpo_credit" / "manifest.json").read_text())["log_history"]
             if "credit/off_trace" in h]
     assert len(logs) == 2 and all(0.0 < h["credit/off_trace"] <= 1.0 for h in logs)
+
+
+def test_verified_bonus_with_sequence_credit_adds_the_bonus_to_the_rules_own_traces(sft_model, monkeypatch):
+    import pipeline.training as training
+
+    calls, real_credit = [], training.credit_advantages
+    monkeypatch.setattr(training, "credit_advantages", lambda a, n, div, mode, bonus: calls.append(
+        (a.clone(), div, mode, bonus, real_credit(a, n, div, mode, bonus))) or calls[-1][-1])
+    d = sft_model
+    script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
+                                 pass_rate_filter=False, prompt_pool=32, verified_bonus=0.7)
+    # a generation batch of 32 cut into two steps of 16: trl trims each step's padding columns, the (B, T)
+    # advantages with them (a crash before session 21)
+    run_grpo(script, grpo_args(d / "grpo_bonus", max_steps=2, generation_batch_size=32),
+             ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
+    assert len(calls) == 1  # one generation for the two steps
+    adv, div, mode, bonus, out = calls[0]
+    assert adv.shape[0] == len(div) == 32
+    assert (mode, bonus) == ("sequence", 0.7)
+    for a, j, row in zip(adv, div, out):
+        assert torch.allclose(row, torch.full_like(row, float(a) + (0.7 if j is None else 0.0)))
+
+
+def test_symbol_shuffle_deals_the_letters_anew_each_step_and_saves_the_sfts_deal(sft_model, tmp_path):
+    import shutil
+
+    from transformers import AutoTokenizer
+
+    from pipeline.models import symbol_token_ids, symbol_vectors, write_symbol_marker
+
+    d = sft_model
+    src = tmp_path / "sft"
+    shutil.copytree(d / "sft", src)
+    tok = AutoTokenizer.from_pretrained(src)
+    ids = symbol_token_ids(tok)
+    write_symbol_marker(src, tok, std=0.05, seed=5)  # as a `symbol_embeddings: shuffled` SFT leaves it
+    V = symbol_vectors(len(ids), 64, 0.05, 5)
+    model = AutoModelForCausalLM.from_pretrained(src)
+    with torch.no_grad():
+        model.get_input_embeddings().weight[ids] = V  # the saved deal: vector i to letter i
+    model.save_pretrained(src)
+    script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
+                                 pass_rate_filter=False, prompt_pool=32, symbol_shuffle=True)
+    with pytest.raises(ValueError, match=r"symbol_shuffle=true needs a checkpoint trained with symbol_embeddings"):
+        run_grpo(script, grpo_args(tmp_path / "none"), ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
+    with pytest.raises(ValueError, match=r"symbol_shuffle needs a generation every step; steps_per_generation=2"):
+        run_grpo(script, grpo_args(tmp_path / "bad", generation_batch_size=32),
+                 ModelConfig(model_name_or_path=str(src), dtype="float32"))
+    deals = []
+
+    class Spy(transformers.TrainerCallback):  # after the shuffle callback's own on_step_begin
+        def on_step_begin(self, args, state, control, model=None, **kw):
+            rows = model.get_input_embeddings().weight[ids].detach()
+            deals.append((rows[:, None, :] - V[None]).abs().sum(-1).argmin(1).tolist())
+
+    real = transformers.Trainer.__init__
+
+    def with_spy(self, *a, callbacks=None, **kw):
+        real(self, *a, callbacks=[*(callbacks or []), Spy()], **kw)
+
+    import unittest.mock
+
+    with unittest.mock.patch.object(transformers.Trainer, "__init__", with_spy):
+        run_grpo(script, grpo_args(tmp_path / "ok", max_steps=2), ModelConfig(model_name_or_path=str(src),
+                                                                              dtype="float32"))
+    assert len(deals) == 2 and deals[0] != deals[1] and sorted(deals[0]) == list(range(len(ids)))
+    after = AutoModelForCausalLM.from_pretrained(tmp_path / "ok").get_input_embeddings().weight[ids].detach()
+    assert torch.allclose(after, V)  # the deal the SFT saved, not the last step's
 
 
 def _pool_rows(d):

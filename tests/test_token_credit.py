@@ -5,7 +5,7 @@ import torch
 
 from pipeline.states import draw_units, mixed_states, states_to_columns
 from pipeline.teachers import RuleTeacher
-from pipeline.training import credit_advantages, rule_divergence, token_at
+from pipeline.training import credit_advantages, fit_advantages, rule_divergence, token_at
 
 
 @pytest.fixture(scope="module")
@@ -75,3 +75,34 @@ def test_verified_positive_credit_pushes_up_only_the_rules_own_traces():
     assert torch.equal(out[3], torch.zeros(4)) and torch.equal(out[4], torch.zeros(4))
     with pytest.raises(ValueError, match="credit mode"):
         credit_advantages(adv, 4, [None] * 5, "sequence")
+
+
+def test_verified_bonus_adds_the_sft_term_on_the_rules_own_traces_only():
+    adv = torch.tensor([0.0, 0.0, 0.6, -0.6, -0.4])  # an all-alike group (advantage 0) and a mixed one
+    out = credit_advantages(adv, 3, [None, 1, None, 0, 2], "sequence", verified_bonus=0.5)
+    assert torch.equal(out[0], torch.full((3,), 0.5))  # verified in a group with no GRPO signal: the SFT term alone
+    assert torch.equal(out[1], torch.zeros(3))  # off the trace: GRPO's own advantage (0), no bonus
+    assert torch.allclose(out[2], torch.full((3,), 1.1)) and torch.equal(out[3], torch.full((3,), -0.6))
+    assert torch.equal(out[4], torch.full((3,), -0.4))  # 'sequence': one advantage on every token, as trl's
+    prefix = credit_advantages(adv, 3, [None, 1, None, 0, 2], "rule_prefix", verified_bonus=0.5)
+    assert torch.equal(prefix[4], torch.tensor([0.0, 0.0, -0.4])) and torch.equal(prefix[0], out[0])
+    assert torch.equal(credit_advantages(adv, 3, [None] * 5, "verified_positive", verified_bonus=0.5)[3],
+                       torch.full((3,), 0.5))  # verified below its group mean: not pushed down, the bonus only
+
+
+def test_verified_bonus_must_be_a_nonnegative_number():
+    from pipeline.stages.grpo import GRPOScriptArguments
+
+    with pytest.raises(ValueError, match=r"verified_bonus=-1.0; allowed: a number >= 0"):
+        GRPOScriptArguments(verified_bonus=-1.0)
+
+
+def test_per_token_advantages_are_cut_to_the_batch_trl_trimmed():
+    adv = torch.arange(10.0).reshape(2, 5)
+    ids = torch.zeros(2, 3, dtype=torch.long)  # trl dropped the batch's last two all-padding columns
+    out = fit_advantages({"advantages": adv, "completion_ids": ids})
+    assert torch.equal(out["advantages"], torch.tensor([[0.0, 1.0, 2.0], [5.0, 6.0, 7.0]]))
+    one = {"advantages": torch.tensor([0.5, -0.5]), "completion_ids": ids}
+    assert fit_advantages(one) is one  # one advantage per completion: trl's own shape, untouched
+    same = {"advantages": adv, "completion_ids": torch.zeros(2, 5, dtype=torch.long)}
+    assert fit_advantages(same) is same

@@ -76,6 +76,16 @@ class GRPOScriptArguments(ActionScriptArguments):
                 "trace to the end are pushed up (max(A, 0)), nothing is pushed down. The rules are computed, not a "
                 "teacher call. For agents trained on `digits` traces (the tiny recipes); another style would leave "
                 "that trace at once."})
+    verified_bonus: float = field(default=0.0, metadata={
+        "help": "Added to the advantage of every token of each completion that is the rules' own trace to its end "
+                "(the reward's right answer through the rules' reasoning; computed, no teacher call), in every group: "
+                "GRPO's loss plus this times the SFT loss on each batch's verified completions, the self-training "
+                "on verified answers inside GRPO (training.credit_advantages). 0: off."})
+    symbol_shuffle: bool = field(default=False, metadata={
+        "help": "For a checkpoint trained with symbol_embeddings: shuffled (its symbol marker file): deal the letter "
+                "vectors to the letters in a fresh random order every step, as its SFT did, instead of training on the "
+                "one deal it saved. Needs a generation every step (steps_per_generation 1, num_iterations 1), so a "
+                "step's samples and its loss see the same deal."})
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -83,6 +93,8 @@ class GRPOScriptArguments(ActionScriptArguments):
 
         if self.token_credit not in TOKEN_CREDITS:
             raise ValueError(f"token_credit={self.token_credit!r}; allowed: {list(TOKEN_CREDITS)}")
+        if not self.verified_bonus >= 0:
+            raise ValueError(f"verified_bonus={self.verified_bonus!r}; allowed: a number >= 0 (0: off)")
         from ..teachers import check_hinted_completion
 
         check_hinted_completion(self.hinted_completion)
@@ -251,7 +263,19 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
     reward_funcs = get_reward_funcs(script_args.reward_funcs, _table(script_args))
     model, tok = load_model(model_args)
     symbols = read_symbol_marker(name) if local else None
-    if symbols:  # the letter rows stay the random draw the SFT stage left (an unseen symbol stays like a seen one)
+    callbacks = []
+    if script_args.symbol_shuffle and not symbols:
+        raise ValueError(f"grpo: symbol_shuffle=true needs a checkpoint trained with symbol_embeddings: shuffled (a "
+                         f"{SYMBOL_FILE} beside its config); model_name_or_path={name!r} has none; allowed: false")
+    if symbols and script_args.symbol_shuffle:  # SFT's deal per step (its callback freezes the rows too)
+        if training_args.steps_per_generation != 1 or training_args.num_iterations != 1:
+            raise ValueError(f"grpo: symbol_shuffle needs a generation every step; steps_per_generation="
+                             f"{training_args.steps_per_generation}, num_iterations={training_args.num_iterations}; "
+                             "allowed: 1 and 1 (generation_batch_size = per_device_train_batch_size x processes)")
+        from ..models import symbol_embedding_callback
+
+        callbacks.append(symbol_embedding_callback(tok, symbols["std"], symbols["seed"]))
+    elif symbols:  # the letter rows stay the random draw the SFT stage left (an unseen symbol stays like a seen one)
         freeze_symbol_rows(model, symbols["token_ids"])
     rows = heldout_rows(script_args.eval_states, script_args.eval_n) if script_args.eval_n else []
     before = fam_before = None
@@ -267,10 +291,10 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
         print(f"grpo: held-out greedy accuracy before GRPO {before['accuracy']:.4f} on {before['n']} states"
               + (" (the input checkpoint's saved decisions)" if reused is not None else ""))
     train, prompt_stats = build_grpo_prompts(script_args, model, tok, training_args.seed)
-    trainer_class = (GRPOTrainer if script_args.token_credit == "sequence"
-                     else rule_credit_grpo_class(script_args.token_credit))
+    trainer_class = (GRPOTrainer if script_args.token_credit == "sequence" and not script_args.verified_bonus
+                     else rule_credit_grpo_class(script_args.token_credit, script_args.verified_bonus))
     trainer = trainer_class(model=model, reward_funcs=reward_funcs, args=training_args, train_dataset=train,
-                            processing_class=tok)
+                            processing_class=tok, callbacks=callbacks or None)
     _, train_seconds = train_resumable(trainer, tok, training_args, "grpo", key)
     extra: dict[str, Any] = {"train_seconds": round(train_seconds, 1), "global_step": trainer.state.global_step,
                              "prompts": prompt_stats, "log_history": trainer.state.log_history}
