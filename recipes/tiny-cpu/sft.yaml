@@ -20,11 +20,11 @@ symbol_embeddings: shuffled
 # std of the fixed letter vectors: 0.05 learned the copy fastest (drills alone, 300 steps: 0.02 and 0.01 never
 # learned it, 0.05 94.5 %, 0.1 87.7 %, 0.2 62.7 %, 0.5 never)
 symbol_embedding_std: 0.05
-# 300 steps of unit-copy drills (short synthetic rows) before the traces: copying a symbol is learned first.
-# 300 against 600 (session 20, one host, the same traces and 1,200 trace steps; benchmarks/generalization.py on the
-# shipped agent): any spec 100 % / all 9,000 99.96 % against 99.95 % / 99.83 %, 100 % parsable both, held-out 99.70
-# against 99.90 %, ~45 s less; 300 drills with 900 trace steps (session 18) fell to 99.80 % parsable
-copy_warmup_steps: 300
+# 600 steps of unit-copy drills (short synthetic rows) before the traces: copying a symbol is learned first.
+# 300 drills were as good on session 20's AVX-512 host (any spec 100 % / 100 % parsable) but not on the AVX2-only
+# EPYC of session 22 (the same recipe, a fresh clone): any spec 99.75 % / 99.80 % parsable, the 4 unparsable answers
+# unit copies with a letter doubled (oBk -> okk, UBC -> UBB); 600 gave 100 % parsable on that host (sessions 18-19)
+copy_warmup_steps: 600
 # half the drill rows copy the unit from the prompt's `unit=` field into the answer after a rule line (`yes
 # safety_low` -> `+2HaW`): the shipped agent's unparsable answers were such copies (HaW -> HaH, rU -> rUU)
 copy_warmup_rule_share: 0.5
