@@ -23,7 +23,8 @@ symbol_embedding_std: 0.05
 # 600 steps of unit-copy drills (short synthetic rows) before the traces: copying a symbol is learned first.
 # 300 drills were as good on session 20's AVX-512 host (any spec 100 % / 100 % parsable) but not on the AVX2-only
 # EPYC of session 22 (the same recipe, a fresh clone): any spec 99.75 % / 99.80 % parsable, the 4 unparsable answers
-# unit copies with a letter doubled (oBk -> okk, UBC -> UBB); 600 gave 100 % parsable on that host (sessions 18-19)
+# unit copies with a letter doubled (oBk -> okk, UBC -> UBB); 600 there: any spec 99.90 % / 100 % parsable, all
+# 9,000 99.90 % / 100 % (session 22; sessions 18-19 also 100 % parsable), for ~1.5 min more
 copy_warmup_steps: 600
 # half the drill rows copy the unit from the prompt's `unit=` field into the answer after a rule line (`yes
 # safety_low` -> `+2HaW`): the shipped agent's unparsable answers were such copies (HaW -> HaH, rU -> rUU)
