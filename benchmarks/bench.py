@@ -11,6 +11,10 @@
 - drop_finished: greedy decisions with transformers' `generate` (every row decoded until the batch's longest ends)
   against pipeline.decoding.greedy_generate (answered rows leave the batch), 512 and 2,000 prompts (the seven
   generalization families) at batch 512; same completions.
+- per_step: the Python work of one loop step for one state, the general (array) code against the one-state paths
+  the loop takes since session 23 (a step record without dataclasses.asdict's per-leaf deepcopy, the rules and the
+  rounding to tenths without numpy's array machinery); same results; then protocol (i) with the rule controller
+  (HRBC) in one lockstep pool, where this work is all there is.
 The model sections need a trained checkpoint (default runs/tiny-cpu/grpo; `make demo` makes it).
 """
 
@@ -178,9 +182,50 @@ def bench_drop_finished(model: str = "runs/tiny-cpu/grpo"):
     return out
 
 
+def bench_per_step() -> list[tuple[str, float, str]]:
+    from dataclasses import asdict
+
+    from pipeline.records import StepRecord, step_record
+    from pipeline.rules import expert_rule_index_tenths
+    from pipeline.spec import to_tenths
+
+    state = {"T": 12.3, "T_low": 10.0, "T_high": 14.0, "T_safe_low": 7.0, "T_safe_high": 17.0, "T_set": 12.0,
+             "T_out": 3.0, "a_prev": 1, "unit": "Q"}
+    res = {"attempts": [{"completion": "x" * 60, "agent_action": 1, "hint": None, "valid": True, "tokens": 40}],
+           "outcome": "pass", "latency_s": 0.1, "tokens": 40, "leaked_hints": 0}
+    n = 20_000
+    rec = step_record("closed_loop", "paper", 1, 2, state, 1, "default", res, 1, T_next=12.4, in_range=True)
+    same = asdict(StepRecord(**rec)) == rec
+    t_new = timed(lambda: [step_record("closed_loop", "paper", 1, 2, state, 1, "default", res, 1) for _ in range(n)])
+    t_old = timed(lambda: [asdict(StepRecord(**rec)) for _ in range(n)])
+    one = (123, 100, 140, 70, 170, 1)
+    arrays = tuple(np.array([v]) for v in one)
+    same_rule = int(expert_rule_index_tenths(*one)) == int(expert_rule_index_tenths(*arrays)[0])
+    r_new = timed(lambda: [expert_rule_index_tenths(*one) for _ in range(n)])
+    r_old = timed(lambda: [expert_rule_index_tenths(*arrays) for _ in range(n)])
+    x, xa = 12.35, np.array([12.35])
+    t10_new = timed(lambda: [to_tenths(x) for _ in range(n)])
+    t10_old = timed(lambda: [to_tenths(xa) for _ in range(n)])
+    out = [(f"{n:,} step records, dataclasses.asdict", t_old, ""),
+           (f"{n:,} step records, records.step_record", t_new, f"{t_old / t_new:.1f}x faster; same record: {same}"),
+           (f"{n:,} rule decisions, array path", r_old, ""),
+           (f"{n:,} rule decisions, one-state path", r_new, f"{r_old / r_new:.1f}x faster; same rule: {same_rule}"),
+           (f"{n:,} roundings to tenths, array path", t10_old, ""),
+           (f"{n:,} roundings to tenths, one-value path", t10_new,
+            f"{t10_old / t10_new:.1f}x faster; same: {int(to_tenths(x)) == int(to_tenths(xa)[0])}")]
+    from pipeline.loop import LoopConfig, RuleActionAgent, run_closed_loop
+    from pipeline.plant import sample_scenarios
+
+    scn = sample_scenarios(30, 500, seed=7, stream="eval")
+    t0 = time.perf_counter()
+    run_closed_loop(scn, RuleActionAgent(), LoopConfig(), None, progress=False)
+    out.append(("protocol (i), HRBC, 30 episodes x 500 steps", time.perf_counter() - t0, "in lockstep"))
+    return out
+
+
 SECTIONS = {"states": bench_states, "lockstep": bench_lockstep, "latency": bench_latency,
             "decision_cache": bench_decision_cache,
-            "kv_cache": bench_kv_cache, "drop_finished": bench_drop_finished}
+            "kv_cache": bench_kv_cache, "drop_finished": bench_drop_finished, "per_step": bench_per_step}
 
 
 def main() -> None:
@@ -197,7 +242,7 @@ def main() -> None:
     print(f"{'benchmark':<48} {'seconds':>10}  note")
     for name in args.only.split(","):
         fn = SECTIONS[name]
-        if name == "states":
+        if name in ("states", "per_step"):
             rows = fn()
         elif name == "lockstep":
             rows = fn(args.model, args.episodes, args.steps)

@@ -8,7 +8,7 @@ received is `executed_action`.
 
 from __future__ import annotations
 
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass, field, fields
 from typing import Any
 
 OUTCOMES = ("pass", "reprompt_success", "failure")
@@ -97,4 +97,19 @@ def step_record(protocol: str, scenario_set: str | None, episode: int, step: int
         leaked_hints=int(result["leaked_hints"]), cached=bool(result.get("cached", False)), T_next=T_next,
         in_range=in_range, actuator=actuator,
     )
-    return asdict(rec)
+    # what dataclasses.asdict gives (fresh dicts and lists all the way down), without its per-leaf deepcopy: the
+    # record's leaves are str, int, float, bool and None. asdict was a third of a lockstep pool's Python time.
+    return {name: _plain(getattr(rec, name)) for name in _RECORD_FIELDS}
+
+
+def _plain(x: Any) -> Any:
+    if isinstance(x, dict):
+        return {k: _plain(v) for k, v in x.items()}
+    if isinstance(x, list):
+        return [_plain(v) for v in x]
+    if isinstance(x, tuple):
+        return tuple(_plain(v) for v in x)
+    return x
+
+
+_RECORD_FIELDS = tuple(f.name for f in fields(StepRecord))

@@ -40,6 +40,11 @@ def expert_rule_index_tenths(
     T: Any, T_low: Any, T_high: Any, T_safe_low: Any, T_safe_high: Any, a_prev: Any
 ) -> np.ndarray:
     """Index into RULES of the first rule that fires; every argument in integer tenths (a_prev in -2..2)."""
+    if all(np.ndim(v) == 0 for v in (T, T_low, T_high, T_safe_low, T_safe_high, a_prev)):  # one state: no np.select
+        t, p = int(T), int(a_prev)
+        i = (0 if t >= T_safe_high else 1 if t <= T_safe_low else 2 if t > T_high
+             else 3 if t < T_low else 4 if p > 0 else 5 if p < 0 else 6)
+        return np.array(i, dtype=np.int64)
     T = np.asarray(T, dtype=np.int64)
     a_prev = np.asarray(a_prev, dtype=np.int64)
     conditions = [
