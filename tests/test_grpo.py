@@ -147,6 +147,36 @@ def test_verified_bonus_with_sequence_credit_adds_the_bonus_to_the_rules_own_tra
         assert torch.allclose(row, torch.full_like(row, float(a) + (0.7 if j is None else 0.0)))
 
 
+def test_lagged_sampler_samples_from_a_snapshot_refreshed_every_k_steps(sft_model, monkeypatch):
+    import pipeline.training as training
+
+    seen, real_call = [], training.LaggedSampler.__call__
+
+    def spy(self, prompts, trainer):
+        out = real_call(self, prompts, trainer)
+        policy = trainer.accelerator.unwrap_model(trainer.model).state_dict()
+        same = all(torch.equal(v, policy[k]) for k, v in self.snapshot.state_dict().items())
+        eos = set(trainer.eos_token_ids)
+        assert len(out["completion_ids"]) == len(out["prompt_ids"]) == len(prompts)
+        assert all(c and (c[-1] in eos or len(c) == trainer.max_completion_length) for c in out["completion_ids"])
+        seen.append((trainer.state.global_step, self.refreshed_at, same))
+        return out
+
+    monkeypatch.setattr(training.LaggedSampler, "__call__", spy)
+    d = sft_model
+    script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
+                                 pass_rate_filter=False, prompt_pool=32, sampler_refresh_steps=2)
+    run_grpo(script, grpo_args(d / "grpo_lagged", max_steps=4),
+             ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
+    # step 0: the input checkpoint; step 1: the policy has moved, the sampler has not; step 2: refreshed
+    assert seen == [(0, 0, True), (1, 0, False), (2, 2, True), (3, 2, False)]
+
+
+def test_sampler_refresh_steps_outside_its_values_is_an_error_naming_it():
+    with pytest.raises(ValueError, match="sampler_refresh_steps=-1; allowed: an integer >= 0"):
+        GRPOScriptArguments(sampler_refresh_steps=-1)
+
+
 def test_symbol_shuffle_deals_the_letters_anew_each_step_and_saves_the_sfts_deal(sft_model, tmp_path):
     import shutil
 

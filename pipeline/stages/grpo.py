@@ -86,11 +86,20 @@ class GRPOScriptArguments(ActionScriptArguments):
                 "vectors to the letters in a fresh random order every step, as its SFT did, instead of training on the "
                 "one deal it saved. Needs a generation every step (steps_per_generation 1, num_iterations 1), so a "
                 "step's samples and its loss see the same deal."})
+    sampler_refresh_steps: int = field(default=0, metadata={
+        "help": "0: trl's own on-policy sampling (the policy being trained writes every completion). K >= 1: a "
+                "frozen copy of the policy samples them (the input checkpoint first), refreshed from the policy every "
+                "K optimizer steps: rounds of K steps on one model's answers, as trl's asynchronous GRPO trains on "
+                "stale weights. Training on the policy's own moving samples harmed the paper-budget warm-up where a "
+                "fixed sampler did not (docs/method.md §4, session 23)."})
 
     def __post_init__(self) -> None:
         super().__post_init__()
         from ..training import TOKEN_CREDITS
 
+        if not (isinstance(self.sampler_refresh_steps, int) and self.sampler_refresh_steps >= 0):
+            raise ValueError(f"sampler_refresh_steps={self.sampler_refresh_steps!r}; allowed: an integer >= 0 "
+                             "(0: on-policy sampling)")
         if self.token_credit not in TOKEN_CREDITS:
             raise ValueError(f"token_credit={self.token_credit!r}; allowed: {list(TOKEN_CREDITS)}")
         if not self.verified_bonus >= 0:
@@ -293,8 +302,13 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
     train, prompt_stats = build_grpo_prompts(script_args, model, tok, training_args.seed)
     trainer_class = (GRPOTrainer if script_args.token_credit == "sequence" and not script_args.verified_bonus
                      else rule_credit_grpo_class(script_args.token_credit, script_args.verified_bonus))
+    extra_kw: dict[str, Any] = {}
+    if script_args.sampler_refresh_steps:
+        from ..training import LaggedSampler
+
+        extra_kw["rollout_func"] = LaggedSampler(model, script_args.sampler_refresh_steps, training_args)
     trainer = trainer_class(model=model, reward_funcs=reward_funcs, args=training_args, train_dataset=train,
-                            processing_class=tok, callbacks=callbacks or None)
+                            processing_class=tok, callbacks=callbacks or None, **extra_kw)
     _, train_seconds = train_resumable(trainer, tok, training_args, "grpo", key)
     extra: dict[str, Any] = {"train_seconds": round(train_seconds, 1), "global_step": trainer.state.global_step,
                              "prompts": prompt_stats, "log_history": trainer.state.log_history}
