@@ -44,7 +44,10 @@ learning_rate: 2.0e-3
 lr_scheduler_type: cosine
 warmup_steps: 100
 weight_decay: 0.01
-max_steps: 1200
+# 1,000 trace steps (1,200 until session 22): on the AVX2-only EPYC (session 23, the same traces and drills) the SFT
+# checkpoint alone scored any spec 99.80 % / 99.95 % parsable, all 9,000 99.88 % / 99.99 %, like training 100 %
+# (1,200 steps: 99.90 % / 100 %, 99.90 % / 100 %), for ~2 min less on that host
+max_steps: 1000
 curve_every: 200
 curve_n: 300
 logging_steps: 25
