@@ -15,9 +15,9 @@ rows, rate, steps and letter deal as the offline round should then give the offl
         --generation_batch_size 128 --learning_rate 2e-4 --lr_scheduler_type cosine --warmup_steps 0 \\
         --weight_decay 0.01 --max_steps 200 --symbol_shuffle true
 
-`--sampler DIR` instead of `--rows`: the stage's own prompts, each completion sampled (at `--sampler_temperature`) from
-the frozen checkpoint DIR rather than from the policy being trained: online data from a fixed model, so that the
-harm of training on the policy's own, moving samples can be told from the harm of sampled data as such.
+Its companion, online data from a fixed model (to tell the harm of training on the policy's own, moving samples
+from that of sampled data as such), needs no script: the GRPO stage's `--sampler_refresh_steps N` with N >= max_steps
+has a frozen copy of the input checkpoint sample every completion (session 23's run RF; docs/method.md §4).
 
 Everything after `--` is the GRPO stage's own arguments (`rulealign grpo --help`). The held-out evaluation is the
 stage's own (OUTPUT_DIR/heldout_eval.json, per family).
@@ -60,13 +60,8 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit("usage: grpo_fixed_rows.py --rows DIR -- <rulealign grpo arguments>")
     cut = argv.index("--")
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
-    src = ap.add_mutually_exclusive_group(required=True)
-    src.add_argument("--rows", help="traces-format dataset (prompt, completion, state columns)")
-    src.add_argument("--sampler", help="a frozen checkpoint that samples every completion")
-    ap.add_argument("--sampler_temperature", type=float, default=1.0)
+    ap.add_argument("--rows", required=True, help="traces-format dataset (prompt, completion, state columns)")
     args = ap.parse_args(argv[:cut])
-    if args.sampler:
-        return run_sampler(args, argv[cut + 1:])
 
     from datasets import load_from_disk
     from trl import GRPOConfig, ModelConfig
@@ -109,56 +104,6 @@ def main(argv: list[str] | None = None) -> None:
     script_args, training_args, model_args = parser.parse_args_and_config(argv[cut + 1:])
     if not script_args.verified_bonus:
         raise SystemExit("grpo_fixed_rows: set --verified_bonus (> 0): it is what gives the fixed rows their advantage")
-    grpo.run_grpo(script_args, training_args, model_args)
-
-
-def run_sampler(args: argparse.Namespace, stage_argv: list[str]) -> None:
-    import torch
-    from transformers import AutoModelForCausalLM
-    from trl import GRPOConfig, ModelConfig
-
-    import pipeline.stages.grpo as grpo
-    from pipeline.cli import setup_logging
-    from pipeline.commands import make_parser
-
-    frozen = AutoModelForCausalLM.from_pretrained(args.sampler, dtype=torch.float32).eval()
-    for p in frozen.parameters():
-        p.requires_grad_(False)
-
-    def rollout(prompts: list, trainer: Any) -> dict:
-        tok = trainer.processing_class
-        prompt_ids, _, _ = trainer._tokenize_prompts(prompts)
-        prompt_ids = [list(p) for p in prompt_ids]
-        width = max(len(p) for p in prompt_ids)
-        pad = tok.pad_token_id
-        ids = torch.tensor([[pad] * (width - len(p)) + p for p in prompt_ids])
-        mask = torch.tensor([[0] * (width - len(p)) + [1] * len(p) for p in prompt_ids])
-        eos = list(trainer.eos_token_ids)
-        with torch.no_grad():
-            out = frozen.generate(input_ids=ids, attention_mask=mask, do_sample=True,
-                                  temperature=args.sampler_temperature, top_k=0, top_p=1.0,
-                                  max_new_tokens=trainer.max_completion_length, pad_token_id=pad, eos_token_id=eos)
-        comps = []
-        for row in out[:, width:].tolist():
-            cut = next((i for i, t in enumerate(row) if t in eos), None)
-            comps.append(row if cut is None else row[: cut + 1])
-        return {"prompt_ids": prompt_ids, "completion_ids": comps, "logprobs": None}
-
-    base_class = grpo.rule_credit_grpo_class
-
-    def with_rollout(*a: Any, **kw: Any) -> type:
-        cls = base_class(*a, **kw)
-
-        class FrozenSampler(cls):
-            def __init__(self, *ia: Any, **ikw: Any) -> None:
-                super().__init__(*ia, rollout_func=rollout, **ikw)
-
-        return FrozenSampler
-
-    grpo.rule_credit_grpo_class = with_rollout
-    setup_logging()
-    parser = make_parser((grpo.GRPOScriptArguments, GRPOConfig, ModelConfig))
-    script_args, training_args, model_args = parser.parse_args_and_config(stage_argv)
     grpo.run_grpo(script_args, training_args, model_args)
 
 

@@ -172,6 +172,26 @@ def test_lagged_sampler_samples_from_a_snapshot_refreshed_every_k_steps(sft_mode
     assert seen == [(0, 0, True), (1, 0, False), (2, 2, True), (3, 2, False)]
 
 
+def test_fixed_rows_completion_ids_are_the_sft_tokens_of_the_completion_through_its_end_of_turn(sft_model):
+    import sys
+    from pathlib import Path
+
+    from transformers import AutoTokenizer
+
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
+    from grpo_fixed_rows import completion_ids
+
+    tok = AutoTokenizer.from_pretrained(sft_model / "sft")
+    prompt = [{"role": "user", "content": "T=+014.8 lo=+000.1 hi=+005.1 slo=-007.8 shi=+013.0 prev=0 unit=pxA"}]
+    text = "<think>\nshi ++ 11 43 > yes safety_high\n</think>\n<answer>-2pxA</answer>"
+    ids = completion_ids(tok, prompt, [{"role": "assistant", "content": text}], [tok.eos_token_id])
+    head = tok.apply_chat_template(prompt, add_generation_prompt=True, tokenize=False)
+    full = tok(head + text + tok.eos_token, add_special_tokens=False)["input_ids"]
+    assert ids[-1] == tok.eos_token_id and ids.count(tok.eos_token_id) == 1
+    assert tok.decode(ids) == text + tok.eos_token
+    assert full[-len(ids):] == ids
+
+
 def test_sampler_refresh_steps_outside_its_values_is_an_error_naming_it():
     with pytest.raises(ValueError, match="sampler_refresh_steps=-1; allowed: an integer >= 0"):
         GRPOScriptArguments(sampler_refresh_steps=-1)
