@@ -595,8 +595,10 @@ class LaggedSampler:
         self.top_k = int(top_k) if top_k else 0
 
     def refresh(self, policy: Any, step: int) -> None:
+        """Copy the policy; the rounds stay on multiples of K, so a run resumed mid-round (the snapshot is then the
+        resumed policy) refreshes where the uninterrupted run would have."""
         self.snapshot.load_state_dict(policy.state_dict())
-        self.refreshed_at = step
+        self.refreshed_at = step - step % self.refresh_steps
         self.refreshes += 1
 
     def __call__(self, prompts: list, trainer: Any) -> dict[str, Any]:
