@@ -33,18 +33,21 @@ class SpecError(ValueError):
 MAX_ABS_VALUE = 1e6  # degC; anything larger is an input error, not a temperature
 
 
+def _refused(bad: Any) -> ValueError:
+    return ValueError(f"value {bad!r}; allowed: a finite number of magnitude <= {MAX_ABS_VALUE:g} (degC)")
+
+
 def to_tenths(x: Any) -> np.ndarray:
     """Round to the one-decimal value a model is shown, as an integer count of tenths.
     Non-finite values and magnitudes beyond MAX_ABS_VALUE are refused (they would overflow int64)."""
     if type(x) is float or type(x) is int or isinstance(x, (np.floating, np.integer)):  # one value: no array work
         f = float(x)
         if not (math.isfinite(f) and abs(f) <= MAX_ABS_VALUE):
-            raise ValueError(f"value {f!r}; allowed: a finite number of magnitude <= {MAX_ABS_VALUE:g} (degC)")
+            raise _refused(f)
         return np.array(round(f * 10.0), dtype=np.int64)  # round() is round-half-even on the same double, as rint
     a = np.asarray(x, dtype=np.float64)
     if a.size and not (np.isfinite(a).all() and np.abs(a).max() <= MAX_ABS_VALUE):
-        bad = a.flat[int(np.flatnonzero(~(np.isfinite(a) & (np.abs(a) <= MAX_ABS_VALUE)))[0])]
-        raise ValueError(f"value {bad!r}; allowed: a finite number of magnitude <= {MAX_ABS_VALUE:g} (degC)")
+        raise _refused(a.flat[int(np.flatnonzero(~(np.isfinite(a) & (np.abs(a) <= MAX_ABS_VALUE)))[0])])
     return np.rint(a * 10.0).astype(np.int64)
 
 

@@ -572,12 +572,13 @@ def fit_advantages(inputs: dict[str, Any]) -> dict[str, Any]:
 
 class LaggedSampler:
     """trl `rollout_func` for GRPO whose completions come from a frozen copy of the policy, refreshed from it every
-    `refresh_steps` optimizer steps (GRPO stage, `sampler_refresh_steps`). Sampling follows the trainer's settings:
-    `temperature` (or `generation_kwargs["temperature"]`), `top_p`, `top_k`, `max_completion_length`; the loss is
-    trl's, on these completions, at `temperature`. The refresh copies the policy's weights as they are at that step
-    (with `symbol_shuffle`, that step's letter deal: a deal the policy was trained to read, like any other)."""
+    `refresh_steps` optimizer steps (GRPO stage, `sampler_refresh_steps`). Sampling is the trainer's own: its
+    `generation_config` (trl builds it from temperature, top_p, top_k, min_p, repetition_penalty,
+    max_completion_length and generation_kwargs), prompts left-padded with trl's `pad`; the loss is trl's, on these
+    completions. The refresh copies the policy's weights as they are at that step (with `symbol_shuffle`, that step's
+    letter deal: a deal the policy was trained to read, like any other)."""
 
-    def __init__(self, model: Any, refresh_steps: int, args: Any) -> None:
+    def __init__(self, model: Any, refresh_steps: int) -> None:
         import copy
 
         if refresh_steps < 1:
@@ -587,42 +588,33 @@ class LaggedSampler:
         for p in self.snapshot.parameters():
             p.requires_grad_(False)
         self.refreshed_at = 0
-        self.refreshes = 0
-        gk = dict(getattr(args, "generation_kwargs", None) or {})
-        self.temperature = float(gk.get("temperature", args.temperature))
-        self.top_p = float(gk.get("top_p", args.top_p))
-        top_k = gk.get("top_k", args.top_k)
-        self.top_k = int(top_k) if top_k else 0
 
     def refresh(self, policy: Any, step: int) -> None:
         """Copy the policy; the rounds stay on multiples of K, so a run resumed mid-round (the snapshot is then the
         resumed policy) refreshes where the uninterrupted run would have."""
         self.snapshot.load_state_dict(policy.state_dict())
         self.refreshed_at = step - step % self.refresh_steps
-        self.refreshes += 1
 
     def __call__(self, prompts: list, trainer: Any) -> dict[str, Any]:
         import torch
+        from trl.trainer.utils import pad
 
         step = trainer.state.global_step
         if step - self.refreshed_at >= self.refresh_steps:
             self.refresh(trainer.accelerator.unwrap_model(trainer.model), step)
-        tok = trainer.processing_class
         prompt_ids, _, _ = trainer._tokenize_prompts(prompts)
         prompt_ids = [list(p) for p in prompt_ids]
-        width = max(len(p) for p in prompt_ids)
-        pad = tok.pad_token_id if tok.pad_token_id is not None else tok.eos_token_id
         device = next(self.snapshot.parameters()).device
-        ids = torch.tensor([[pad] * (width - len(p)) + p for p in prompt_ids], device=device)
-        mask = torch.tensor([[0] * (width - len(p)) + [1] * len(p) for p in prompt_ids], device=device)
-        eos = list(trainer.eos_token_ids)
+        ids = pad([torch.tensor(p) for p in prompt_ids], padding_value=trainer.processing_class.pad_token_id,
+                  padding_side="left").to(device)
+        mask = pad([torch.ones(len(p), dtype=torch.long) for p in prompt_ids], padding_value=0,
+                   padding_side="left").to(device)
         with torch.no_grad():
-            out = self.snapshot.generate(input_ids=ids, attention_mask=mask, do_sample=True,
-                                         temperature=self.temperature, top_p=self.top_p, top_k=self.top_k,
-                                         max_new_tokens=trainer.max_completion_length, pad_token_id=pad,
-                                         eos_token_id=eos)
+            out = self.snapshot.generate(input_ids=ids, attention_mask=mask,
+                                         generation_config=trainer.generation_config)
+        eos = set(trainer.eos_token_ids)
         completions = []
-        for row in out[:, width:].tolist():
+        for row in out[:, ids.size(1):].tolist():
             cut = next((i for i, t in enumerate(row) if t in eos), None)
             completions.append(row if cut is None else row[: cut + 1])
         return {"prompt_ids": prompt_ids, "completion_ids": completions, "logprobs": None}

@@ -197,6 +197,13 @@ def test_sampler_refresh_steps_outside_its_values_is_an_error_naming_it():
         GRPOScriptArguments(sampler_refresh_steps=-1)
 
 
+def test_sampler_refresh_steps_with_vllm_is_an_error_naming_both_fields(tmp_path):
+    script = GRPOScriptArguments(train_data=str(tmp_path / "states"), sampler_refresh_steps=2)
+    with pytest.raises(ValueError, match="sampler_refresh_steps=2 .*use_vllm=true; allowed: use_vllm=false"):
+        run_grpo(script, grpo_args(tmp_path / "out", use_vllm=True), ModelConfig(model_name_or_path="x/y"))
+    assert not (tmp_path / "out").exists()
+
+
 def test_symbol_shuffle_deals_the_letters_anew_each_step_and_saves_the_sfts_deal(sft_model, tmp_path):
     import shutil
 

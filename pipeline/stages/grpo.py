@@ -256,6 +256,10 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
     from ..models import load_model
     from ..rewards import get_reward_funcs
 
+    if script_args.sampler_refresh_steps and training_args.use_vllm:
+        raise ValueError(f"grpo: sampler_refresh_steps={script_args.sampler_refresh_steps} samples with transformers' "
+                         "generate on a frozen copy of the policy; use_vllm=true; allowed: use_vllm=false, or "
+                         "sampler_refresh_steps=0")
     out, key, fresh = trainer_stage_start("grpo", script_args, training_args, model_args,
                                           (model_args.model_name_or_path, script_args.train_data,
                                            script_args.eval_states))
@@ -306,7 +310,7 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
     if script_args.sampler_refresh_steps:
         from ..training import LaggedSampler
 
-        extra_kw["rollout_func"] = LaggedSampler(model, script_args.sampler_refresh_steps, training_args)
+        extra_kw["rollout_func"] = LaggedSampler(model, script_args.sampler_refresh_steps)
     trainer = trainer_class(model=model, reward_funcs=reward_funcs, args=training_args, train_dataset=train,
                             processing_class=tok, callbacks=callbacks or None, **extra_kw)
     _, train_seconds = train_resumable(trainer, tok, training_args, "grpo", key)
