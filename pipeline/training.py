@@ -576,47 +576,95 @@ class LaggedSampler:
     `generation_config` (trl builds it from temperature, top_p, top_k, min_p, repetition_penalty,
     max_completion_length and generation_kwargs), prompts left-padded with trl's `pad`; the loss is trl's, on these
     completions. The refresh copies the policy's weights as they are at that step (with `symbol_shuffle`, that step's
-    letter deal: a deal the policy was trained to read, like any other)."""
+    letter deal: a deal the policy was trained to read, like any other).
 
-    def __init__(self, model: Any, refresh_steps: int) -> None:
+    `reuse` (`sampler_reuse`): a round writes each prompt's group once; every later batch of the round that holds the
+    prompt gets the same completions (rewards and advantages are recomputed by trl, as for any batch), so a round of
+    K steps over a pool of P prompts trains K * batch / P passes over one model's answers for the cost of one pass,
+    as the offline self-training rounds do (docs/method.md §4). `greedy_first` (`sampler_greedy_first`): the first
+    completion of each group is the snapshot's greedy answer, the others sampled: a group holds the answer the model
+    gives and its sampled tries (the offline rounds' greedy answer plus sampled tries on what it gets wrong)."""
+
+    def __init__(self, model: Any, refresh_steps: int, reuse: bool = False, greedy_first: bool = False) -> None:
         import copy
 
         if refresh_steps < 1:
             raise ValueError(f"sampler_refresh_steps={refresh_steps}; allowed: an integer >= 1 here")
         self.refresh_steps = refresh_steps
+        self.reuse = reuse
+        self.greedy_first = greedy_first
         self.snapshot = copy.deepcopy(model).eval()
         for p in self.snapshot.parameters():
             p.requires_grad_(False)
         self.refreshed_at = 0
+        # reuse: the round's completions, per prompt text, in the order they were written (a prompt's k-th
+        # occurrence in any later batch of the round gets its k-th completion); emptied at each refresh
+        self.memo: dict[str, dict[int, list[int]]] = {}
+        self.generated = 0  # completions written by the snapshot (all rounds)
+        self.served = 0  # completions returned (all rounds)
 
     def refresh(self, policy: Any, step: int) -> None:
         """Copy the policy; the rounds stay on multiples of K, so a run resumed mid-round (the snapshot is then the
         resumed policy) refreshes where the uninterrupted run would have."""
         self.snapshot.load_state_dict(policy.state_dict())
         self.refreshed_at = step - step % self.refresh_steps
+        self.memo = {}
 
-    def __call__(self, prompts: list, trainer: Any) -> dict[str, Any]:
+    def _generate(self, prompt_ids: list[list[int]], trainer: Any, greedy: bool) -> list[list[int]]:
+        import copy
+
         import torch
         from trl.trainer.utils import pad
 
-        step = trainer.state.global_step
-        if step - self.refreshed_at >= self.refresh_steps:
-            self.refresh(trainer.accelerator.unwrap_model(trainer.model), step)
-        prompt_ids, _, _ = trainer._tokenize_prompts(prompts)
-        prompt_ids = [list(p) for p in prompt_ids]
+        if not prompt_ids:
+            return []
         device = next(self.snapshot.parameters()).device
         ids = pad([torch.tensor(p) for p in prompt_ids], padding_value=trainer.processing_class.pad_token_id,
                   padding_side="left").to(device)
         mask = pad([torch.ones(len(p), dtype=torch.long) for p in prompt_ids], padding_value=0,
                    padding_side="left").to(device)
+        config = trainer.generation_config
+        if greedy:
+            config = copy.deepcopy(config)
+            config.do_sample = False
+            for name in ("temperature", "top_p", "top_k", "min_p"):  # unset: transformers warns of unused ones
+                setattr(config, name, None)
         with torch.no_grad():
-            out = self.snapshot.generate(input_ids=ids, attention_mask=mask,
-                                         generation_config=trainer.generation_config)
+            out = self.snapshot.generate(input_ids=ids, attention_mask=mask, generation_config=config)
         eos = set(trainer.eos_token_ids)
         completions = []
         for row in out[:, ids.size(1):].tolist():
             cut = next((i for i, t in enumerate(row) if t in eos), None)
             completions.append(row if cut is None else row[: cut + 1])
+        self.generated += len(completions)
+        return completions
+
+    def __call__(self, prompts: list, trainer: Any) -> dict[str, Any]:
+        step = trainer.state.global_step
+        if step - self.refreshed_at >= self.refresh_steps:
+            self.refresh(trainer.accelerator.unwrap_model(trainer.model), step)
+        prompt_ids, _, _ = trainer._tokenize_prompts(prompts)
+        prompt_ids = [list(p) for p in prompt_ids]
+        self.served += len(prompts)
+        if not self.reuse and not self.greedy_first:
+            return {"prompt_ids": prompt_ids, "completion_ids": self._generate(prompt_ids, trainer, False),
+                    "logprobs": None}
+        # a prompt's k-th occurrence (in this call, after those of earlier calls of the round when reusing) is its
+        # group's k-th completion; with greedy_first, completion 0 of a group is the snapshot's greedy answer
+        keys = [repr(p) for p in prompts]
+        memo = self.memo if self.reuse else {}
+        seen: dict[str, int] = {}
+        slot = []
+        for k in keys:
+            slot.append(seen.get(k, 0))
+            seen[k] = slot[-1] + 1
+        todo = [(i, k) for i, (k, j) in enumerate(zip(keys, slot)) if j not in memo.get(k, {})]
+        greedy = [(i, k) for i, k in todo if self.greedy_first and slot[i] == 0]
+        sampled = [(i, k) for i, k in todo if not (self.greedy_first and slot[i] == 0)]
+        for group, is_greedy in ((greedy, True), (sampled, False)):
+            for (i, k), c in zip(group, self._generate([prompt_ids[i] for i, _ in group], trainer, is_greedy)):
+                memo.setdefault(k, {})[slot[i]] = c
+        completions = [memo[k][j] for k, j in zip(keys, slot)]
         return {"prompt_ids": prompt_ids, "completion_ids": completions, "logprobs": None}
 
 

@@ -172,6 +172,47 @@ def test_lagged_sampler_samples_from_a_snapshot_refreshed_every_k_steps(sft_mode
     assert seen == [(0, 0, True), (1, 0, False), (2, 2, True), (3, 2, False)]
 
 
+def test_reusing_sampler_writes_each_prompts_group_once_a_round_greedy_answer_first(sft_model, monkeypatch):
+    import json
+
+    import pipeline.training as training
+
+    calls, real_call = [], training.LaggedSampler.__call__
+
+    def spy(self, prompts, trainer):
+        out = real_call(self, prompts, trainer)
+        greedy = self._generate(out["prompt_ids"], trainer, True)
+        self.generated -= len(greedy)  # the spy's own check is not the sampler's work
+        calls.append((trainer.state.global_step, [repr(p) for p in prompts], out["completion_ids"], greedy))
+        return out
+
+    monkeypatch.setattr(training.LaggedSampler, "__call__", spy)
+    d = sft_model
+    script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
+                                 pass_rate_filter=False, prompt_pool=8, sampler_refresh_steps=4, sampler_reuse=True,
+                                 sampler_greedy_first=True)
+    # 4 prompts (2 completions each) a step over a pool of 8: a round of 4 steps is two passes over the pool
+    run_grpo(script, grpo_args(d / "grpo_reuse", max_steps=8, num_generations=2, per_device_train_batch_size=8),
+             ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
+    assert [c[0] for c in calls] == list(range(8))
+    for first, last in ((0, 4), (4, 8)):  # each round: every prompt's group written once, served alike twice
+        groups: dict[str, list] = {}
+        for _, keys, comps, greedy in calls[first:last]:
+            for i in range(0, len(keys), 2):
+                assert keys[i] == keys[i + 1]  # trl puts a prompt's num_generations copies side by side
+                assert comps[i] == greedy[i]  # the group's first completion is the snapshot's greedy answer
+                groups.setdefault(keys[i], []).append(comps[i:i + 2])
+        assert len(groups) == 8 and all(len(g) == 2 and g[0] == g[1] for g in groups.values())
+    manifest = json.loads((d / "grpo_reuse" / "manifest.json").read_text())
+    assert manifest["sampler"] == {"completions_written": 32, "completions_served": 64}
+
+
+def test_sampler_reuse_or_greedy_first_without_a_lagged_sampler_is_an_error_naming_both_fields():
+    for name in ("sampler_reuse", "sampler_greedy_first"):
+        with pytest.raises(ValueError, match=f"{name}=true needs a lagged sampler; allowed: sampler_refresh_steps"):
+            GRPOScriptArguments(**{name: True})
+
+
 def test_fixed_rows_completion_ids_are_the_sft_tokens_of_the_completion_through_its_end_of_turn(sft_model):
     import sys
     from pathlib import Path

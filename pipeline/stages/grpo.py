@@ -92,6 +92,15 @@ class GRPOScriptArguments(ActionScriptArguments):
                 "K optimizer steps: rounds of K steps on one model's answers, as trl's asynchronous GRPO trains on "
                 "stale weights. Training on the policy's own moving samples harmed the paper-budget warm-up where a "
                 "fixed sampler did not (docs/method.md §4, session 23)."})
+    sampler_reuse: bool = field(default=False, metadata={
+        "help": "With sampler_refresh_steps K: the round's sampler writes each prompt's group once and every later "
+                "batch of the round holding that prompt trains on the same completions (rewards recomputed): K "
+                "steps over a pool of prompts are several passes over one model's answers for the cost of one, as "
+                "the offline self-training rounds (docs/method.md §4, session 24)."})
+    sampler_greedy_first: bool = field(default=False, metadata={
+        "help": "With sampler_refresh_steps K: the first completion of each prompt's group is the sampler's greedy "
+                "answer, the other num_generations - 1 sampled (generation_kwargs): a group holds the answer the "
+                "model gives and its sampled tries."})
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -100,6 +109,10 @@ class GRPOScriptArguments(ActionScriptArguments):
         if not (isinstance(self.sampler_refresh_steps, int) and self.sampler_refresh_steps >= 0):
             raise ValueError(f"sampler_refresh_steps={self.sampler_refresh_steps!r}; allowed: an integer >= 0 "
                              "(0: on-policy sampling)")
+        for name in ("sampler_reuse", "sampler_greedy_first"):
+            if getattr(self, name) and not self.sampler_refresh_steps:
+                raise ValueError(f"{name}=true needs a lagged sampler; allowed: sampler_refresh_steps >= 1 with it, "
+                                 f"or {name}=false (sampler_refresh_steps={self.sampler_refresh_steps})")
         if self.token_credit not in TOKEN_CREDITS:
             raise ValueError(f"token_credit={self.token_credit!r}; allowed: {list(TOKEN_CREDITS)}")
         if not self.verified_bonus >= 0:
@@ -310,12 +323,17 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
     if script_args.sampler_refresh_steps:
         from ..training import LaggedSampler
 
-        extra_kw["rollout_func"] = LaggedSampler(model, script_args.sampler_refresh_steps)
+        extra_kw["rollout_func"] = LaggedSampler(model, script_args.sampler_refresh_steps,
+                                                 reuse=script_args.sampler_reuse,
+                                                 greedy_first=script_args.sampler_greedy_first)
     trainer = trainer_class(model=model, reward_funcs=reward_funcs, args=training_args, train_dataset=train,
                             processing_class=tok, callbacks=callbacks or None, **extra_kw)
     _, train_seconds = train_resumable(trainer, tok, training_args, "grpo", key)
     extra: dict[str, Any] = {"train_seconds": round(train_seconds, 1), "global_step": trainer.state.global_step,
                              "prompts": prompt_stats, "log_history": trainer.state.log_history}
+    if "rollout_func" in extra_kw:  # how much of the training the lagged sampler wrote (the rest reused)
+        extra["sampler"] = {"completions_written": extra_kw["rollout_func"].generated,
+                            "completions_served": extra_kw["rollout_func"].served}
     if rows and trainer.is_world_process_zero():
         res = evaluate_heldout(trainer.model, tok, rows, script_args.eval_batch_size, script_args.max_new_tokens,
                                script_args.prompt_style)
