@@ -668,8 +668,33 @@ class LaggedSampler:
         return {"prompt_ids": prompt_ids, "completion_ids": completions, "logprobs": None}
 
 
+def sampler_logps(trainer: Any, out: dict[str, Any]) -> Any:
+    """The lagged sampler's own per-token log-probabilities of a batch's completions, computed as trl computes the
+    policy's (its `_get_per_token_logps_and_entropies`, at the loss's temperature), so that trl's ratio is
+    policy / sampler and its clip (`epsilon`, `epsilon_high`) bounds how far a round moves each completion: a
+    completion served again in the round (`sampler_reuse`) stops being pushed down once the policy gives it
+    1 - epsilon of the sampler's probability (GRPO stage, `sampler_ratio`)."""
+    import torch
+
+    sampler = trainer.rollout_func
+    if not getattr(sampler, "fused_head", False):  # trl scores with a fused LM head it adds to the models it holds
+        from trl.trainer.utils import add_fused_lm_head
+
+        add_fused_lm_head(sampler.snapshot, temperature=trainer.temperature,
+                          cast_lm_head_to_fp32=trainer.args.cast_lm_head_to_fp32)
+        sampler.fused_head = True
+    ids = torch.cat([out["prompt_ids"], out["completion_ids"]], dim=1)
+    mask = torch.cat([out["prompt_mask"], out["completion_mask"]], dim=1)
+    with torch.no_grad():
+        logps, _, _ = trainer._get_per_token_logps_and_entropies(
+            sampler.snapshot, ids, mask, out["completion_ids"].size(1),
+            batch_size=trainer.args.per_device_train_batch_size)
+    return logps
+
+
 @functools.cache
-def rule_credit_grpo_class(credit: str = "rule_prefix", verified_bonus: float = 0.0) -> type:
+def rule_credit_grpo_class(credit: str = "rule_prefix", verified_bonus: float = 0.0,
+                           sampler_ratio: bool = False) -> type:
     """GRPOTrainer with `credit_advantages`: the rules' `digits` trace of each prompt's state (the rule teacher's,
     computed, never a teacher call) locates the first token where a sampled completion goes wrong. A miscopied
     digit is one token of ~45; with one advantage per completion, GRPO pushes the whole completion up or down
@@ -688,6 +713,10 @@ def rule_credit_grpo_class(credit: str = "rule_prefix", verified_bonus: float = 
     class RuleCreditGRPOTrainer(GRPOTrainer):
         def _generate_and_score_completions(self, inputs):
             out = super()._generate_and_score_completions(inputs)
+            if sampler_ratio:
+                out["old_per_token_logps"] = sampler_logps(self, out)
+            if credit == "sequence" and not verified_bonus:
+                return out
             ids, mask = out["completion_ids"], out["completion_mask"]
             tok = self.processing_class
             divergence: list[int | None] = []

@@ -207,8 +207,35 @@ def test_reusing_sampler_writes_each_prompts_group_once_a_round_greedy_answer_fi
     assert manifest["sampler"] == {"completions_written": 32, "completions_served": 64}
 
 
+def test_sampler_ratio_gives_trl_the_samplers_log_probs_equal_to_the_policys_at_each_refresh(sft_model, monkeypatch):
+    import pipeline.training as training
+
+    seen, real = [], training.sampler_logps
+
+    def spy(trainer, out):
+        old = real(trainer, out)
+        ids = torch.cat([out["prompt_ids"], out["completion_ids"]], dim=1)
+        mask = torch.cat([out["prompt_mask"], out["completion_mask"]], dim=1)
+        with torch.no_grad():
+            new, _, _ = trainer._get_per_token_logps_and_entropies(trainer.model, ids, mask,
+                                                                   out["completion_ids"].size(1))
+        m = out["completion_mask"].bool()
+        assert old.shape == new.shape == out["completion_ids"].shape
+        seen.append((trainer.state.global_step, torch.allclose(old[m], new[m], atol=1e-5)))
+        return old
+
+    monkeypatch.setattr(training, "sampler_logps", spy)
+    d = sft_model
+    script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
+                                 pass_rate_filter=False, prompt_pool=32, sampler_refresh_steps=2, sampler_ratio=True)
+    run_grpo(script, grpo_args(d / "grpo_ratio", max_steps=3), ModelConfig(model_name_or_path=str(d / "sft"),
+                                                                          dtype="float32"))
+    # at a refresh the sampler is the policy (ratio 1); one step later the policy has moved, the sampler has not
+    assert seen == [(0, True), (1, False), (2, True)]
+
+
 def test_sampler_reuse_or_greedy_first_without_a_lagged_sampler_is_an_error_naming_both_fields():
-    for name in ("sampler_reuse", "sampler_greedy_first"):
+    for name in ("sampler_reuse", "sampler_greedy_first", "sampler_ratio"):
         with pytest.raises(ValueError, match=f"{name}=true needs a lagged sampler; allowed: sampler_refresh_steps"):
             GRPOScriptArguments(**{name: True})
 

@@ -101,6 +101,11 @@ class GRPOScriptArguments(ActionScriptArguments):
         "help": "With sampler_refresh_steps K: the first completion of each prompt's group is the sampler's greedy "
                 "answer, the other num_generations - 1 sampled (generation_kwargs): a group holds the answer the "
                 "model gives and its sampled tries."})
+    sampler_ratio: bool = field(default=False, metadata={
+        "help": "With sampler_refresh_steps K: trl's ratio is the policy's probability over the sampler's (its "
+                "old_per_token_logps, computed by the sampler), so its clip (epsilon, epsilon_high) bounds how far "
+                "a round moves each completion, as PPO bounds an epoch's passes over one rollout. Off: the ratio is "
+                "1 (trl's on-policy case) and a completion served again in a round is pushed down without bound."})
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -109,7 +114,7 @@ class GRPOScriptArguments(ActionScriptArguments):
         if not (isinstance(self.sampler_refresh_steps, int) and self.sampler_refresh_steps >= 0):
             raise ValueError(f"sampler_refresh_steps={self.sampler_refresh_steps!r}; allowed: an integer >= 0 "
                              "(0: on-policy sampling)")
-        for name in ("sampler_reuse", "sampler_greedy_first"):
+        for name in ("sampler_reuse", "sampler_greedy_first", "sampler_ratio"):
             if getattr(self, name) and not self.sampler_refresh_steps:
                 raise ValueError(f"{name}=true needs a lagged sampler; allowed: sampler_refresh_steps >= 1 with it, "
                                  f"or {name}=false (sampler_refresh_steps={self.sampler_refresh_steps})")
@@ -318,7 +323,9 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
               + (" (the input checkpoint's saved decisions)" if reused is not None else ""))
     train, prompt_stats = build_grpo_prompts(script_args, model, tok, training_args.seed)
     trainer_class = (GRPOTrainer if script_args.token_credit == "sequence" and not script_args.verified_bonus
-                     else rule_credit_grpo_class(script_args.token_credit, script_args.verified_bonus))
+                     and not script_args.sampler_ratio
+                     else rule_credit_grpo_class(script_args.token_credit, script_args.verified_bonus,
+                                                 script_args.sampler_ratio))
     extra_kw: dict[str, Any] = {}
     if script_args.sampler_refresh_steps:
         from ..training import LaggedSampler
