@@ -602,6 +602,7 @@ class LaggedSampler:
         self.memo: dict[str, dict[int, list[int]]] = {}
         self.generated = 0  # completions written by the snapshot (all rounds)
         self.served = 0  # completions returned (all rounds)
+        self.fused_head = False  # sampler_logps: trl's fused LM head added to the snapshot (once; kept by refreshes)
 
     def refresh(self, policy: Any, step: int) -> None:
         """Copy the policy; the rounds stay on multiples of K, so a run resumed mid-round (the snapshot is then the
@@ -677,7 +678,7 @@ def sampler_logps(trainer: Any, out: dict[str, Any]) -> Any:
     import torch
 
     sampler = trainer.rollout_func
-    if not getattr(sampler, "fused_head", False):  # trl scores with a fused LM head it adds to the models it holds
+    if not sampler.fused_head:  # trl scores with a fused LM head it adds to the models it holds
         from trl.trainer.utils import add_fused_lm_head
 
         add_fused_lm_head(sampler.snapshot, temperature=trainer.temperature,
