@@ -570,6 +570,54 @@ def fit_advantages(inputs: dict[str, Any]) -> dict[str, Any]:
     return inputs
 
 
+def gradient_rows(inputs: dict[str, Any]) -> Any:
+    """(B,) bool: the completions of a GRPO batch with an advantage other than 0 on some token of theirs (at least
+    one row: the first when none has)."""
+    adv, cmask = inputs["advantages"], inputs["completion_mask"].bool()
+    if adv.dim() == 2:
+        keep = ((adv[:, : cmask.size(1)] != 0) & cmask[:, : adv.size(1)]).any(dim=1)
+    else:
+        keep = (adv != 0) & cmask.any(dim=1)
+    if not keep.any():
+        keep[0] = True
+    return keep
+
+
+def rows_with_gradient(inputs: dict[str, Any]) -> dict[str, Any]:
+    """A batch cut to the completions whose advantage is not 0 on some token (GRPO stage, `skip_zero_advantage`).
+
+    With beta 0 (no KL term) and no entropy bonus, a completion whose every token has advantage 0 adds exactly 0 to
+    trl's loss and to its gradient, whatever the ratio and the clip; with `dapo` (and cispo, vespo) the loss is
+    normalised by `num_items_in_batch`, the generation batch's token count, which this leaves as it is. So the
+    gradient is the same and the forward and backward passes skip the rows that teach nothing: the groups whose
+    completions all score alike, unverified (at near-greedy sampling most groups of a wrong answer). The prompt's
+    left-padding columns and the completion's trailing ones that are padding in every kept row are dropped too
+    (rotary positions are relative, so a uniform shift leaves the logits as they were, up to rounding). A batch
+    with no such row keeps its first row (its loss is an exact 0 with a graph, as trl expects). The step's logged
+    entropy and clip ratios are then those of the kept rows."""
+    import torch
+
+    keep = gradient_rows(inputs)
+    rows = keep.nonzero().squeeze(1)
+    n = keep.size(0)
+    out = {k: (v.index_select(0, rows) if isinstance(v, torch.Tensor) and v.dim() >= 1 and v.size(0) == n else v)
+           for k, v in inputs.items()}
+    pmask, cmask = out["prompt_mask"], out["completion_mask"]
+    used = pmask.any(dim=0).nonzero()
+    lead = int(used[0]) if len(used) else 0
+    used = cmask.any(dim=0).nonzero()
+    width = int(used[-1]) + 1 if len(used) else 1
+    for k in ("prompt_ids", "prompt_mask"):
+        out[k] = out[k][:, lead:]
+    for k in ("completion_ids", "completion_mask", "old_per_token_logps", "sampling_per_token_logps",
+              "ref_per_token_logps", "tool_mask"):
+        if k in out and isinstance(out[k], torch.Tensor):
+            out[k] = out[k][:, :width]
+    if out["advantages"].dim() == 2:
+        out["advantages"] = out["advantages"][:, :width]
+    return out
+
+
 class LaggedSampler:
     """trl `rollout_func` for GRPO whose completions come from a frozen copy of the policy, refreshed from it every
     `refresh_steps` optimizer steps (GRPO stage, `sampler_refresh_steps`). Sampling is the trainer's own: its
@@ -669,7 +717,7 @@ class LaggedSampler:
         return {"prompt_ids": prompt_ids, "completion_ids": completions, "logprobs": None}
 
 
-def sampler_logps(trainer: Any, out: dict[str, Any]) -> Any:
+def sampler_logps(trainer: Any, out: dict[str, Any], skip_zero_advantage: bool = False) -> Any:
     """The lagged sampler's own per-token log-probabilities of a batch's completions, computed as trl computes the
     policy's (its `_get_per_token_logps_and_entropies`, at the loss's temperature), so that trl's ratio is
     policy / sampler and its clip (`epsilon`, `epsilon_high`) bounds how far a round moves each completion: a
@@ -684,18 +732,26 @@ def sampler_logps(trainer: Any, out: dict[str, Any]) -> Any:
         add_fused_lm_head(sampler.snapshot, temperature=trainer.temperature,
                           cast_lm_head_to_fp32=trainer.args.cast_lm_head_to_fp32)
         sampler.fused_head = True
+    full = out["completion_ids"].shape
+    if skip_zero_advantage:  # only the rows the loss keeps need the ratio (`rows_with_gradient`); the rest stay 0
+        keep = gradient_rows(out)
+        out = rows_with_gradient(out)
     ids = torch.cat([out["prompt_ids"], out["completion_ids"]], dim=1)
     mask = torch.cat([out["prompt_mask"], out["completion_mask"]], dim=1)
     with torch.no_grad():
         logps, _, _ = trainer._get_per_token_logps_and_entropies(
             sampler.snapshot, ids, mask, out["completion_ids"].size(1),
             batch_size=trainer.args.per_device_train_batch_size)
-    return logps
+    if not skip_zero_advantage:
+        return logps
+    filled = logps.new_zeros(full)
+    filled[keep, : logps.size(1)] = logps
+    return filled
 
 
 @functools.cache
 def rule_credit_grpo_class(credit: str = "rule_prefix", verified_bonus: float = 0.0,
-                           sampler_ratio: bool = False) -> type:
+                           sampler_ratio: bool = False, skip_zero_advantage: bool = False) -> type:
     """GRPOTrainer with `credit_advantages`: the rules' `digits` trace of each prompt's state (the rule teacher's,
     computed, never a teacher call) locates the first token where a sampled completion goes wrong. A miscopied
     digit is one token of ~45; with one advantage per completion, GRPO pushes the whole completion up or down
@@ -714,10 +770,13 @@ def rule_credit_grpo_class(credit: str = "rule_prefix", verified_bonus: float = 
     class RuleCreditGRPOTrainer(GRPOTrainer):
         def _generate_and_score_completions(self, inputs):
             out = super()._generate_and_score_completions(inputs)
+            if credit != "sequence" or verified_bonus:
+                out = self._credit(inputs, out)
             if sampler_ratio:
-                out["old_per_token_logps"] = sampler_logps(self, out)
-            if credit == "sequence" and not verified_bonus:
-                return out
+                out["old_per_token_logps"] = sampler_logps(self, out, skip_zero_advantage)
+            return out
+
+        def _credit(self, inputs, out):
             ids, mask = out["completion_ids"], out["completion_mask"]
             tok = self.processing_class
             divergence: list[int | None] = []
@@ -735,6 +794,9 @@ def rule_credit_grpo_class(credit: str = "rule_prefix", verified_bonus: float = 
             return out
 
         def _compute_loss(self, model, inputs):
-            return super()._compute_loss(model, fit_advantages(inputs))
+            inputs = fit_advantages(inputs)
+            if skip_zero_advantage and self.model.training:
+                inputs = rows_with_gradient(inputs)
+            return super()._compute_loss(model, inputs)
 
     return RuleCreditGRPOTrainer

@@ -212,8 +212,8 @@ def test_sampler_ratio_gives_trl_the_samplers_log_probs_equal_to_the_policys_at_
 
     seen, real = [], training.sampler_logps
 
-    def spy(trainer, out):
-        old = real(trainer, out)
+    def spy(trainer, out, *rest):
+        old = real(trainer, out, *rest)
         ids = torch.cat([out["prompt_ids"], out["completion_ids"]], dim=1)
         mask = torch.cat([out["prompt_mask"], out["completion_mask"]], dim=1)
         with torch.no_grad():
@@ -232,6 +232,51 @@ def test_sampler_ratio_gives_trl_the_samplers_log_probs_equal_to_the_policys_at_
                                                                           dtype="float32"))
     # at a refresh the sampler is the policy (ratio 1); one step later the policy has moved, the sampler has not
     assert seen == [(0, True), (1, False), (2, True)]
+
+
+def test_skipping_zero_advantage_rows_trains_the_same_weights_from_fewer_rows(sft_model, monkeypatch):
+    import pipeline.training as training
+
+    kept, real = [], training.rows_with_gradient
+
+    def spy(inputs):
+        out = real(inputs)
+        kept.append((inputs["completion_ids"].size(0), out["completion_ids"].size(0)))
+        return out
+
+    monkeypatch.setattr(training, "rows_with_gradient", spy)
+    d = sft_model
+    weights = {}
+    for skip in (False, True):
+        # near-greedy samples: most groups are one answer twice, and an unverified one scores alike (advantage 0)
+        script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
+                                     pass_rate_filter=False, prompt_pool=32, sampler_refresh_steps=2,
+                                     sampler_ratio=True, verified_bonus=1.0, skip_zero_advantage=skip)
+        out = d / f"grpo_skip{int(skip)}"
+        run_grpo(script, grpo_args(out, max_steps=3, num_generations=2, generation_kwargs={"temperature": 0.1}),
+                 ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
+        weights[skip] = AutoModelForCausalLM.from_pretrained(out).state_dict()
+    assert kept and all(n == 16 for n, _ in kept)
+    assert sum(k for _, k in kept) < sum(n for n, _ in kept)  # some rows were skipped ...
+    moved = [k for k in weights[False] if not torch.equal(weights[False][k], before_sft(d)[k])]
+    assert moved
+    for k in weights[False]:  # ... and the training is the same, up to rounding
+        assert torch.allclose(weights[False][k], weights[True][k], atol=1e-5, rtol=1e-4), k
+
+
+def before_sft(d):
+    return AutoModelForCausalLM.from_pretrained(d / "sft").state_dict()
+
+
+def test_skip_zero_advantage_refuses_the_trl_settings_where_it_would_change_the_gradient(sft_model):
+    d = sft_model
+    script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
+                                 pass_rate_filter=False, prompt_pool=32, skip_zero_advantage=True)
+    for kw, name in (({"beta": 0.04}, "beta"), ({"loss_type": "grpo"}, "loss_type"),
+                     ({"top_entropy_quantile": 0.2}, "top_entropy_quantile")):
+        with pytest.raises(ValueError, match=f"skip_zero_advantage=true changes the gradient with {name}="):
+            run_grpo(script, grpo_args(d / "grpo_skip_bad", **kw),
+                     ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
 
 
 def test_sampler_reuse_or_greedy_first_without_a_lagged_sampler_is_an_error_naming_both_fields():

@@ -107,6 +107,12 @@ class GRPOScriptArguments(ActionScriptArguments):
                 "a round moves each completion, as PPO bounds an epoch's passes over one rollout. Off: the ratio is "
                 "1 (trl's on-policy case) and a completion served again in a round is pushed down without bound."})
 
+    skip_zero_advantage: bool = field(default=False, metadata={
+        "help": "The loss's forward and backward passes skip the completions whose advantage is 0 on every token "
+                "(training.rows_with_gradient): the same gradient for less compute (with beta 0, loss_type dapo or "
+                "cispo, no entropy bonus or entropy mask). At near-greedy sampling most groups of a wrong answer "
+                "score alike and teach nothing; the logged entropy and clip ratios are then the kept rows'."})
+
     def __post_init__(self) -> None:
         super().__post_init__()
         from ..training import TOKEN_CREDITS
@@ -127,6 +133,22 @@ class GRPOScriptArguments(ActionScriptArguments):
         check_hinted_completion(self.hinted_completion)
         if not 0.0 <= self.hinted_prompt_share <= 1.0:
             raise ValueError(f"hinted_prompt_share={self.hinted_prompt_share!r}; allowed: a number in [0, 1]")
+
+
+def check_skip_zero_advantage(args: Any) -> None:
+    """`skip_zero_advantage` leaves the gradient as it is only where a completion of advantage 0 adds exactly 0 and
+    the normaliser does not count the batch's rows: refuse the trl settings where it would not."""
+    bad = {"beta": (args.beta, "0"), "loss_type": (args.loss_type, "'dapo' or 'cispo'"),
+           "entropy_coef": (getattr(args, "entropy_coef", 0.0), "0"),
+           "top_entropy_quantile": (args.top_entropy_quantile, "1.0")}
+    ok = {"beta": args.beta == 0, "loss_type": args.loss_type in ("dapo", "cispo"),
+          "entropy_coef": not getattr(args, "entropy_coef", 0.0) and not getattr(args, "use_adaptive_entropy", False),
+          "top_entropy_quantile": args.top_entropy_quantile >= 1.0}
+    for name, fine in ok.items():
+        if not fine:
+            value, allowed = bad[name]
+            raise ValueError(f"grpo: skip_zero_advantage=true changes the gradient with {name}={value!r}; allowed: "
+                             f"{name} {allowed} with it, or skip_zero_advantage=false")
 
 
 def _table(script_args: GRPOScriptArguments) -> dict[str, float] | None:
@@ -278,6 +300,8 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
         raise ValueError(f"grpo: sampler_refresh_steps={script_args.sampler_refresh_steps} samples with transformers' "
                          "generate on a frozen copy of the policy; use_vllm=true; allowed: use_vllm=false, or "
                          "sampler_refresh_steps=0")
+    if script_args.skip_zero_advantage:
+        check_skip_zero_advantage(training_args)
     out, key, fresh = trainer_stage_start("grpo", script_args, training_args, model_args,
                                           (model_args.model_name_or_path, script_args.train_data,
                                            script_args.eval_states))
@@ -323,9 +347,9 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
               + (" (the input checkpoint's saved decisions)" if reused is not None else ""))
     train, prompt_stats = build_grpo_prompts(script_args, model, tok, training_args.seed)
     trainer_class = (GRPOTrainer if script_args.token_credit == "sequence" and not script_args.verified_bonus
-                     and not script_args.sampler_ratio
+                     and not script_args.sampler_ratio and not script_args.skip_zero_advantage
                      else rule_credit_grpo_class(script_args.token_credit, script_args.verified_bonus,
-                                                 script_args.sampler_ratio))
+                                                 script_args.sampler_ratio, script_args.skip_zero_advantage))
     extra_kw: dict[str, Any] = {}
     if script_args.sampler_refresh_steps:
         from ..training import LaggedSampler
