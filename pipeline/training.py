@@ -749,9 +749,57 @@ def sampler_logps(trainer: Any, out: dict[str, Any], skip_zero_advantage: bool =
     return filled
 
 
+class RoundSampler:
+    """trl's RepeatSampler by rounds (GRPO stage, `sampler_fresh_pool`): the dataset is blocks of `pool` prompts, and
+    the `steps` optimizer steps of round r draw their prompts from block r alone, in shuffled passes over it (a
+    pass's last partial chunk is dropped, as trl drops an epoch's). Each chunk of `batch_size` prompts is yielded
+    `repeat_count` times, each prompt `mini_repeat_count` times in a row, as trl's sampler does; a chunk trains
+    `steps_per_chunk` optimizer steps. One epoch covers every round; it is seeded, so a resumed run (the Trainer
+    skips the batches already trained on) sees the same prompts."""
+
+    def __init__(self, data_source: Any, pool: int, steps: int, mini_repeat_count: int, batch_size: int,
+                 repeat_count: int, steps_per_chunk: float, seed: int) -> None:
+        chunks = steps / steps_per_chunk
+        if chunks != int(chunks) or chunks < 1:
+            raise ValueError(f"sampler_fresh_pool: a round of sampler_refresh_steps={steps} optimizer steps is "
+                             f"{chunks:g} generation batches; allowed: a multiple of {steps_per_chunk:g} steps "
+                             "(num_iterations x steps_per_generation / gradient_accumulation_steps)")
+        if batch_size > pool:
+            raise ValueError(f"sampler_fresh_pool: a generation batch holds {batch_size} prompts, more than a round's "
+                             f"prompt_pool={pool}; allowed: prompt_pool >= generation_batch_size / num_generations")
+        self.rounds = len(data_source) // pool
+        self.pool, self.chunks = pool, int(chunks)
+        self.mini, self.batch, self.repeat, self.seed = mini_repeat_count, batch_size, repeat_count, seed
+
+    def order(self) -> list[list[int]]:
+        """The chunks of prompt indices, round after round."""
+        import numpy as np
+
+        rng = np.random.default_rng(self.seed)
+        out = []
+        for r in range(self.rounds):
+            mine: list[list[int]] = []
+            while len(mine) < self.chunks:
+                perm = (r * self.pool + rng.permutation(self.pool)).tolist()
+                mine += [perm[i:i + self.batch] for i in range(0, self.pool - self.batch + 1, self.batch)]
+            out += mine[: self.chunks]
+        return out
+
+    def __iter__(self):
+        for chunk in self.order():
+            for _ in range(self.repeat):
+                for index in chunk:
+                    for _ in range(self.mini):
+                        yield index
+
+    def __len__(self) -> int:
+        return self.rounds * self.chunks * self.batch * self.repeat * self.mini
+
+
 @functools.cache
 def rule_credit_grpo_class(credit: str = "rule_prefix", verified_bonus: float = 0.0,
-                           sampler_ratio: bool = False, skip_zero_advantage: bool = False) -> type:
+                           sampler_ratio: bool = False, skip_zero_advantage: bool = False,
+                           round_pool: tuple[int, int] | None = None) -> type:
     """GRPOTrainer with `credit_advantages`: the rules' `digits` trace of each prompt's state (the rule teacher's,
     computed, never a teacher call) locates the first token where a sampled completion goes wrong. A miscopied
     digit is one token of ~45; with one advantage per completion, GRPO pushes the whole completion up or down
@@ -792,6 +840,18 @@ def rule_credit_grpo_class(credit: str = "rule_prefix", verified_bonus: float = 
             if left:
                 self._metrics[mode]["credit/first_wrong_token"].append(sum(left) / len(left))
             return out
+
+        def _get_train_sampler(self, dataset=None):
+            if round_pool is None:
+                return super()._get_train_sampler(dataset)
+            args = self.args
+            pool, steps = round_pool
+            return RoundSampler(dataset if dataset is not None else self.train_dataset, pool, steps,
+                                mini_repeat_count=self.num_generations,
+                                batch_size=args.generation_batch_size // self.num_generations,
+                                repeat_count=self.num_iterations * args.steps_per_generation,
+                                steps_per_chunk=self.num_iterations * args.steps_per_generation
+                                / args.gradient_accumulation_steps, seed=args.seed)
 
         def _compute_loss(self, model, inputs):
             inputs = fit_advantages(inputs)

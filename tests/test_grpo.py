@@ -279,8 +279,63 @@ def test_skip_zero_advantage_refuses_the_trl_settings_where_it_would_change_the_
                      ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
 
 
+def test_round_sampler_draws_each_rounds_chunks_from_its_own_block_in_shuffled_passes():
+    from pipeline.training import RoundSampler
+
+    s = RoundSampler(list(range(30)), pool=10, steps=5, mini_repeat_count=2, batch_size=4, repeat_count=1,
+                     steps_per_chunk=1, seed=3)
+    order = s.order()
+    assert len(order) == 15 and all(len(c) == 4 for c in order)
+    for r in range(3):
+        chunks = order[5 * r: 5 * r + 5]
+        assert all(10 * r <= i < 10 * r + 10 for c in chunks for i in c)
+        # a pass over a block of 10 gives two chunks of 4 (its last 2 prompts dropped); no prompt twice in a pass
+        for a in range(0, 4, 2):
+            assert len(set(chunks[a]) | set(chunks[a + 1])) == 8
+    assert order == RoundSampler(list(range(30)), 10, 5, 2, 4, 1, 1, seed=3).order()  # seeded: a resume sees it
+    assert order != RoundSampler(list(range(30)), 10, 5, 2, 4, 1, 1, seed=4).order()
+    flat = list(s)
+    assert len(flat) == len(s) == 15 * 4 * 2 and flat[:4] == [order[0][0]] * 2 + [order[0][1]] * 2
+    with pytest.raises(ValueError, match="sampler_refresh_steps=5 optimizer steps is 2.5 generation batches"):
+        RoundSampler(list(range(30)), 10, 5, 2, 4, 1, steps_per_chunk=2, seed=3)
+    with pytest.raises(ValueError, match="more than a round's prompt_pool=10"):
+        RoundSampler(list(range(30)), 10, 5, 2, 12, 1, 1, seed=3)
+
+
+def test_fresh_pool_rounds_train_on_disjoint_prompts_and_the_error_names_the_fields(sft_model, monkeypatch):
+    import pipeline.training as training
+
+    steps, real_call = [], training.LaggedSampler.__call__
+
+    def spy(self, prompts, trainer):
+        steps.append((trainer.state.global_step, {repr(p) for p in prompts}))
+        return real_call(self, prompts, trainer)
+
+    monkeypatch.setattr(training.LaggedSampler, "__call__", spy)
+    d = sft_model
+    script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
+                                 pass_rate_filter=False, prompt_pool=8, sampler_refresh_steps=2, sampler_reuse=True,
+                                 sampler_fresh_pool=True)
+    run_grpo(script, grpo_args(d / "grpo_fresh", max_steps=6, num_generations=2, per_device_train_batch_size=8),
+             ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
+    assert [s for s, _ in steps] == list(range(6))
+    rounds = [steps[0][1] | steps[1][1], steps[2][1] | steps[3][1], steps[4][1] | steps[5][1]]
+    assert all(len(r) == 8 for r in rounds)  # 4 prompts a step, a pool of 8 a round: one pass over it
+    assert not (rounds[0] & rounds[1]) and not (rounds[1] & rounds[2]) and not (rounds[0] & rounds[2])
+    manifest = json.loads((d / "grpo_fresh" / "manifest.json").read_text())
+    assert manifest["prompts"]["pool"] == 24 and manifest["prompts"]["rounds"] == 3
+    with pytest.raises(ValueError, match=r"needs prompt_pool x rounds = 9000 x 3 training states; train_data="):
+        run_grpo(GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
+                                     pass_rate_filter=False, prompt_pool=9000, sampler_refresh_steps=2,
+                                     sampler_fresh_pool=True),
+                 grpo_args(d / "grpo_fresh_bad", max_steps=6), ModelConfig(model_name_or_path=str(d / "sft"),
+                                                                           dtype="float32"))
+    with pytest.raises(ValueError, match="sampler_fresh_pool=true draws each round's prompts from its own block"):
+        GRPOScriptArguments(sampler_refresh_steps=2, sampler_fresh_pool=True, pass_rate_filter=True)
+
+
 def test_sampler_reuse_or_greedy_first_without_a_lagged_sampler_is_an_error_naming_both_fields():
-    for name in ("sampler_reuse", "sampler_greedy_first", "sampler_ratio"):
+    for name in ("sampler_reuse", "sampler_greedy_first", "sampler_ratio", "sampler_fresh_pool"):
         with pytest.raises(ValueError, match=f"{name}=true needs a lagged sampler; allowed: sampler_refresh_steps"):
             GRPOScriptArguments(**{name: True})
 

@@ -107,6 +107,10 @@ class GRPOScriptArguments(ActionScriptArguments):
                 "a round moves each completion, as PPO bounds an epoch's passes over one rollout. Off: the ratio is "
                 "1 (trl's on-policy case) and a completion served again in a round is pushed down without bound."})
 
+    sampler_fresh_pool: bool = field(default=False, metadata={
+        "help": "With sampler_refresh_steps K: every round of K steps draws its prompts from a pool of its own "
+                "(prompt_pool fresh states a round, prompt_pool x rounds in all), as the offline self-training rounds "
+                "answer new states each round; off: every round draws from the one pool."})
     skip_zero_advantage: bool = field(default=False, metadata={
         "help": "The loss's forward and backward passes skip the completions whose advantage is 0 on every token "
                 "(training.rows_with_gradient): the same gradient for less compute (with beta 0, loss_type dapo or "
@@ -120,10 +124,14 @@ class GRPOScriptArguments(ActionScriptArguments):
         if not (isinstance(self.sampler_refresh_steps, int) and self.sampler_refresh_steps >= 0):
             raise ValueError(f"sampler_refresh_steps={self.sampler_refresh_steps!r}; allowed: an integer >= 0 "
                              "(0: on-policy sampling)")
-        for name in ("sampler_reuse", "sampler_greedy_first", "sampler_ratio"):
+        for name in ("sampler_reuse", "sampler_greedy_first", "sampler_ratio", "sampler_fresh_pool"):
             if getattr(self, name) and not self.sampler_refresh_steps:
                 raise ValueError(f"{name}=true needs a lagged sampler; allowed: sampler_refresh_steps >= 1 with it, "
                                  f"or {name}=false (sampler_refresh_steps={self.sampler_refresh_steps})")
+        if self.sampler_fresh_pool and self.pass_rate_filter:
+            raise ValueError("sampler_fresh_pool=true draws each round's prompts from its own block of the pool; "
+                             "pass_rate_filter=true would select across the blocks; allowed: pass_rate_filter=false "
+                             "with it, or sampler_fresh_pool=false")
         if self.token_credit not in TOKEN_CREDITS:
             raise ValueError(f"token_credit={self.token_credit!r}; allowed: {list(TOKEN_CREDITS)}")
         if not self.verified_bonus >= 0:
@@ -196,8 +204,10 @@ def _greedy_wrong(agent: Any, rows: list[dict[str, Any]]) -> np.ndarray:
                                                      zip(agent.act(mine, do_sample=False), mine)]).astype(bool)
 
 
-def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, seed: int) -> tuple[Any, dict]:
-    """GRPO prompts from the training states (never the held-out split)."""
+def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, seed: int,
+                       rounds: int = 1) -> tuple[Any, dict]:
+    """GRPO prompts from the training states (never the held-out split): `rounds` blocks of `prompt_pool` prompts
+    (`sampler_fresh_pool`: round r trains on block r)."""
     from datasets import load_from_disk
 
     from ..agents import ActionAgent, TransformersBackend
@@ -208,14 +218,19 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
 
         from ..states import draw_units, mixed_states, states_to_columns
 
-        n = script_args.prompt_pool
+        n = script_args.prompt_pool * rounds
         arr = mixed_states(n, seed + 101, "train", script_args.prompt_spec_fraction, threshold_fraction=0.9,
                            kinds=("paper", "feasible", "hard"))
         units = draw_units(n, seed, ["Q"], script_args.prompt_pool_unit_share)
         pool = Dataset.from_dict(states_to_columns(arr, ["Q"], script_args.prompt_style, seed, units))
     elif script_args.prompt_source == "train_data":
         src = load_from_disk(script_args.train_data, keep_in_memory=True)["train"]
-        idx = rng.permutation(len(src))[: min(script_args.prompt_pool, len(src))]
+        if rounds > 1 and len(src) < script_args.prompt_pool * rounds:
+            raise ValueError(f"grpo: sampler_fresh_pool=true needs prompt_pool x rounds = {script_args.prompt_pool} x "
+                             f"{rounds} training states; train_data={script_args.train_data!r} has {len(src)}; "
+                             "allowed: a smaller prompt_pool, fewer rounds (max_steps / sampler_refresh_steps), or "
+                             "more states (`rulealign states --n`)")
+        idx = rng.permutation(len(src))[: min(script_args.prompt_pool * rounds, len(src))]
         pool = src.select(idx.tolist())
     else:
         raise ValueError(f"prompt_source={script_args.prompt_source!r}; allowed: ['train_data', 'near_threshold']")
@@ -345,11 +360,17 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
             fam_before = evaluate_families(model, tok, script_args)
         print(f"grpo: held-out greedy accuracy before GRPO {before['accuracy']:.4f} on {before['n']} states"
               + (" (the input checkpoint's saved decisions)" if reused is not None else ""))
-    train, prompt_stats = build_grpo_prompts(script_args, model, tok, training_args.seed)
+    rounds = (-(-training_args.max_steps // script_args.sampler_refresh_steps)
+              if script_args.sampler_fresh_pool else 1)
+    train, prompt_stats = build_grpo_prompts(script_args, model, tok, training_args.seed, rounds)
+    if rounds > 1:
+        prompt_stats["rounds"] = rounds
+    round_pool = (script_args.prompt_pool, script_args.sampler_refresh_steps) if rounds > 1 else None
     trainer_class = (GRPOTrainer if script_args.token_credit == "sequence" and not script_args.verified_bonus
-                     and not script_args.sampler_ratio and not script_args.skip_zero_advantage
+                     and not script_args.sampler_ratio and not script_args.skip_zero_advantage and not round_pool
                      else rule_credit_grpo_class(script_args.token_credit, script_args.verified_bonus,
-                                                 script_args.sampler_ratio, script_args.skip_zero_advantage))
+                                                 script_args.sampler_ratio, script_args.skip_zero_advantage,
+                                                 round_pool))
     extra_kw: dict[str, Any] = {}
     if script_args.sampler_refresh_steps:
         from ..training import LaggedSampler
