@@ -595,9 +595,14 @@ def rows_with_gradient(inputs: dict[str, Any]) -> dict[str, Any]:
     (rotary positions are relative, so a uniform shift leaves the logits as they were, up to rounding). A batch
     with no such row keeps its first row (its loss is an exact 0 with a graph, as trl expects). The step's logged
     entropy and clip ratios are then those of the kept rows."""
+    return take_rows(inputs, gradient_rows(inputs))
+
+
+def take_rows(inputs: dict[str, Any], keep: Any) -> dict[str, Any]:
+    """The rows `keep` (B,) bool of a GRPO batch, less the prompt's leading and the completion's trailing columns
+    that are padding in every kept row (`rows_with_gradient`)."""
     import torch
 
-    keep = gradient_rows(inputs)
     rows = keep.nonzero().squeeze(1)
     n = keep.size(0)
     out = {k: (v.index_select(0, rows) if isinstance(v, torch.Tensor) and v.dim() >= 1 and v.size(0) == n else v)
@@ -651,6 +656,10 @@ class LaggedSampler:
         self.generated = 0  # completions written by the snapshot (all rounds)
         self.served = 0  # completions returned (all rounds)
         self.fused_head = False  # sampler_logps: trl's fused LM head added to the snapshot (once; kept by refreshes)
+        # sampler_logps with reuse: each served row's (prompt, slot) key, and the round's log-probs by key
+        self.last_keys: list[tuple[str, int]] | None = None
+        self.logps: dict[tuple[str, int], Any] = {}
+        self.logps_computed = 0  # rows whose sampler log-probs were computed (all rounds)
 
     def refresh(self, policy: Any, step: int) -> None:
         """Copy the policy; the rounds stay on multiples of K, so a run resumed mid-round (the snapshot is then the
@@ -658,6 +667,7 @@ class LaggedSampler:
         self.snapshot.load_state_dict(policy.state_dict())
         self.refreshed_at = step - step % self.refresh_steps
         self.memo = {}
+        self.logps = {}
 
     def _generate(self, prompt_ids: list[list[int]], trainer: Any, greedy: bool) -> list[list[int]]:
         import copy
@@ -714,6 +724,7 @@ class LaggedSampler:
             for (i, k), c in zip(group, self._generate([prompt_ids[i] for i, _ in group], trainer, is_greedy)):
                 memo.setdefault(k, {})[slot[i]] = c
         completions = [memo[k][j] for k, j in zip(keys, slot)]
+        self.last_keys = list(zip(keys, slot))
         return {"prompt_ids": prompt_ids, "completion_ids": completions, "logprobs": None}
 
 
@@ -732,20 +743,32 @@ def sampler_logps(trainer: Any, out: dict[str, Any], skip_zero_advantage: bool =
         add_fused_lm_head(sampler.snapshot, temperature=trainer.temperature,
                           cast_lm_head_to_fp32=trainer.args.cast_lm_head_to_fp32)
         sampler.fused_head = True
-    full = out["completion_ids"].shape
-    if skip_zero_advantage:  # only the rows the loss keeps need the ratio (`rows_with_gradient`); the rest stay 0
-        keep = gradient_rows(out)
-        out = rows_with_gradient(out)
-    ids = torch.cat([out["prompt_ids"], out["completion_ids"]], dim=1)
-    mask = torch.cat([out["prompt_mask"], out["completion_mask"]], dim=1)
-    with torch.no_grad():
-        logps, _, _ = trainer._get_per_token_logps_and_entropies(
-            sampler.snapshot, ids, mask, out["completion_ids"].size(1),
-            batch_size=trainer.args.per_device_train_batch_size)
-    if not skip_zero_advantage:
-        return logps
-    filled = logps.new_zeros(full)
-    filled[keep, : logps.size(1)] = logps
+    n = out["completion_ids"].size(0)
+    # only the rows the loss keeps need the ratio (`rows_with_gradient`); the rest stay 0
+    keep = gradient_rows(out) if skip_zero_advantage else torch.ones(n, dtype=torch.bool)
+    keys = sampler.last_keys if sampler.reuse else None  # a reused completion's log-probs are computed once a round
+    todo = keep.clone()
+    if keys is not None:
+        todo &= torch.tensor([keys[i] not in sampler.logps for i in range(n)])
+    filled = torch.zeros(out["completion_ids"].shape, device=out["completion_ids"].device)
+    if todo.any():
+        part = take_rows(out, todo)
+        ids = torch.cat([part["prompt_ids"], part["completion_ids"]], dim=1)
+        mask = torch.cat([part["prompt_mask"], part["completion_mask"]], dim=1)
+        with torch.no_grad():
+            logps, _, _ = trainer._get_per_token_logps_and_entropies(
+                sampler.snapshot, ids, mask, part["completion_ids"].size(1),
+                batch_size=trainer.args.per_device_train_batch_size)
+        filled = filled.to(logps.dtype)
+        filled[todo, : logps.size(1)] = logps
+    lengths = out["completion_mask"].sum(dim=1).tolist()
+    if keys is not None:
+        for i in keep.nonzero().squeeze(1).tolist():
+            if todo[i]:
+                sampler.logps[keys[i]] = filled[i, : lengths[i]].clone()
+            else:
+                filled[i, : lengths[i]] = sampler.logps[keys[i]]
+    sampler.logps_computed += int(todo.sum())
     return filled
 
 

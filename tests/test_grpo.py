@@ -334,6 +334,34 @@ def test_fresh_pool_rounds_train_on_disjoint_prompts_and_the_error_names_the_fie
         GRPOScriptArguments(sampler_refresh_steps=2, sampler_fresh_pool=True, pass_rate_filter=True)
 
 
+def test_reused_completions_get_the_samplers_log_probs_computed_once_a_round(sft_model, monkeypatch):
+    import pipeline.training as training
+
+    seen, real = [], training.sampler_logps
+
+    def spy(trainer, out, *rest):
+        old = real(trainer, out, *rest)
+        ids = torch.cat([out["prompt_ids"], out["completion_ids"]], dim=1)
+        mask = torch.cat([out["prompt_mask"], out["completion_mask"]], dim=1)
+        with torch.no_grad():
+            new, _, _ = trainer._get_per_token_logps_and_entropies(trainer.rollout_func.snapshot, ids, mask,
+                                                                   out["completion_ids"].size(1))
+        m = out["completion_mask"].bool()
+        seen.append(torch.allclose(old[m], new[m], atol=1e-5))
+        return old
+
+    monkeypatch.setattr(training, "sampler_logps", spy)
+    d = sft_model
+    script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
+                                 pass_rate_filter=False, prompt_pool=8, sampler_refresh_steps=4, sampler_reuse=True,
+                                 sampler_ratio=True)
+    run_grpo(script, grpo_args(d / "grpo_ratio_reuse", max_steps=8, num_generations=2, per_device_train_batch_size=8),
+             ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
+    assert seen == [True] * 8  # every step, cached or not, the round's sampler's own log-probs
+    manifest = json.loads((d / "grpo_ratio_reuse" / "manifest.json").read_text())
+    assert manifest["sampler"] == {"completions_written": 32, "completions_served": 64, "logps_computed": 32}
+
+
 def test_sampler_reuse_or_greedy_first_without_a_lagged_sampler_is_an_error_naming_both_fields():
     for name in ("sampler_reuse", "sampler_greedy_first", "sampler_ratio", "sampler_fresh_pool"):
         with pytest.raises(ValueError, match=f"{name}=true needs a lagged sampler; allowed: sampler_refresh_steps"):

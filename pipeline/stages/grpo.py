@@ -386,6 +386,8 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
     if "rollout_func" in extra_kw:  # how much of the training the lagged sampler wrote (the rest reused)
         extra["sampler"] = {"completions_written": extra_kw["rollout_func"].generated,
                             "completions_served": extra_kw["rollout_func"].served}
+        if script_args.sampler_ratio:  # rows whose sampler log-probs were computed (reuse: once a round)
+            extra["sampler"]["logps_computed"] = extra_kw["rollout_func"].logps_computed
     if rows and trainer.is_world_process_zero():
         res = evaluate_heldout(trainer.model, tok, rows, script_args.eval_batch_size, script_args.max_new_tokens,
                                script_args.prompt_style)
