@@ -587,7 +587,7 @@ def rows_with_gradient(inputs: dict[str, Any]) -> dict[str, Any]:
     """A batch cut to the completions whose advantage is not 0 on some token (GRPO stage, `skip_zero_advantage`).
 
     With beta 0 (no KL term) and no entropy bonus, a completion whose every token has advantage 0 adds exactly 0 to
-    trl's loss and to its gradient, whatever the ratio and the clip; with `dapo` (and cispo, vespo) the loss is
+    trl's loss and to its gradient, whatever the ratio and the clip; with `dapo` (or `cispo`) the loss is
     normalised by `num_items_in_batch`, the generation batch's token count, which this leaves as it is. So the
     gradient is the same and the forward and backward passes skip the rows that teach nothing: the groups whose
     completions all score alike, unverified (at near-greedy sampling most groups of a wrong answer). The prompt's

@@ -207,6 +207,15 @@ def test_reusing_sampler_writes_each_prompts_group_once_a_round_greedy_answer_fi
     assert manifest["sampler"] == {"completions_written": 32, "completions_served": 64}
 
 
+def logps_of(trainer, model, out):
+    """`model`'s per-token log-probabilities of a GRPO batch's completions, as trl computes them."""
+    ids = torch.cat([out["prompt_ids"], out["completion_ids"]], dim=1)
+    mask = torch.cat([out["prompt_mask"], out["completion_mask"]], dim=1)
+    with torch.no_grad():
+        new, _, _ = trainer._get_per_token_logps_and_entropies(model, ids, mask, out["completion_ids"].size(1))
+    return new
+
+
 def test_sampler_ratio_gives_trl_the_samplers_log_probs_equal_to_the_policys_at_each_refresh(sft_model, monkeypatch):
     import pipeline.training as training
 
@@ -214,11 +223,7 @@ def test_sampler_ratio_gives_trl_the_samplers_log_probs_equal_to_the_policys_at_
 
     def spy(trainer, out, *rest):
         old = real(trainer, out, *rest)
-        ids = torch.cat([out["prompt_ids"], out["completion_ids"]], dim=1)
-        mask = torch.cat([out["prompt_mask"], out["completion_mask"]], dim=1)
-        with torch.no_grad():
-            new, _, _ = trainer._get_per_token_logps_and_entropies(trainer.model, ids, mask,
-                                                                   out["completion_ids"].size(1))
+        new = logps_of(trainer, trainer.model, out)
         m = out["completion_mask"].bool()
         assert old.shape == new.shape == out["completion_ids"].shape
         seen.append((trainer.state.global_step, torch.allclose(old[m], new[m], atol=1e-5)))
@@ -341,11 +346,7 @@ def test_reused_completions_get_the_samplers_log_probs_computed_once_a_round(sft
 
     def spy(trainer, out, *rest):
         old = real(trainer, out, *rest)
-        ids = torch.cat([out["prompt_ids"], out["completion_ids"]], dim=1)
-        mask = torch.cat([out["prompt_mask"], out["completion_mask"]], dim=1)
-        with torch.no_grad():
-            new, _, _ = trainer._get_per_token_logps_and_entropies(trainer.rollout_func.snapshot, ids, mask,
-                                                                   out["completion_ids"].size(1))
+        new = logps_of(trainer, trainer.rollout_func.snapshot, out)
         m = out["completion_mask"].bool()
         seen.append(torch.allclose(old[m], new[m], atol=1e-5))
         return old
