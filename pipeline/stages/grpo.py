@@ -146,15 +146,13 @@ class GRPOScriptArguments(ActionScriptArguments):
 def check_skip_zero_advantage(args: Any) -> None:
     """`skip_zero_advantage` leaves the gradient as it is only where a completion of advantage 0 adds exactly 0 and
     the normaliser does not count the batch's rows: refuse the trl settings where it would not."""
-    bad = {"beta": (args.beta, "0"), "loss_type": (args.loss_type, "'dapo' or 'cispo'"),
-           "entropy_coef": (getattr(args, "entropy_coef", 0.0), "0"),
-           "top_entropy_quantile": (args.top_entropy_quantile, "1.0")}
-    ok = {"beta": args.beta == 0, "loss_type": args.loss_type in ("dapo", "cispo"),
-          "entropy_coef": not getattr(args, "entropy_coef", 0.0) and not getattr(args, "use_adaptive_entropy", False),
-          "top_entropy_quantile": args.top_entropy_quantile >= 1.0}
-    for name, fine in ok.items():
+    entropy = getattr(args, "entropy_coef", 0.0)
+    for name, value, fine, allowed in (
+            ("beta", args.beta, args.beta == 0, "0"),
+            ("loss_type", args.loss_type, args.loss_type in ("dapo", "cispo"), "'dapo' or 'cispo'"),
+            ("entropy_coef", entropy, not entropy and not getattr(args, "use_adaptive_entropy", False), "0"),
+            ("top_entropy_quantile", args.top_entropy_quantile, args.top_entropy_quantile >= 1.0, "1.0")):
         if not fine:
-            value, allowed = bad[name]
             raise ValueError(f"grpo: skip_zero_advantage=true changes the gradient with {name}={value!r}; allowed: "
                              f"{name} {allowed} with it, or skip_zero_advantage=false")
 
