@@ -300,8 +300,16 @@ def save_dataset_dir(
 ) -> Path:
     """Save a Dataset/DatasetDict atomically with README.md (card) and manifest.json beside it."""
     out = Path(out)
+    # datasets writes no shard for an empty split, and `load_from_disk` then fails with an IndexError: give every
+    # empty split one (empty) shard, so that e.g. a hints stage whose STaR filter kept nothing stays loadable and the
+    # next stage can say why it cannot go on
+    if hasattr(dataset, "keys"):  # a DatasetDict
+        empty = [k for k in dataset.keys() if len(dataset[k]) == 0]
+        kwargs = {"num_shards": {k: 1 if k in empty else None for k in dataset.keys()}} if empty else {}
+    else:
+        kwargs = {"num_shards": 1} if len(dataset) == 0 else {}
     with atomic_dir(out, stage, force) as tmp:
-        dataset.save_to_disk(str(tmp))
+        dataset.save_to_disk(str(tmp), **kwargs)
         (tmp / "README.md").write_text(card)
         write_manifest(tmp, config, stage, extra)
     logger.info("wrote %s", out)

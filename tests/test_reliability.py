@@ -433,3 +433,25 @@ def test_stage_logging_drops_a_library_line_repeated_every_step_and_keeps_the_re
     assert [(r.name, r.getMessage()) for r in caplog.records] == [
         ("accelerate.accelerator", "Gradient accumulation steps: 4"),
         ("pipeline.stages.sft", "The used dataset had no length")]
+
+
+# ---- D18: a hints stage whose STaR filter kept nothing (a GRPO agent that lost its hint reading) ----------------
+def test_empty_split_stays_loadable_and_reprompt_says_why_it_cannot_train(tmp_path, capsys):
+    from datasets import Dataset, DatasetDict, load_from_disk
+
+    from pipeline.artifacts import save_dataset_dir
+
+    hints = tmp_path / "hints"
+    empty = Dataset.from_dict({"prompt": [], "completion": [], "hint": []})
+    save_dataset_dir(DatasetDict({"train": empty, "other": Dataset.from_dict({"a": [1, 2]})}), hints, {"k": 1},
+                     "hints", "card")
+    loaded = load_from_disk(str(hints))  # datasets alone writes no shard for an empty split: IndexError here
+    assert len(loaded["train"]) == 0 and loaded["other"]["a"] == [1, 2]
+    save_dataset_dir(empty, tmp_path / "plain", {"k": 1}, "hints", "card")
+    assert len(load_from_disk(str(tmp_path / "plain"))) == 0
+    assert main(["reprompt", "--hints", str(hints), "--profile", str(tmp_path / "profile"),
+                 "--action_model", str(tmp_path / "agent"), "--output_dir", str(tmp_path / "reprompt"),
+                 "--use_cpu", "true", "--report_to", "none"]) == 2
+    err = capsys.readouterr().err
+    assert "holds no kept hints" in err and "Traceback" not in err, err
+    assert not (tmp_path / "reprompt").exists()
