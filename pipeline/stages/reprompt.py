@@ -59,9 +59,9 @@ def run_reprompt(script_args: RepromptScriptArguments, training_args: Any, model
     train = load_from_disk(script_args.hints, keep_in_memory=True)["train"]
     if len(train) == 0:
         raise ValueError(f"reprompt: {script_args.hints} holds no kept hints (the STaR filter kept none); see its "
-                         "card. The action agent cannot use hints zero-shot: train it to read them (traces.hinted_fraction > 0 in "
-                         "SFT, grpo.hinted_prompt_share > 0 to keep them read through GRPO), or hints.star_filter: "
-                         "false")
+                         "card. The action agent cannot use hints zero-shot: train it to read them "
+                         "(traces.hinted_fraction > 0 in SFT, grpo.hinted_prompt_share > 0 to keep them read through "
+                         "GRPO), or hints.star_filter: false")
     train = train.select_columns(["prompt", "completion"])
     # hints.reasoning: the agent writes the rules' lines before the hint, so it needs a longer completion
     reasoning = any("</think>" in c[0]["content"] for c in train["completion"])
