@@ -598,6 +598,44 @@ def rows_with_gradient(inputs: dict[str, Any]) -> dict[str, Any]:
     return take_rows(inputs, gradient_rows(inputs))
 
 
+def merge_identical_rows(inputs: dict[str, Any]) -> dict[str, Any]:
+    """A batch with each set of identical rows (same prompt, same completion, same advantages) cut to its first row,
+    whose advantages are multiplied by the set's size (GRPO stage, `merge_identical`).
+
+    trl's per-token loss, -min(r A, clip(r) A), is linear in a positive scale of A, and identical rows have the same
+    ratio r (the same tokens under the same policy and sampler), so k copies add exactly k times one copy's loss and
+    gradient; with beta 0, no entropy bonus or mask and `dapo`/`cispo` the normaliser is the generation batch's token
+    count, which this leaves as it is. So the gradient is the same for fewer forward and backward rows. With the
+    verified bonus most rows the loss keeps are the rules' own trace, and every verified completion of a prompt is
+    that one trace: a group of a greedy answer and a sample the policy writes alike is one row, not two. The step's
+    logged entropy and clip ratios are then those of the distinct rows."""
+    import torch
+
+    pids, pmask = inputs["prompt_ids"], inputs["prompt_mask"].bool()
+    cids, cmask = inputs["completion_ids"], inputs["completion_mask"].bool()
+    adv = inputs["advantages"]
+    first: dict[tuple, int] = {}
+    count: dict[int, int] = {}
+    for i in range(cids.size(0)):
+        if adv.dim() == 2:
+            w = min(adv.size(1), cmask.size(1))
+            row_adv = adv[i, :w][cmask[i, :w]]
+        else:
+            row_adv = adv[i: i + 1]
+        k = (tuple(pids[i][pmask[i]].tolist()), tuple(cids[i][cmask[i]].tolist()), tuple(row_adv.tolist()))
+        j = first.setdefault(k, i)
+        count[j] = count.get(j, 0) + 1
+    if len(first) == cids.size(0):
+        return inputs
+    keep = torch.zeros(cids.size(0), dtype=torch.bool, device=cids.device)
+    scale = torch.ones(cids.size(0), dtype=adv.dtype, device=adv.device)
+    for j, n in count.items():
+        keep[j] = True
+        scale[j] = n
+    scaled = adv * (scale[:, None] if adv.dim() == 2 else scale)
+    return take_rows({**inputs, "advantages": scaled}, keep)
+
+
 def take_rows(inputs: dict[str, Any], keep: Any) -> dict[str, Any]:
     """The rows `keep` (B,) bool of a GRPO batch, less the prompt's leading and the completion's trailing columns
     that are padding in every kept row (`rows_with_gradient`)."""
@@ -772,6 +810,27 @@ def sampler_logps(trainer: Any, out: dict[str, Any], skip_zero_advantage: bool =
     return filled
 
 
+def fresh_optimizer_callback(steps: int) -> Any:
+    """A TrainerCallback that empties the optimizer's state at the first step of every round of `steps` optimizer
+    steps after the first (GRPO stage, `round_fresh_optimizer`): AdamW's moments and step count start anew, as in a
+    separate run from the last round's weights, while the schedule (e.g. `cosine_with_restarts`) and the checkpoints
+    stay one run's. A run resumed at a round's first step empties it there too, as the uninterrupted run did."""
+    from transformers import TrainerCallback
+
+    class FreshOptimizer(TrainerCallback):
+        def __init__(self) -> None:
+            self.resets: list[int] = []  # the steps at which the state was emptied
+
+        def on_step_begin(self, args, state, control, optimizer=None, **kw):
+            if optimizer is not None and state.global_step and state.global_step % steps == 0:
+                inner = getattr(optimizer, "optimizer", optimizer)  # accelerate wraps torch's optimizer
+                if inner.state and (not self.resets or self.resets[-1] != state.global_step):
+                    inner.state.clear()
+                    self.resets.append(state.global_step)
+
+    return FreshOptimizer()
+
+
 class RoundSampler:
     """trl's RepeatSampler by rounds (GRPO stage, `sampler_fresh_pool`): the dataset is blocks of `pool` prompts, and
     the `steps` optimizer steps of round r draw their prompts from block r alone, in shuffled passes over it (a
@@ -822,7 +881,7 @@ class RoundSampler:
 @functools.cache
 def rule_credit_grpo_class(credit: str = "rule_prefix", verified_bonus: float = 0.0,
                            sampler_ratio: bool = False, skip_zero_advantage: bool = False,
-                           round_pool: tuple[int, int] | None = None) -> type:
+                           round_pool: tuple[int, int] | None = None, merge_identical: bool = False) -> type:
     """GRPOTrainer with `credit_advantages`: the rules' `digits` trace of each prompt's state (the rule teacher's,
     computed, never a teacher call) locates the first token where a sampled completion goes wrong. A miscopied
     digit is one token of ~45; with one advantage per completion, GRPO pushes the whole completion up or down
@@ -880,6 +939,8 @@ def rule_credit_grpo_class(credit: str = "rule_prefix", verified_bonus: float = 
             inputs = fit_advantages(inputs)
             if skip_zero_advantage and self.model.training:
                 inputs = rows_with_gradient(inputs)
+            if merge_identical and self.model.training:
+                inputs = merge_identical_rows(inputs)
             return super()._compute_loss(model, inputs)
 
     return RuleCreditGRPOTrainer

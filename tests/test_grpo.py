@@ -269,6 +269,85 @@ def test_skipping_zero_advantage_rows_trains_the_same_weights_from_fewer_rows(sf
         assert torch.allclose(weights[False][k], weights[True][k], atol=1e-5, rtol=1e-4), k
 
 
+def test_merging_identical_rows_trains_the_same_weights_from_fewer_rows(sft_model, monkeypatch):
+    import pipeline.training as training
+
+    sizes, real = [], training.merge_identical_rows
+
+    def spy(inputs):
+        out = real(inputs)
+        sizes.append((inputs["completion_ids"].size(0), out["completion_ids"].size(0)))
+        return out
+
+    monkeypatch.setattr(training, "merge_identical_rows", spy)
+    d = sft_model
+    weights = {}
+    for merge in (False, True):
+        # near-greedy samples with the greedy answer first: most groups are one answer twice
+        script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
+                                     pass_rate_filter=False, prompt_pool=32, sampler_refresh_steps=2,
+                                     sampler_reuse=True, sampler_greedy_first=True, sampler_ratio=True,
+                                     verified_bonus=1.0, skip_zero_advantage=True, merge_identical=merge)
+        out = d / f"grpo_merge{int(merge)}"
+        run_grpo(script, grpo_args(out, max_steps=3, num_generations=2, generation_kwargs={"temperature": 0.1}),
+                 ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
+        weights[merge] = AutoModelForCausalLM.from_pretrained(out).state_dict()
+    assert len(sizes) == 3
+    assert sum(k for _, k in sizes) < sum(n for n, _ in sizes)  # some rows were merged ...
+    assert any(not torch.equal(weights[True][k], before_sft(d)[k]) for k in weights[True])
+    for k in weights[False]:  # ... and the training is the same, up to rounding
+        assert torch.allclose(weights[False][k], weights[True][k], atol=1e-5, rtol=1e-4), k
+
+
+def test_merge_identical_rows_scales_each_kept_rows_advantage_by_its_copies():
+    from pipeline.training import merge_identical_rows
+
+    p = torch.tensor([[0, 5, 6], [0, 5, 6], [7, 5, 6], [0, 5, 6]])
+    batch = {"prompt_ids": p, "prompt_mask": (p != 0).long(),
+             "completion_ids": torch.tensor([[1, 2, 0], [1, 2, 0], [1, 2, 0], [1, 3, 4]]),
+             "completion_mask": torch.tensor([[1, 1, 0], [1, 1, 0], [1, 1, 0], [1, 1, 1]]),
+             "advantages": torch.tensor([0.5, 0.5, 0.5, -1.0])}
+    out = merge_identical_rows(batch)
+    # rows 0 and 1 are one prompt's same answer: one row, advantage doubled; row 2 is another prompt's
+    assert out["completion_ids"].tolist() == [[1, 2, 0], [1, 2, 0], [1, 3, 4]]
+    assert out["advantages"].tolist() == [1.0, 0.5, -1.0]
+    assert out["prompt_ids"].tolist() == [[0, 5, 6], [7, 5, 6], [0, 5, 6]]
+    # the same tokens with other advantages (per-token credit) are not one row
+    batch["advantages"] = torch.tensor([[0.5, 0.5, 0.0], [0.5, -0.5, 0.0], [0.5, 0.5, 0.0], [-1.0, -1.0, -1.0]])
+    assert merge_identical_rows(batch)["completion_ids"].size(0) == 4
+
+
+def test_round_fresh_optimizer_restarts_adams_state_at_each_rounds_first_step(sft_model, monkeypatch):
+    import pipeline.training as training
+
+    seen, real = [], training.fresh_optimizer_callback
+
+    def spy(steps):
+        cb = real(steps)
+        inner_begin = cb.on_step_begin
+
+        def on_step_begin(args, state, control, optimizer=None, **kw):
+            inner_begin(args, state, control, optimizer=optimizer, **kw)
+            opt = getattr(optimizer, "optimizer", optimizer)
+            seen.append((state.global_step, max((int(v["step"]) for v in opt.state.values() if "step" in v),
+                                                default=0)))
+
+        cb.on_step_begin = on_step_begin
+        return cb
+
+    monkeypatch.setattr(training, "fresh_optimizer_callback", spy)
+    d = sft_model
+    script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
+                                 pass_rate_filter=False, prompt_pool=32, sampler_refresh_steps=2,
+                                 round_fresh_optimizer=True)
+    run_grpo(script, grpo_args(d / "grpo_fresh_opt", max_steps=4),
+             ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
+    # AdamW's step count before each step: it starts anew at step 2, the second round's first
+    assert seen == [(0, 0), (1, 1), (2, 0), (3, 1)]
+    with pytest.raises(ValueError, match="round_fresh_optimizer=true needs a lagged sampler"):
+        GRPOScriptArguments(train_data="x", round_fresh_optimizer=True)
+
+
 def before_sft(d):
     return AutoModelForCausalLM.from_pretrained(d / "sft").state_dict()
 
@@ -282,6 +361,11 @@ def test_skip_zero_advantage_refuses_the_trl_settings_where_it_would_change_the_
         with pytest.raises(ValueError, match=f"skip_zero_advantage=true changes the gradient with {name}="):
             run_grpo(script, grpo_args(d / "grpo_skip_bad", **kw),
                      ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
+    merge = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
+                                pass_rate_filter=False, prompt_pool=32, merge_identical=True)
+    with pytest.raises(ValueError, match="merge_identical=true changes the gradient with loss_type="):
+        run_grpo(merge, grpo_args(d / "grpo_merge_bad", loss_type="grpo"),
+                 ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
 
 
 def test_round_sampler_draws_each_rounds_chunks_from_its_own_block_in_shuffled_passes():

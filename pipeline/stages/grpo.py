@@ -116,6 +116,17 @@ class GRPOScriptArguments(ActionScriptArguments):
                 "(training.rows_with_gradient): the same gradient for less compute (with beta 0, loss_type dapo or "
                 "cispo, no entropy bonus or entropy mask). At near-greedy sampling most groups of a wrong answer "
                 "score alike and teach nothing; the logged entropy and clip ratios are then the kept rows'."})
+    round_fresh_optimizer: bool = field(default=False, metadata={
+        "help": "With sampler_refresh_steps K: the optimizer's state (AdamW's moments and step count) is emptied at "
+                "the first step of every round of K steps, as in separate runs from each round's weights "
+                "(training.fresh_optimizer_callback); the rate's schedule stays the run's (cosine_with_restarts with "
+                "num_cycles = rounds restarts it each round). Off: the moments carry over."})
+    merge_identical: bool = field(default=False, metadata={
+        "help": "The loss's forward and backward passes take each set of identical completions of a prompt (same "
+                "tokens, same advantages) once, its advantage times the set's size (training.merge_identical_rows): "
+                "the same gradient for less compute, under skip_zero_advantage's conditions. Every verified "
+                "completion of a prompt is the rules' one trace, so with the verified bonus most kept groups are "
+                "one row, not two."})
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -124,7 +135,8 @@ class GRPOScriptArguments(ActionScriptArguments):
         if not (isinstance(self.sampler_refresh_steps, int) and self.sampler_refresh_steps >= 0):
             raise ValueError(f"sampler_refresh_steps={self.sampler_refresh_steps!r}; allowed: an integer >= 0 "
                              "(0: on-policy sampling)")
-        for name in ("sampler_reuse", "sampler_greedy_first", "sampler_ratio", "sampler_fresh_pool"):
+        for name in ("sampler_reuse", "sampler_greedy_first", "sampler_ratio", "sampler_fresh_pool",
+                     "round_fresh_optimizer"):
             if getattr(self, name) and not self.sampler_refresh_steps:
                 raise ValueError(f"{name}=true needs a lagged sampler; allowed: sampler_refresh_steps >= 1 with it, "
                                  f"or {name}=false (sampler_refresh_steps={self.sampler_refresh_steps})")
@@ -143,9 +155,10 @@ class GRPOScriptArguments(ActionScriptArguments):
             raise ValueError(f"hinted_prompt_share={self.hinted_prompt_share!r}; allowed: a number in [0, 1]")
 
 
-def check_skip_zero_advantage(args: Any) -> None:
-    """`skip_zero_advantage` leaves the gradient as it is only where a completion of advantage 0 adds exactly 0 and
-    the normaliser does not count the batch's rows: refuse the trl settings where it would not."""
+def check_skip_zero_advantage(args: Any, option: str = "skip_zero_advantage") -> None:
+    """`skip_zero_advantage` (and `merge_identical`) leave the gradient as it is only where a row's loss is linear in
+    its advantage (a completion of advantage 0 adds exactly 0, k copies add k times one) and the normaliser does not
+    count the batch's rows: refuse the trl settings where it would not."""
     entropy = getattr(args, "entropy_coef", 0.0)
     for name, value, fine, allowed in (
             ("beta", args.beta, args.beta == 0, "0"),
@@ -153,8 +166,8 @@ def check_skip_zero_advantage(args: Any) -> None:
             ("entropy_coef", entropy, not entropy and not getattr(args, "use_adaptive_entropy", False), "0"),
             ("top_entropy_quantile", args.top_entropy_quantile, args.top_entropy_quantile >= 1.0, "1.0")):
         if not fine:
-            raise ValueError(f"grpo: skip_zero_advantage=true changes the gradient with {name}={value!r}; allowed: "
-                             f"{name} {allowed} with it, or skip_zero_advantage=false")
+            raise ValueError(f"grpo: {option}=true changes the gradient with {name}={value!r}; allowed: "
+                             f"{name} {allowed} with it, or {option}=false")
 
 
 def _table(script_args: GRPOScriptArguments) -> dict[str, float] | None:
@@ -315,6 +328,8 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
                          "sampler_refresh_steps=0")
     if script_args.skip_zero_advantage:
         check_skip_zero_advantage(training_args)
+    if script_args.merge_identical:
+        check_skip_zero_advantage(training_args, "merge_identical")
     out, key, fresh = trainer_stage_start("grpo", script_args, training_args, model_args,
                                           (model_args.model_name_or_path, script_args.train_data,
                                            script_args.eval_states))
@@ -345,6 +360,10 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
         callbacks.append(symbol_embedding_callback(tok, symbols["std"], symbols["seed"]))
     elif symbols:  # the letter rows stay the random draw the SFT stage left (an unseen symbol stays like a seen one)
         freeze_symbol_rows(model, symbols["token_ids"])
+    if script_args.round_fresh_optimizer:
+        from ..training import fresh_optimizer_callback
+
+        callbacks.append(fresh_optimizer_callback(script_args.sampler_refresh_steps))
     rows = heldout_rows(script_args.eval_states, script_args.eval_n) if script_args.eval_n else []
     before = fam_before = None
     if rows and training_args.process_index == 0:  # the main process scores; the others only train
@@ -366,9 +385,10 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
     round_pool = (script_args.prompt_pool, script_args.sampler_refresh_steps) if rounds > 1 else None
     trainer_class = (GRPOTrainer if script_args.token_credit == "sequence" and not script_args.verified_bonus
                      and not script_args.sampler_ratio and not script_args.skip_zero_advantage and not round_pool
+                     and not script_args.merge_identical
                      else rule_credit_grpo_class(script_args.token_credit, script_args.verified_bonus,
                                                  script_args.sampler_ratio, script_args.skip_zero_advantage,
-                                                 round_pool))
+                                                 round_pool, script_args.merge_identical))
     extra_kw: dict[str, Any] = {}
     if script_args.sampler_refresh_steps:
         from ..training import LaggedSampler

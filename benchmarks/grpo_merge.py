@@ -1,0 +1,105 @@
+"""What `merge_identical` saves in a GRPO step, on the batches a real round trains on.
+
+Runs a short GRPO run with the given stage arguments (`merge_identical` off) and keeps every batch its loss saw
+(after `skip_zero_advantage`, when set). Then times trl's loss and its backward pass on each kept batch as it is and
+cut by `training.merge_identical_rows`, interleaved batch by batch in `--rounds` rounds (the first not timed), so a
+change of host speed hits both arms alike. Prints the rows each arm trains, the mean seconds per batch, the ratio,
+and the largest difference of the two arms' gradients relative to the gradient's size (the merge is exact up to
+rounding; tests/test_grpo.py trains the same weights both ways). Saves `<out>/grpo_merge.json`.
+
+    python benchmarks/grpo_merge.py --out runs/bench/grpo_merge -- \\
+        --config recipes/tiny-cpu-paper/grpo.yaml --model_name_or_path runs/tiny-cpu-paper/sft \\
+        --output_dir runs/bench/grpo_merge/run --prompt_source train_data --hinted_prompt_share 0 \\
+        --verified_bonus 1 --symbol_shuffle true --skip_zero_advantage true --epsilon_high 100 \\
+        --sampler_refresh_steps 6 --sampler_reuse true --sampler_ratio true --sampler_greedy_first true \\
+        --generation_kwargs '{"temperature":0.5}' --num_generations 2 --per_device_train_batch_size 256 \\
+        --generation_batch_size 256 --prompt_pool 256 --max_steps 6 --eval_n 0 --eval_family_n 0 \\
+        --learning_rate 2e-4 --save_steps 1000
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+
+def main(argv: list[str] | None = None) -> None:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    cut = argv.index("--") if "--" in argv else len(argv)
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--out", default="runs/bench/grpo_merge")
+    ap.add_argument("--rounds", type=int, default=3, help="timed rounds over the kept batches (one more untimed)")
+    args = ap.parse_args(argv[:cut])
+    import torch
+    from trl import GRPOConfig, GRPOTrainer, ModelConfig
+
+    from pipeline.cli import setup_logging
+    from pipeline.commands import make_parser
+    from pipeline.stages import grpo
+    from pipeline.training import merge_identical_rows
+
+    setup_logging()
+    parser = make_parser((grpo.GRPOScriptArguments, GRPOConfig, ModelConfig))
+    script_args, training_args, model_args = parser.parse_args_and_config(argv[cut + 1:])
+    if script_args.merge_identical:
+        raise SystemExit("grpo_merge: leave --merge_identical off; the benchmark compares both arms itself")
+    if Path(training_args.output_dir).exists():
+        raise SystemExit(f"grpo_merge: --output_dir {training_args.output_dir} exists; pass a new folder (the run "
+                         "must train, not resume)")
+    real = GRPOTrainer._compute_loss
+    kept: list[tuple] = []
+
+    def spy(self, model, inputs):
+        if model.training:
+            kept.append((self, model, {k: (v.detach().clone() if isinstance(v, torch.Tensor) else v)
+                                       for k, v in inputs.items()}))
+        return real(self, model, inputs)
+
+    GRPOTrainer._compute_loss = spy
+    try:
+        grpo.run_grpo(script_args, training_args, model_args)
+    finally:
+        GRPOTrainer._compute_loss = real
+    if not kept:
+        raise SystemExit("grpo_merge: the run trained no batch")
+    arms = {"as trl batches them": lambda x: x, "merge_identical": merge_identical_rows}
+    res = {name: {"rows": 0, "seconds": []} for name in arms}
+    worst = 0.0
+    for r in range(args.rounds + 1):
+        for trainer, model, inputs in kept:
+            grads = {}
+            for name, cut_rows in arms.items():
+                x = cut_rows(inputs)
+                model.zero_grad(set_to_none=True)
+                t0 = time.perf_counter()
+                real(trainer, model, x).backward()
+                dt = time.perf_counter() - t0
+                if r:
+                    res[name]["seconds"].append(dt)
+                else:
+                    res[name]["rows"] += x["completion_ids"].size(0)
+                    grads[name] = torch.cat([p.grad.flatten() for p in model.parameters() if p.grad is not None])
+            if not r:
+                a, b = grads.values()
+                worst = max(worst, float((a - b).abs().max() / a.abs().max().clamp_min(1e-12)))
+    total = {name: sum(v["seconds"]) / len(v["seconds"]) for name, v in res.items()}
+    result = {"batches": len(kept), "rows": {n: v["rows"] for n, v in res.items()},
+              "seconds_per_batch": {n: round(s, 4) for n, s in total.items()},
+              "speedup": round(total["as trl batches them"] / total["merge_identical"], 3),
+              "max_relative_gradient_difference": worst, "rounds": args.rounds,
+              "args": argv[cut + 1:]}
+    Path(args.out).mkdir(parents=True, exist_ok=True)
+    (Path(args.out) / "grpo_merge.json").write_text(json.dumps(result, indent=2))
+    for n in arms:
+        print(f"{n:>20}: {res[n]['rows']:5d} rows in {len(kept)} batches, {total[n]:.3f} s a batch (loss + backward)")
+    print(f"speedup {result['speedup']:.2f}x; largest gradient difference {worst:.2e} of the gradient's largest entry"
+          f" -> {Path(args.out) / 'grpo_merge.json'}")
+
+
+if __name__ == "__main__":
+    main()
