@@ -9,20 +9,58 @@ REPO = Path(__file__).resolve().parents[1]
 RECIPES = sorted(p.parent.name for p in (REPO / "recipes").glob("*/pipeline.yaml"))
 
 
+def stage_value(st, cfg, *names):
+    """A stage's value of the first of `names` it sets: its pipeline.yaml `args` override the config's."""
+    args = st.get("args", [])
+    for name in names:
+        if f"--{name}" in args:
+            return args[args.index(f"--{name}") + 1]
+    for name in names:
+        if name in cfg:
+            return cfg[name]
+    return None
+
+
 @pytest.mark.parametrize("recipe", RECIPES)
 def test_every_stage_config_of_a_recipe_exists_and_points_inside_its_run_folder(recipe):
     pipe = yaml.safe_load((REPO / "recipes" / recipe / "pipeline.yaml").read_text())
     for st in pipe["stages"]:
         cfg = yaml.safe_load((REPO / "recipes" / recipe / st["config"]).read_text())
         assert st["output"].startswith(pipe["out"]), (recipe, st)
-        out = cfg.get("out", cfg.get("output_dir"))
-        assert out == st["output"], (recipe, st["name"], out)
+        assert stage_value(st, cfg, "out", "output_dir") == st["output"], (recipe, st["name"])
+
+
+@pytest.mark.parametrize("recipe", RECIPES)
+def test_every_stage_of_a_recipe_parses_with_its_args_and_its_stages_argument_classes(recipe):
+    from pipeline.commands import make_parser
+    from pipeline.runner import _stage_table
+
+    pipe = yaml.safe_load((REPO / "recipes" / recipe / "pipeline.yaml").read_text())
+    table = _stage_table()
+    for st in pipe["stages"]:
+        if yaml.safe_load((REPO / "recipes" / recipe / st["config"]).read_text()).get("bf16"):
+            pytest.skip("a GPU recipe: transformers refuses bf16 on this CPU")
+        types, _ = table[st["kind"]]
+        args = ["--config", str(REPO / "recipes" / recipe / st["config"]), *st.get("args", [])]
+        make_parser(types).parse_args_and_config(args=args)
 
 
 def test_the_paper_budget_recipe_uses_at_most_5000_teacher_rows():
     """SPEC §6 / the paper: a warm-up on about 5,000 teacher traces, hinted rows included."""
-    tr = yaml.safe_load((REPO / "recipes" / "tiny-cpu-paper" / "traces.yaml").read_text())
+    folder = REPO / "recipes" / "tiny-cpu-paper"
+    pipe = yaml.safe_load((folder / "pipeline.yaml").read_text())
+    traces = [st for st in pipe["stages"] if st["kind"] == "traces"]
+    assert len(traces) == 1  # one teacher stage; the refresh retrains on its rows
+    tr = yaml.safe_load((folder / traces[0]["config"]).read_text())
     assert tr["n"] + round(tr.get("hinted_fraction", 0.0) * tr["n"]) <= 5000
-    grpo = yaml.safe_load((REPO / "recipes" / "tiny-cpu-paper" / "grpo.yaml").read_text())
-    # GRPO's prompts are fresh states over the supported range, not the teacher's traces
-    assert grpo["prompt_source"] == "near_threshold" and grpo["prompt_spec_fraction"] > 0
+    for st in pipe["stages"]:
+        if st["kind"] == "sft":
+            cfg = yaml.safe_load((folder / st["config"]).read_text())
+            assert stage_value(st, cfg, "train_data") == traces[0]["output"], st["name"]
+    # GRPO's prompts are states over the supported range (a states stage, no teacher), not the teacher's traces
+    grpo_st = next(st for st in pipe["stages"] if st["kind"] == "grpo")
+    grpo = yaml.safe_load((folder / grpo_st["config"]).read_text())
+    source = next(st for st in pipe["stages"] if st["output"] == stage_value(grpo_st, grpo, "train_data"))
+    assert source["kind"] == "states"
+    states = yaml.safe_load((folder / source["config"]).read_text())
+    assert float(stage_value(source, states, "spec_fraction")) > 0

@@ -1,8 +1,10 @@
-# Stage 8: the three protocols for the GRPO action agent; the SFT checkpoint on the benchmark
+# Stage 8: the three protocols for the action agent (GRPO, then the hint refresh); the SFT checkpoint on the benchmark
 # (base vs trained); HRBC beside as the reference of every in-range rate.
 out: runs/tiny-cpu-paper/eval
-# the stage ablation (report.yaml): the untrained model on the families, the SFT warm-up and GRPO on protocol (i)
-controllers: [hrbc, runs/tiny-cpu-paper/grpo, "runs/tiny-cpu-paper/sft@closed_loop,benchmark,generalization",
+# the stage ablation (report.yaml): the untrained model on the families, the SFT warm-up, GRPO and the refreshed agent
+# on protocol (i)
+controllers: [hrbc, runs/tiny-cpu-paper/refresh, "runs/tiny-cpu-paper/grpo@closed_loop,generalization",
+              "runs/tiny-cpu-paper/sft@closed_loop,benchmark,generalization",
               "runs/tiny-cpu-paper/tiny-model@generalization"]
 protocols: [closed_loop, benchmark, remap, generalization]
 episodes: 30

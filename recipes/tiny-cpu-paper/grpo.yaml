@@ -1,26 +1,26 @@
-# GRPO of the paper-budget warm-up with the docs/method.md §4 reward table, its right answers verified (CPU).
+# GRPO of the paper-budget warm-up with the docs/method.md §4 reward table, its right answers verified (CPU): rounds
+# of expert iteration inside GRPO (docs/method.md §4, sessions 23-27). Each round of 150 steps: a frozen copy of the
+# policy (refreshed at the round's start) writes each of its 2,000 fresh prompts' group once (its greedy answer + one
+# sample at T 0.5), and the 150 steps train ~10 passes over them with the table's term and an SFT term on the
+# completions that are the rules' own trace; the optimizer starts anew each round, as the separate runs that cut the
+# warm-up's error by 53 % did (sessions 25-26, fifteen rounds one by one).
 # Model
 model_name_or_path: runs/tiny-cpu-paper/sft
 dtype: float32
-# Data: fresh near-threshold states over the supported spec range, no teacher, each prompt seen once
-# (100 steps x 16 prompts); no pass-rate filter: the filtered runs (only the prompts the warm-up gets wrong or is
-# unsure of) made it worse everywhere (sessions 8-12: 52.70-76.35 % from 77.05 %; docs/method.md §8)
-train_data: runs/tiny-cpu-paper/states
+# Data: the states of the grpo_states stage (drawn over the supported spec range like the warm-up's, another seed,
+# no teacher): a fresh block of prompt_pool of them each round
+train_data: runs/tiny-cpu-paper/grpo-states
+prompt_source: train_data
+prompt_pool: 2000
+sampler_fresh_pool: true
 eval_states: runs/tiny-cpu-paper/states
 eval_n: 2000
-prompt_pool: 1600
-prompt_source: near_threshold
-prompt_spec_fraction: 0.75
-prompt_pool_unit_share: 0.5
-# a fifth of the prompts end with a rule-teacher "Wait..." hint (no API teacher), so GRPO keeps the hint reading the
-# warm-up learned (session 8: 300 unhinted GRPO steps took its hinted retries from 93.3 % to 16.9 % fixed)
-hinted_prompt_share: 0.2
-# as the warm-up's hinted rows (traces.yaml): a hinted prompt's wanted answer is `Wait <rule>`, then the answer, and
-# the verified reward wants that answer's reasoning
-hinted_completion: follow
 eval_families: [like_training, hot_setpoints, negative_setpoints, narrow_bands, wide_bands, unit_F, unseen_units]
 eval_family_n: 500
 pass_rate_filter: false
+# no hinted prompts: with them the rounds gained about half as much (session 26: RW 1,122 errors after two rounds
+# against 1,087 without); the hint reading they let fade is restored by the refresh stage after this one
+hinted_prompt_share: 0.0
 # Rewards (names from pipeline.rewards.REWARD_REGISTRY; scores are data). action_verified: the table, with a right
 # answer paid only through the rules' own reasoning lines (19.4 % of the warm-up's right answers came after a
 # miscopied digit; the action-only table paid them in full and GRPO reinforced the miscopies)
@@ -32,27 +32,47 @@ reward_table:
   polarity_inversion: -0.75
   invalid: -1.0
   other: 0.0
+verified_bonus: 1.0
+# the letter vectors dealt anew every step, as in the warm-up's SFT (session 21: on the one saved deal the states
+# like training lost 6 points)
+symbol_shuffle: true
+# Rounds: the lagged sampler (sampler_refresh_steps), each group written once a round (sampler_reuse), the greedy
+# answer first, the clip against the sampler's own probabilities (sampler_ratio)
+sampler_refresh_steps: 150
+sampler_reuse: true
+sampler_greedy_first: true
+sampler_ratio: true
+round_fresh_optimizer: true
+# the same gradient for less compute: zero-advantage rows skipped, a prompt's identical completions trained once
+# (benchmarks/grpo_merge.py: 2.0x on the loss and backward)
+skip_zero_advantage: true
+merge_identical: true
 # Trainer
 output_dir: runs/tiny-cpu-paper/grpo
 use_cpu: true
 bf16: false
 activation_checkpointing: false
-num_generations: 8
-per_device_train_batch_size: 128
-generation_batch_size: 128
+num_generations: 2
+per_device_train_batch_size: 256
+generation_batch_size: 256
 max_completion_length: 128
 temperature: 1.0
-# session 13 (AMD host, from the 80.50 % warm-up): this config 81.00 % held-out, every family up 0.4-1.4 points;
-# without the hinted share (lr 3e-5) 81.70 %; 32 prompts a step at lr 5e-5 81.60 % in twice the time
-learning_rate: 3.0e-5
-lr_scheduler_type: constant_with_warmup
-warmup_steps: 10
+generation_kwargs: {temperature: 0.5}
+epsilon_high: 100
 beta: 0.0
-max_steps: 100
+# 15 rounds (30,000 prompts: the grpo_states stage's); the rate restarts at each round's start and anneals to 0 by
+# its end. Session 27, from the warm-up: three such rounds in one run 1,065 errors over the 5,500 held-out and family
+# states (-7.9 %), three separate runs 1,022 (-11.6 %); fifteen rounds one by one (sessions 24-26) -53.2 %
+max_steps: 2250
+learning_rate: 2.0e-4
+lr_scheduler_type: cosine_with_restarts
+lr_scheduler_kwargs: {num_cycles: 15}
+warmup_steps: 0
+weight_decay: 0.01
 logging_steps: 10
 log_completions: false
 save_strategy: steps
-save_steps: 50
-save_total_limit: 1
+save_steps: 150
+save_total_limit: 15
 report_to: none
-seed: 42
+seed: 60

@@ -1,5 +1,5 @@
 # Stage 5: failures of the GRPO action agent (hard closed loop + near-threshold states, greedy and sampled).
-model: runs/tiny-cpu-paper/grpo
+model: runs/tiny-cpu-paper/refresh
 out: runs/tiny-cpu-paper/profile
 seed: 7
 episodes: 20

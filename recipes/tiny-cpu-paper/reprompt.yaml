@@ -3,7 +3,7 @@ model_name_or_path: runs/tiny-cpu-paper/sft
 dtype: float32
 hints: runs/tiny-cpu-paper/hints
 profile: runs/tiny-cpu-paper/profile
-action_model: runs/tiny-cpu-paper/grpo
+action_model: runs/tiny-cpu-paper/refresh
 compare_n: 400
 n_max: 3
 retry_temperatures: [0.0, 1.0]   # every arm once greedy, once sampled
