@@ -172,6 +172,47 @@ def test_lagged_sampler_samples_from_a_snapshot_refreshed_every_k_steps(sft_mode
     assert seen == [(0, 0, True), (1, 0, False), (2, 2, True), (3, 2, False)]
 
 
+def test_lagged_sampler_writes_greedy_answers_and_seeded_samples_as_plain_generate_does(sft_model):
+    from types import SimpleNamespace
+
+    from datasets import load_from_disk
+    from transformers import AutoTokenizer, GenerationConfig
+    from trl.trainer.utils import pad
+
+    from pipeline.training import LaggedSampler
+
+    d = sft_model
+    model = AutoModelForCausalLM.from_pretrained(d / "sft").eval()
+    tok = AutoTokenizer.from_pretrained(d / "sft")
+    rows = load_from_disk(str(d / "states"))["train"].select(range(12))
+    prompts = [list(tok.apply_chat_template(r["prompt"], add_generation_prompt=True, tokenize=True, return_dict=True)
+                    ["input_ids"]) for r in rows]
+    prompts[3] = prompts[3][:-7]  # rows of unequal length: left padding in the batch
+    eos = sorted({tok.convert_tokens_to_ids("<|im_end|>"), tok.eos_token_id} - {None})
+    config = GenerationConfig(max_new_tokens=40, do_sample=True, temperature=1.5, top_k=None, top_p=1.0,
+                              pad_token_id=tok.pad_token_id, eos_token_id=eos)
+    trainer = SimpleNamespace(processing_class=tok, generation_config=config, eos_token_ids=eos)
+    sampler = LaggedSampler(model, refresh_steps=1)
+    ids = pad([torch.tensor(p) for p in prompts], padding_value=tok.pad_token_id, padding_side="left")
+    mask = pad([torch.ones(len(p), dtype=torch.long) for p in prompts], padding_value=0, padding_side="left")
+
+    def reference(**kw):
+        with torch.no_grad():
+            out = model.generate(input_ids=ids, attention_mask=mask, generation_config=config, **kw)
+        cut = [next((i for i, t in enumerate(r) if t in eos), None) for r in out[:, ids.size(1):].tolist()]
+        return [r if c is None else r[:c + 1] for r, c in zip(out[:, ids.size(1):].tolist(), cut)]
+
+    greedy = reference(do_sample=False, temperature=None, top_p=None, top_k=None)
+    assert sampler._generate(prompts, trainer, True) == greedy
+    assert any(g[-1] in eos and len(g) < 40 for g in greedy)  # rows that end early leave the batch
+    torch.manual_seed(7)
+    sampled = reference()
+    torch.manual_seed(7)
+    assert sampler._generate(prompts, trainer, False) == sampled
+    assert sampled != greedy  # temperature 1.5: the samples are not the greedy answers
+    assert sampler.generated == 24
+
+
 def test_reusing_sampler_writes_each_prompts_group_once_a_round_greedy_answer_first(sft_model, monkeypatch):
     import json
 
@@ -239,28 +280,36 @@ def test_sampler_ratio_gives_trl_the_samplers_log_probs_equal_to_the_policys_at_
     assert seen == [(0, True), (1, False), (2, True)]
 
 
-def test_skipping_zero_advantage_rows_trains_the_same_weights_from_fewer_rows(sft_model, monkeypatch):
+def train_both_ways(d, monkeypatch, cut, flag, **script_kw):
+    """Two 3-step GRPO runs from the SFT checkpoint, `flag` off then on, the rest alike (near-greedy samples: most
+    groups are one answer twice); `training.<cut>` spied on: (rows in, rows out) of each batch it cut, and each
+    run's trained weights."""
     import pipeline.training as training
 
-    kept, real = [], training.rows_with_gradient
+    sizes, real = [], getattr(training, cut)
 
     def spy(inputs):
         out = real(inputs)
-        kept.append((inputs["completion_ids"].size(0), out["completion_ids"].size(0)))
+        sizes.append((inputs["completion_ids"].size(0), out["completion_ids"].size(0)))
         return out
 
-    monkeypatch.setattr(training, "rows_with_gradient", spy)
-    d = sft_model
+    monkeypatch.setattr(training, cut, spy)
     weights = {}
-    for skip in (False, True):
-        # near-greedy samples: most groups are one answer twice, and an unverified one scores alike (advantage 0)
+    for on in (False, True):
         script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
                                      pass_rate_filter=False, prompt_pool=32, sampler_refresh_steps=2,
-                                     sampler_ratio=True, verified_bonus=1.0, skip_zero_advantage=skip)
-        out = d / f"grpo_skip{int(skip)}"
+                                     sampler_ratio=True, verified_bonus=1.0, **script_kw, **{flag: on})
+        out = d / f"grpo_{flag}{int(on)}"
         run_grpo(script, grpo_args(out, max_steps=3, num_generations=2, generation_kwargs={"temperature": 0.1}),
                  ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
-        weights[skip] = AutoModelForCausalLM.from_pretrained(out).state_dict()
+        weights[on] = AutoModelForCausalLM.from_pretrained(out).state_dict()
+    return sizes, weights
+
+
+def test_skipping_zero_advantage_rows_trains_the_same_weights_from_fewer_rows(sft_model, monkeypatch):
+    d = sft_model
+    # an unverified answer twice scores alike (advantage 0)
+    kept, weights = train_both_ways(d, monkeypatch, "rows_with_gradient", "skip_zero_advantage")
     assert kept and all(n == 16 for n, _ in kept)
     assert sum(k for _, k in kept) < sum(n for n, _ in kept)  # some rows were skipped ...
     moved = [k for k in weights[False] if not torch.equal(weights[False][k], before_sft(d)[k])]
@@ -270,28 +319,10 @@ def test_skipping_zero_advantage_rows_trains_the_same_weights_from_fewer_rows(sf
 
 
 def test_merging_identical_rows_trains_the_same_weights_from_fewer_rows(sft_model, monkeypatch):
-    import pipeline.training as training
-
-    sizes, real = [], training.merge_identical_rows
-
-    def spy(inputs):
-        out = real(inputs)
-        sizes.append((inputs["completion_ids"].size(0), out["completion_ids"].size(0)))
-        return out
-
-    monkeypatch.setattr(training, "merge_identical_rows", spy)
     d = sft_model
-    weights = {}
-    for merge in (False, True):
-        # near-greedy samples with the greedy answer first: most groups are one answer twice
-        script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
-                                     pass_rate_filter=False, prompt_pool=32, sampler_refresh_steps=2,
-                                     sampler_reuse=True, sampler_greedy_first=True, sampler_ratio=True,
-                                     verified_bonus=1.0, skip_zero_advantage=True, merge_identical=merge)
-        out = d / f"grpo_merge{int(merge)}"
-        run_grpo(script, grpo_args(out, max_steps=3, num_generations=2, generation_kwargs={"temperature": 0.1}),
-                 ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
-        weights[merge] = AutoModelForCausalLM.from_pretrained(out).state_dict()
+    # the greedy answer first: a verified answer twice is one row with twice the advantage
+    sizes, weights = train_both_ways(d, monkeypatch, "merge_identical_rows", "merge_identical", sampler_reuse=True,
+                                     sampler_greedy_first=True, skip_zero_advantage=True)
     assert len(sizes) == 3
     assert sum(k for _, k in sizes) < sum(n for n, _ in sizes)  # some rows were merged ...
     assert any(not torch.equal(weights[True][k], before_sft(d)[k]) for k in weights[True])
