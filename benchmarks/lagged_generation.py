@@ -48,8 +48,8 @@ def main(argv: list[str] | None = None) -> None:
     rows = load_from_disk(args.states)["train"].select(range(args.batch * args.batches))
     eos = [tok.convert_tokens_to_ids("<|im_end|>"), tok.eos_token_id]
     eos = sorted({e for e in eos if e is not None})
-    prompts = [tok.apply_chat_template(r["prompt"], add_generation_prompt=True, tokenize=True) for r in rows]
-    prompts = [list(p["input_ids"] if isinstance(p, dict) else p) for p in prompts]
+    prompts = [list(tok.apply_chat_template(r["prompt"], add_generation_prompt=True, tokenize=True,
+                                            return_dict=True)["input_ids"]) for r in rows]
     config = GenerationConfig(max_new_tokens=args.max_new_tokens, do_sample=True, temperature=args.temperature,
                               pad_token_id=tok.pad_token_id, eos_token_id=eos, top_k=None, top_p=1.0)
     trainer = SimpleNamespace(processing_class=tok, generation_config=config, eos_token_ids=eos)
