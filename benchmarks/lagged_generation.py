@@ -41,13 +41,14 @@ def main(argv: list[str] | None = None) -> None:
     from datasets import load_from_disk
     from transformers import GenerationConfig
 
+    from pipeline.agents import TransformersBackend
+    from pipeline.decoding import through_first_end
     from pipeline.models import load_for_inference
     from pipeline.training import LaggedSampler
 
     model, tok = load_for_inference(args.model, "cpu", dtype="float32")
     rows = load_from_disk(args.states)["train"].select(range(args.batch * args.batches))
-    eos = [tok.convert_tokens_to_ids("<|im_end|>"), tok.eos_token_id]
-    eos = sorted({e for e in eos if e is not None})
+    eos = TransformersBackend(model, tok).eos_ids  # the agents' end tokens (<|im_end|>, the tokenizer's eos)
     prompts = [list(tok.apply_chat_template(r["prompt"], add_generation_prompt=True, tokenize=True,
                                             return_dict=True)["input_ids"]) for r in rows]
     config = GenerationConfig(max_new_tokens=args.max_new_tokens, do_sample=True, temperature=args.temperature,
@@ -63,11 +64,7 @@ def main(argv: list[str] | None = None) -> None:
         kw = {"do_sample": False, "temperature": None, "top_p": None, "top_k": None} if greedy else {}
         with torch.no_grad():
             out = sampler.snapshot.generate(input_ids=ids, attention_mask=mask, generation_config=config, **kw)
-        res = []
-        for row in out[:, ids.size(1):].tolist():
-            cut = next((i for i, t in enumerate(row) if t in eos), None)
-            res.append(row if cut is None else row[: cut + 1])
-        return res
+        return through_first_end(out[:, ids.size(1):].tolist(), eos)
 
     arms = {"generate": plain, "LaggedSampler": lambda b, g: sampler._generate(b, trainer, g)}
     seconds = {(a, g): [] for a in arms for g in (True, False)}

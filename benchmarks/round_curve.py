@@ -22,9 +22,6 @@ from types import SimpleNamespace
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-FAMILIES = ["like_training", "hot_setpoints", "negative_setpoints", "narrow_bands", "wide_bands", "unit_F",
-            "unseen_units"]
-
 
 def main(argv: list[str] | None = None) -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -40,14 +37,14 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"--run {run}: needs {run}/states and checkpoints under {run}/{args.grpo} "
                          "(run `rulealign run recipes/tiny-cpu-paper` first)")
     from pipeline.artifacts import write_json_atomic
-    from pipeline.models import SYMBOL_FILE, assign_symbol_rows, load_for_inference, symbol_token_ids, symbol_vectors
+    from pipeline.models import assign_symbol_rows, load_for_inference, read_symbol_marker, symbol_vectors
+    from pipeline.states import FAMILIES
     from pipeline.training import evaluate_families, evaluate_heldout, heldout_rows
 
-    script = SimpleNamespace(eval_families=FAMILIES, eval_family_n=args.family_n, eval_batch_size=256,
+    script = SimpleNamespace(eval_families=list(FAMILIES), eval_family_n=args.family_n, eval_batch_size=256,
                              max_new_tokens=160, prompt_style="compact")
     rows = heldout_rows(str(run / "states"), args.n)
-    marker_file = run / args.grpo / SYMBOL_FILE
-    marker = json.loads(marker_file.read_text()) if marker_file.exists() else {}
+    marker = read_symbol_marker(run / args.grpo) or {}
     out = Path(args.out) / "round_curve.json"
     done = json.loads(out.read_text()) if out.exists() else {}
     for path in [run / "sft", *cks]:
@@ -56,9 +53,9 @@ def main(argv: list[str] | None = None) -> None:
         t0 = time.perf_counter()
         model, tok = load_for_inference(str(path), "cpu", dtype="float32")
         if marker.get("mode") == "shuffled":  # a checkpoint holds its step's letter deal; the saved model deals i to i
-            assign_symbol_rows(model, symbol_token_ids(tok), symbol_vectors(
-                len(symbol_token_ids(tok)), model.get_input_embeddings().weight.shape[1], marker["std"],
-                marker["seed"]))
+            ids = marker["token_ids"]
+            assign_symbol_rows(model, ids, symbol_vectors(len(ids), model.get_input_embeddings().weight.shape[1],
+                                                          marker["std"], marker["seed"]))
         held = evaluate_heldout(model, tok, rows, script.eval_batch_size, script.max_new_tokens)
         fam = evaluate_families(model, tok, script)
         row = {"heldout_accuracy": held["accuracy"], "heldout_errors": held["errors"],

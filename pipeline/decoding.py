@@ -67,8 +67,12 @@ def greedy_generate(model: Any, input_ids: Any, attention_mask: Any, max_new_tok
             tokens = nxt.unsqueeze(-1)
             mask = torch.cat([mask, mask.new_ones(mask.shape[0], 1)], dim=-1)
             step_pos = step_pos[:, -1:] + 1
-    eos_set = set(eos_ids)
-    for r, row in enumerate(written[:, :steps].tolist()):
-        n = next((i + 1 for i, t in enumerate(row) if t in eos_set), len(row))
-        out[r] = row[:n]
+    for r, row in enumerate(through_first_end(written[:, :steps].tolist(), eos_ids)):
+        out[r] = row
     return out
+
+
+def through_first_end(rows: list[list[int]], eos_ids: Any) -> list[list[int]]:
+    """Each row of new tokens up to and including its first end token (the whole row when it has none)."""
+    eos = set(eos_ids)
+    return [row[: next((i + 1 for i, t in enumerate(row) if t in eos), len(row))] for row in rows]

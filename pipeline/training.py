@@ -711,6 +711,8 @@ class LaggedSampler:
         import torch
         from trl.trainer.utils import pad
 
+        from .decoding import greedy_generate, through_first_end
+
         if not prompt_ids:
             return []
         device = next(self.snapshot.parameters()).device
@@ -724,32 +726,25 @@ class LaggedSampler:
             from .kvcache import growing_cache
 
             extra["cache"] = growing_cache(config.max_new_tokens + 1)
-        eos = set(trainer.eos_token_ids)
         plain = (config.repetition_penalty in (None, 1.0) and not config.min_new_tokens
                  and not getattr(config, "bad_words_ids", None))  # nothing greedy_generate does not do
         if greedy and plain:
-            from .decoding import greedy_generate
-
             # the greedy answers as `generate` writes them, the finished rows dropped from the batch
             # (tests/test_decoding.py); each row ends at its first end token
             with torch.no_grad():
                 completions = greedy_generate(self.snapshot, ids, mask, config.max_new_tokens,
                                               list(trainer.eos_token_ids), cache=extra.get("cache"))
-            self.generated += len(completions)
-            return completions
-        if greedy:
-            import copy
+        else:
+            if greedy:
+                import copy
 
-            config = copy.deepcopy(config)
-            config.do_sample = False
-            for name in ("temperature", "top_p", "top_k", "min_p"):  # unset: transformers warns of unused ones
-                setattr(config, name, None)
-        with torch.no_grad():
-            out = self.snapshot.generate(input_ids=ids, attention_mask=mask, generation_config=config, **extra)
-        completions = []
-        for row in out[:, ids.size(1):].tolist():
-            cut = next((i for i, t in enumerate(row) if t in eos), None)
-            completions.append(row if cut is None else row[: cut + 1])
+                config = copy.deepcopy(config)
+                config.do_sample = False
+                for name in ("temperature", "top_p", "top_k", "min_p"):  # unset: transformers warns of unused ones
+                    setattr(config, name, None)
+            with torch.no_grad():
+                out = self.snapshot.generate(input_ids=ids, attention_mask=mask, generation_config=config, **extra)
+            completions = through_first_end(out[:, ids.size(1):].tolist(), trainer.eos_token_ids)
         self.generated += len(completions)
         return completions
 
