@@ -598,6 +598,29 @@ def rows_with_gradient(inputs: dict[str, Any]) -> dict[str, Any]:
     return take_rows(inputs, gradient_rows(inputs))
 
 
+def subsample_sft_rows(inputs: dict[str, Any], bonus: float, keep: float, generator: Any) -> dict[str, Any]:
+    """A batch whose rows that carry nothing but the verified SFT term (every completion token's advantage exactly
+    `bonus`: a verified completion in a group whose completions all scored alike) are each kept with probability
+    `keep`, their advantages divided by it (GRPO stage, `verified_keep`). trl's per-token loss is linear in a positive
+    scale of the advantage, so the expected gradient is the batch's, from fewer rows: at the paper-budget warm-up
+    these rows (the states the agent already solves) are most of a step's. Rows with a policy-gradient term are all
+    kept; a batch keeps at least one row."""
+    import torch
+
+    adv, cmask = inputs["advantages"], inputs["completion_mask"].bool()
+    if adv.dim() != 2 or keep >= 1.0:
+        return inputs
+    w = min(adv.size(1), cmask.size(1))
+    a, m = adv[:, :w], cmask[:, :w]
+    sft_only = ((a == bonus) | ~m).all(dim=1) & m.any(dim=1)
+    draw = torch.rand(adv.size(0), generator=generator) < keep
+    rows = ~sft_only | draw.to(sft_only.device)
+    if not rows.any():
+        rows[0] = True
+    scale = torch.where(sft_only, torch.full_like(adv[:, 0], 1.0 / keep), torch.ones_like(adv[:, 0]))
+    return take_rows({**inputs, "advantages": adv * scale[:, None]}, rows)
+
+
 def merge_identical_rows(inputs: dict[str, Any]) -> dict[str, Any]:
     """A batch with each set of identical rows (same prompt, same completion, same advantages) cut to its first row,
     whose advantages are multiplied by the set's size (GRPO stage, `merge_identical`).
@@ -893,7 +916,8 @@ class RoundSampler:
 @functools.cache
 def rule_credit_grpo_class(credit: str = "rule_prefix", verified_bonus: float = 0.0,
                            sampler_ratio: bool = False, skip_zero_advantage: bool = False,
-                           round_pool: tuple[int, int] | None = None, merge_identical: bool = False) -> type:
+                           round_pool: tuple[int, int] | None = None, merge_identical: bool = False,
+                           verified_keep: float = 1.0, seed: int = 0) -> type:
     """GRPOTrainer with `credit_advantages`: the rules' `digits` trace of each prompt's state (the rule teacher's,
     computed, never a teacher call) locates the first token where a sampled completion goes wrong. A miscopied
     digit is one token of ~45; with one advantage per completion, GRPO pushes the whole completion up or down
@@ -951,6 +975,12 @@ def rule_credit_grpo_class(credit: str = "rule_prefix", verified_bonus: float = 
             inputs = fit_advantages(inputs)
             if skip_zero_advantage and self.model.training:
                 inputs = rows_with_gradient(inputs)
+            if verified_keep < 1.0 and self.model.training:
+                import torch
+
+                # seeded by the step: a resumed run draws what the uninterrupted run drew
+                rng = torch.Generator().manual_seed(seed * 1_000_003 + self.state.global_step)
+                inputs = subsample_sft_rows(inputs, verified_bonus, verified_keep, rng)
             if merge_identical and self.model.training:
                 inputs = merge_identical_rows(inputs)
             return super()._compute_loss(model, inputs)

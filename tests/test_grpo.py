@@ -348,6 +348,69 @@ def test_merge_identical_rows_scales_each_kept_rows_advantage_by_its_copies():
     assert merge_identical_rows(batch)["completion_ids"].size(0) == 4
 
 
+def test_subsample_sft_rows_keeps_every_policy_gradient_row_and_reweights_the_sft_only_ones_unbiasedly():
+    from pipeline.training import subsample_sft_rows
+
+    n = 8
+    p = torch.arange(1, n + 1).repeat(3, 1).T.contiguous()
+    cmask = torch.ones(n, 4, dtype=torch.long)
+    cmask[1, 3] = 0  # a shorter completion: its padding's advantage does not count
+    adv = torch.full((n, 4), 1.0)  # bonus 1 on every token: verified, its group scored alike (SFT term only)
+    adv[1, 3] = 0.25
+    adv[2] = 1.5  # verified in a group with an advantage (0.5 + the bonus): a policy-gradient row
+    adv[3] = -0.5  # a wrong answer pushed down
+    batch = {"prompt_ids": p, "prompt_mask": torch.ones_like(p), "completion_ids": torch.arange(n * 4).view(n, 4),
+             "completion_mask": cmask, "advantages": adv}
+    sft_only = [0, 1, 4, 5, 6, 7]
+    seen = torch.zeros(n)
+    draws = 4000
+    g = torch.Generator().manual_seed(0)
+    for _ in range(draws):
+        out = subsample_sft_rows(batch, bonus=1.0, keep=0.25, generator=g)
+        rows = [int(r) // 4 for r in out["completion_ids"][:, 0]]
+        assert {2, 3} <= set(rows)  # the rows with a policy-gradient term are always kept, as they were
+        for i, r in enumerate(rows):
+            a = out["advantages"][i, : int(cmask[r].sum())]
+            assert torch.allclose(a, adv[r, : int(cmask[r].sum())] * (4.0 if r in sft_only else 1.0))
+            seen[r] += out["advantages"][i, 0] / adv[r, 0]  # the weight this draw gives the row
+    # in expectation every row's weight is 1: the gradient is unbiased (4,000 draws: within a few percent)
+    assert torch.allclose(seen / draws, torch.ones(n), atol=0.08)
+    assert subsample_sft_rows(batch, 1.0, 1.0, g) is batch
+
+
+def test_verified_keep_cuts_the_sft_only_rows_of_each_training_batch(sft_model, monkeypatch):
+    import pipeline.training as training
+
+    seen, real = [], training.subsample_sft_rows
+
+    def spy(inputs, bonus, keep, generator):
+        out = real(inputs, bonus, keep, generator)
+        adv, m = inputs["advantages"], inputs["completion_mask"].bool()
+        sft_only = int((((adv[:, : m.size(1)] == bonus) | ~m[:, : adv.size(1)]).all(dim=1)).sum())
+        seen.append((inputs["completion_ids"].size(0), out["completion_ids"].size(0), sft_only, bonus, keep))
+        return out
+
+    monkeypatch.setattr(training, "subsample_sft_rows", spy)
+    d = sft_model
+    script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
+                                 pass_rate_filter=False, prompt_pool=32, sampler_refresh_steps=3, sampler_ratio=True,
+                                 sampler_reuse=True, sampler_greedy_first=True, verified_bonus=1.0,
+                                 skip_zero_advantage=True, verified_keep=0.25)
+    run_grpo(script, grpo_args(d / "grpo_keep", max_steps=3, num_generations=2, generation_kwargs={"temperature": 0.1}),
+             ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
+    assert len(seen) == 3 and all(b == 1.0 and k == 0.25 for *_, b, k in seen)
+    assert sum(s for _, _, s, *_ in seen) > 0  # the fixture's agent solves some states: SFT-only rows exist ...
+    assert sum(o for _, o, *_ in seen) < sum(i for i, *_ in seen)  # ... and some were left out
+    assert all(i - o <= s for i, o, s, *_ in seen)  # only they
+
+
+def test_verified_keep_outside_its_values_or_without_its_terms_is_an_error_naming_the_fields():
+    with pytest.raises(ValueError, match="verified_keep=0; allowed: a number in \\(0, 1\\]"):
+        GRPOScriptArguments(verified_keep=0)
+    with pytest.raises(ValueError, match="verified_keep=0.5 .*allowed: verified_bonus > 0 and skip_zero_advantage"):
+        GRPOScriptArguments(verified_keep=0.5, verified_bonus=1.0)
+
+
 def test_round_fresh_optimizer_restarts_adams_state_at_each_rounds_first_step(sft_model, monkeypatch):
     import pipeline.training as training
 

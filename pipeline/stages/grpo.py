@@ -121,6 +121,11 @@ class GRPOScriptArguments(ActionScriptArguments):
                 "the first step of every round of K steps, as in separate runs from each round's weights "
                 "(training.fresh_optimizer_callback); the rate's schedule stays the run's (cosine_with_restarts with "
                 "num_cycles = rounds restarts it each round). Off: the moments carry over."})
+    verified_keep: float = field(default=1.0, metadata={
+        "help": "With a verified_bonus and skip_zero_advantage: the loss keeps each row whose only term is the "
+                "verified SFT term (a verified completion in a group that scored alike: a state the agent already "
+                "solves) with this probability, its advantage divided by it (training.subsample_sft_rows): the "
+                "same expected gradient from fewer rows. 1: every row."})
     merge_identical: bool = field(default=False, metadata={
         "help": "The loss's forward and backward passes take each set of identical completions of a prompt (same "
                 "tokens, same advantages) once, its advantage times the set's size (training.merge_identical_rows): "
@@ -132,6 +137,11 @@ class GRPOScriptArguments(ActionScriptArguments):
         super().__post_init__()
         from ..training import TOKEN_CREDITS
 
+        if not 0 < self.verified_keep <= 1:
+            raise ValueError(f"verified_keep={self.verified_keep!r}; allowed: a number in (0, 1] (1: every row)")
+        if self.verified_keep < 1 and not (self.verified_bonus and self.skip_zero_advantage):
+            raise ValueError(f"verified_keep={self.verified_keep} subsamples the verified SFT term's rows; allowed: "
+                             "verified_bonus > 0 and skip_zero_advantage=true with it, or verified_keep=1")
         if not (isinstance(self.sampler_refresh_steps, int) and self.sampler_refresh_steps >= 0):
             raise ValueError(f"sampler_refresh_steps={self.sampler_refresh_steps!r}; allowed: an integer >= 0 "
                              "(0: on-policy sampling)")
@@ -388,7 +398,8 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
                      and not script_args.merge_identical
                      else rule_credit_grpo_class(script_args.token_credit, script_args.verified_bonus,
                                                  script_args.sampler_ratio, script_args.skip_zero_advantage,
-                                                 round_pool, script_args.merge_identical))
+                                                 round_pool, script_args.merge_identical,
+                                                 script_args.verified_keep, training_args.seed))
     extra_kw: dict[str, Any] = {}
     if script_args.sampler_refresh_steps:
         from ..training import LaggedSampler
