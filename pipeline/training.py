@@ -659,6 +659,30 @@ def merge_identical_rows(inputs: dict[str, Any]) -> dict[str, Any]:
     return take_rows({**inputs, "advantages": scaled}, keep)
 
 
+def length_buckets(inputs: dict[str, Any], buckets: int) -> list[dict[str, Any]]:
+    """A GRPO batch cut into `buckets` batches of about equal rows, the rows sorted by their completion's length (then
+    their prompt's), each trimmed of the columns that are padding in all its rows (`take_rows`; GRPO stage,
+    `loss_buckets`). trl pads a batch to its longest completion: at the paper-budget warm-up a kept batch is ~90 rows
+    128 columns wide with 25 % of its cells padding, most of it after the short answers. With dapo (or cispo) the
+    loss is a sum over tokens divided by the generation batch's token count (`num_items_in_batch`, which the buckets
+    keep), so the buckets' losses add up to the batch's loss and their gradients to its gradient (up to rounding).
+    A batch of fewer rows than buckets comes back whole."""
+    import torch
+
+    n = inputs["completion_ids"].size(0)
+    if buckets <= 1 or n < 2 * buckets:
+        return [inputs]
+    clen = inputs["completion_mask"].sum(dim=1)
+    plen = inputs["prompt_mask"].sum(dim=1)
+    order = sorted(range(n), key=lambda i: (int(clen[i]), int(plen[i])))
+    out = []
+    for b in range(buckets):
+        keep = torch.zeros(n, dtype=torch.bool, device=clen.device)
+        keep[order[b * n // buckets: (b + 1) * n // buckets]] = True
+        out.append(take_rows(inputs, keep))
+    return out
+
+
 def take_rows(inputs: dict[str, Any], keep: Any) -> dict[str, Any]:
     """The rows `keep` (B,) bool of a GRPO batch, less the prompt's leading and the completion's trailing columns
     that are padding in every kept row (`rows_with_gradient`)."""
@@ -917,7 +941,7 @@ class RoundSampler:
 def rule_credit_grpo_class(credit: str = "rule_prefix", verified_bonus: float = 0.0,
                            sampler_ratio: bool = False, skip_zero_advantage: bool = False,
                            round_pool: tuple[int, int] | None = None, merge_identical: bool = False,
-                           verified_keep: float = 1.0, seed: int = 0) -> type:
+                           verified_keep: float = 1.0, seed: int = 0, loss_buckets: int = 1) -> type:
     """GRPOTrainer with `credit_advantages`: the rules' `digits` trace of each prompt's state (the rule teacher's,
     computed, never a teacher call) locates the first token where a sampled completion goes wrong. A miscopied
     digit is one token of ~45; with one advantage per completion, GRPO pushes the whole completion up or down
@@ -983,6 +1007,9 @@ def rule_credit_grpo_class(credit: str = "rule_prefix", verified_bonus: float = 
                 inputs = subsample_sft_rows(inputs, verified_bonus, verified_keep, rng)
             if merge_identical and self.model.training:
                 inputs = merge_identical_rows(inputs)
+            if loss_buckets > 1 and self.model.training:
+                parts = length_buckets(inputs, loss_buckets)
+                return sum(super(RuleCreditGRPOTrainer, self)._compute_loss(model, part) for part in parts)
             return super()._compute_loss(model, inputs)
 
     return RuleCreditGRPOTrainer

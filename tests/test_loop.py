@@ -341,3 +341,28 @@ def test_a_reasoning_reprompt_agent_hands_on_only_its_hint(tmp_path):
     assert reprompt_max_new_tokens(tmp_path) == 48  # an agent distilled before the file existed
     (tmp_path / REPROMPT_AGENT_FILE).write_text(json.dumps({"reasoning": True, "max_new_tokens": 128}))
     assert reprompt_max_new_tokens(tmp_path) == 128
+
+
+def test_reprompt_compare_replays_only_the_named_controllers(tmp_path):
+    import shutil
+
+    from pipeline.models import TinyModelConfig, build_tiny_model
+    from pipeline.stages.evaluate import EvalConfig, run_evaluate
+
+    # an untrained model answers garbage: every first answer is wrong, so both would have failures to replay
+    build_tiny_model(TinyModelConfig(out=str(tmp_path / "first"), hidden_size=16, num_hidden_layers=1,
+                                     num_attention_heads=2, num_key_value_heads=1, intermediate_size=32,
+                                     corpus_states=200, vocab_size=400))
+    shutil.copytree(tmp_path / "first", tmp_path / "second")
+    common = dict(controllers=["hrbc", f"{tmp_path / 'first'}@closed_loop", f"{tmp_path / 'second'}@closed_loop"],
+                  protocols=["closed_loop"], episodes=1, steps=2, starts_steps=0, feasible=False,
+                  reprompt="none", reprompt_compare=["empty"], reprompt_compare_temperatures=[0.0], n_max=2,
+                  max_new_tokens=8)
+    out = tmp_path / "eval"
+    run_evaluate(EvalConfig(out=str(out), reprompt_compare_controllers=["second"], **common))
+    assert (out / "first" / "closed_loop" / "records").is_dir() and (out / "second" / "closed_loop").is_dir()
+    assert not (out / "first" / "reprompt_compare").exists()
+    assert (out / "second" / "reprompt_compare" / "summary.json").is_file()
+    with pytest.raises(ValueError, match="reprompt_compare_controllers entry 'third' is not a controller of this run; "
+                                         "allowed: \\['first', 'second'\\]"):
+        EvalConfig(out=str(out), reprompt_compare_controllers=["third"], **common)

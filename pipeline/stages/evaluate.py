@@ -65,6 +65,9 @@ class EvalConfig:
     reprompt_compare: list[str] = field(default_factory=list, metadata={
         "help": "Reprompt agents replayed on protocol (i)'s wrong first answers of every model controller, in one "
                 "run (each: 'rule', 'empty', 'api' or a reprompt-agent checkpoint path); [] skips it."})
+    reprompt_compare_controllers: list[str] = field(default_factory=list, metadata={
+        "help": "The controllers (by name: a checkpoint folder's name, e.g. 'refresh') whose protocol (i) wrong first "
+                "answers the reprompt comparison replays; [] every model controller with protocol (i)."})
     reprompt_compare_temperatures: list[float] = field(default_factory=lambda: [0.0, 1.0], metadata={
         "help": "Retry decodings of the reprompt comparison (0: greedy), each run for every reprompt agent."})
     remap_unit: str = field(default="F", metadata={"help": "Unit symbol of protocol (iii)."})
@@ -119,6 +122,11 @@ class EvalConfig:
         for v in self.reprompt_compare:
             if v == "none" or not v.strip():
                 raise ValueError(f"reprompt_compare entry {v!r}; allowed: 'rule', 'empty', 'api' or a checkpoint path")
+        names = [controller_name(c.partition("@")[0]) for c in self.controllers]
+        bad = [c for c in self.reprompt_compare_controllers if c not in names]
+        if bad:
+            raise ValueError(f"reprompt_compare_controllers entry {bad[0]!r} is not a controller of this run; "
+                             f"allowed: {[n for n in names if n != 'hrbc']}")
         if any(t < 0 for t in self.reprompt_compare_temperatures):
             raise ValueError(f"reprompt_compare_temperatures {self.reprompt_compare_temperatures}; allowed: >= 0")
         if self.episodes < 1 or self.steps < 1 or self.benchmark_states < 1:
@@ -344,7 +352,8 @@ def run_evaluate(cfg: EvalConfig) -> Path:
                 _finish_run(agent, folder, key, records, spec, name, run, opts, hrbc, wall, pool, clear=False)
             if hasattr(agent, "outside"):
                 agent.outside.clear()
-        if cfg.reprompt_compare and "closed_loop" in protocols and spec != "hrbc":
+        if (cfg.reprompt_compare and "closed_loop" in protocols and spec != "hrbc"
+                and (not cfg.reprompt_compare_controllers or name in cfg.reprompt_compare_controllers)):
             agent = _reprompt_compare(cfg, spec, name, out, agent)
     return out
 

@@ -133,9 +133,19 @@ class GRPOScriptArguments(ActionScriptArguments):
                 "completion of a prompt is the rules' one trace, so with the verified bonus most kept groups are "
                 "one row, not two."})
 
+    loss_buckets: int = field(default=1, metadata={
+        "help": "The loss's rows (after skip_zero_advantage, verified_keep and merge_identical) sorted by length and "
+                "run through the model in this many batches, each cut to its own longest row "
+                "(training.length_buckets): the same loss and gradient for fewer padded tokens, under "
+                "skip_zero_advantage's conditions. The logged entropy and clip ratios are then the mean of the "
+                "buckets'. 1: one batch (trl's)."})
+
     def __post_init__(self) -> None:
         super().__post_init__()
         from ..training import TOKEN_CREDITS
+
+        if not (isinstance(self.loss_buckets, int) and self.loss_buckets >= 1):
+            raise ValueError(f"loss_buckets={self.loss_buckets!r}; allowed: an integer >= 1 (1: one batch)")
 
         if not 0 < self.verified_keep <= 1:
             raise ValueError(f"verified_keep={self.verified_keep!r}; allowed: a number in (0, 1] (1: every row)")
@@ -165,7 +175,7 @@ class GRPOScriptArguments(ActionScriptArguments):
             raise ValueError(f"hinted_prompt_share={self.hinted_prompt_share!r}; allowed: a number in [0, 1]")
 
 
-def check_skip_zero_advantage(args: Any, option: str = "skip_zero_advantage") -> None:
+def check_skip_zero_advantage(args: Any, option: str = "skip_zero_advantage=true", off: str = "") -> None:
     """`skip_zero_advantage` (and `merge_identical`) leave the gradient as it is only where a row's loss is linear in
     its advantage (a completion of advantage 0 adds exactly 0, k copies add k times one) and the normaliser does not
     count the batch's rows: refuse the trl settings where it would not."""
@@ -176,8 +186,8 @@ def check_skip_zero_advantage(args: Any, option: str = "skip_zero_advantage") ->
             ("entropy_coef", entropy, not entropy and not getattr(args, "use_adaptive_entropy", False), "0"),
             ("top_entropy_quantile", args.top_entropy_quantile, args.top_entropy_quantile >= 1.0, "1.0")):
         if not fine:
-            raise ValueError(f"grpo: {option}=true changes the gradient with {name}={value!r}; allowed: "
-                             f"{name} {allowed} with it, or {option}=false")
+            raise ValueError(f"grpo: {option} changes the gradient with {name}={value!r}; allowed: "
+                             f"{name} {allowed} with it, or {off or option.replace('=true', '=false')}")
 
 
 def _table(script_args: GRPOScriptArguments) -> dict[str, float] | None:
@@ -339,7 +349,9 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
     if script_args.skip_zero_advantage:
         check_skip_zero_advantage(training_args)
     if script_args.merge_identical:
-        check_skip_zero_advantage(training_args, "merge_identical")
+        check_skip_zero_advantage(training_args, "merge_identical=true")
+    if script_args.loss_buckets > 1:
+        check_skip_zero_advantage(training_args, f"loss_buckets={script_args.loss_buckets}", "loss_buckets=1")
     out, key, fresh = trainer_stage_start("grpo", script_args, training_args, model_args,
                                           (model_args.model_name_or_path, script_args.train_data,
                                            script_args.eval_states))
@@ -395,11 +407,12 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
     round_pool = (script_args.prompt_pool, script_args.sampler_refresh_steps) if rounds > 1 else None
     trainer_class = (GRPOTrainer if script_args.token_credit == "sequence" and not script_args.verified_bonus
                      and not script_args.sampler_ratio and not script_args.skip_zero_advantage and not round_pool
-                     and not script_args.merge_identical
+                     and not script_args.merge_identical and script_args.loss_buckets == 1
                      else rule_credit_grpo_class(script_args.token_credit, script_args.verified_bonus,
                                                  script_args.sampler_ratio, script_args.skip_zero_advantage,
                                                  round_pool, script_args.merge_identical,
-                                                 script_args.verified_keep, training_args.seed))
+                                                 script_args.verified_keep, training_args.seed,
+                                                 script_args.loss_buckets))
     extra_kw: dict[str, Any] = {}
     if script_args.sampler_refresh_steps:
         from ..training import LaggedSampler

@@ -22,6 +22,9 @@ retry_temperature: 0.0
 # protocol (i)'s wrong first answers replayed with each reprompt agent, greedy and sampled retries
 reprompt_compare: [runs/tiny-cpu-paper/reprompt, rule, empty]
 reprompt_compare_temperatures: [0.0, 1.0]
+# replayed for the shipped (refreshed) agent only: the ablation's reprompt rows are its; the SFT and GRPO agents'
+# replays cost ~3 min (session 28: 140 s and 30 s) for a table no bar reads
+reprompt_compare_controllers: [refresh]
 remap_unit: F
 remap_validators: [none, twin]   # protocol (iii) with no validator and with the digital twin
 batch_size: 512
