@@ -666,7 +666,7 @@ def length_buckets(inputs: dict[str, Any], buckets: int) -> list[dict[str, Any]]
     128 columns wide with 25 % of its cells padding, most of it after the short answers. With dapo (or cispo) the
     loss is a sum over tokens divided by the generation batch's token count (`num_items_in_batch`, which the buckets
     keep), so the buckets' losses add up to the batch's loss and their gradients to its gradient (up to rounding).
-    A batch of fewer rows than buckets comes back whole."""
+    A batch of fewer than two rows a bucket comes back whole."""
     import torch
 
     n = inputs["completion_ids"].size(0)

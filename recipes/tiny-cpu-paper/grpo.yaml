@@ -47,14 +47,14 @@ round_fresh_optimizer: true
 # (benchmarks/grpo_merge.py: 2.0x on the loss and backward)
 skip_zero_advantage: true
 merge_identical: true
-# the loss's rows in 4 batches sorted by length, each cut to its own longest row: the same gradient (dapo sums
-# tokens over the generation batch's count), 1.27x faster loss + backward than one padded batch
-# (benchmarks/grpo_merge.py, session 30)
-loss_buckets: 4
-# the rows that carry only the verified SFT term (states the agent already solves) kept with probability 0.33 and
-# reweighted by 1/0.33: the same expected gradient; session 29, two rounds from the warm-up: 1,063 errors over the
-# 5,500 in 399 s against 1,050 in ~466 s for every row
-verified_keep: 0.33
+# loss_buckets (the loss's rows in length-sorted batches, each cut to its own longest row: the same gradient,
+# 1.27x faster loss + backward, benchmarks/grpo_merge.py) and verified_keep 0.33 (the SFT-only rows subsampled) took
+# this stage from 3,522 to 2,485 s in session 30's full run, but that run missed two bars: -46.9 % over the 5,500
+# (held-out -50.0 %) and the distilled agent 55.6 % of 363 wrong first answers. The recipe keeps session 28's
+# settings (every bar but the minutes met in one run) until a full run with loss_buckets alone shows them (its
+# first three rounds alone: 973 errors over the 5,500 against session 28's 975, in ~15 % fewer minutes)
+loss_buckets: 1
+verified_keep: 1.0
 # Trainer
 output_dir: runs/tiny-cpu-paper/grpo
 use_cpu: true
