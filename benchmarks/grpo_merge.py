@@ -114,5 +114,6 @@ def main(argv: list[str] | None = None) -> None:
               f"difference {worst[n]:.1e} of the gradient's largest entry")
     print(f"-> {Path(args.out) / 'grpo_merge.json'}")
 
+
 if __name__ == "__main__":
     main()

@@ -674,7 +674,7 @@ def length_buckets(inputs: dict[str, Any], buckets: int) -> list[dict[str, Any]]
         return [inputs]
     clen = inputs["completion_mask"].sum(dim=1)
     plen = inputs["prompt_mask"].sum(dim=1)
-    order = sorted(range(n), key=lambda i: (int(clen[i]), int(plen[i])))
+    order = torch.argsort(clen * (int(plen.max()) + 1) + plen, stable=True)  # by completion, then prompt length
     out = []
     for b in range(buckets):
         keep = torch.zeros(n, dtype=torch.bool, device=clen.device)

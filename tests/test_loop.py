@@ -363,6 +363,8 @@ def test_reprompt_compare_replays_only_the_named_controllers(tmp_path):
     assert (out / "first" / "closed_loop" / "records").is_dir() and (out / "second" / "closed_loop").is_dir()
     assert not (out / "first" / "reprompt_compare").exists()
     assert (out / "second" / "reprompt_compare" / "summary.json").is_file()
-    with pytest.raises(ValueError, match="reprompt_compare_controllers entry 'third' is not a controller of this run; "
-                                         "allowed: \\['first', 'second'\\]"):
+    with pytest.raises(ValueError, match="reprompt_compare_controllers entry 'third' is not a model controller of "
+                                         "this run; allowed: \\['first', 'second'\\]"):
         EvalConfig(out=str(out), reprompt_compare_controllers=["third"], **common)
+    with pytest.raises(ValueError, match="entry 'hrbc' is not a model controller"):  # a rule controller has no replay
+        EvalConfig(out=str(out), reprompt_compare_controllers=["hrbc"], **common)

@@ -122,11 +122,11 @@ class EvalConfig:
         for v in self.reprompt_compare:
             if v == "none" or not v.strip():
                 raise ValueError(f"reprompt_compare entry {v!r}; allowed: 'rule', 'empty', 'api' or a checkpoint path")
-        names = [controller_name(c.partition("@")[0]) for c in self.controllers]
-        bad = [c for c in self.reprompt_compare_controllers if c not in names]
+        models = [n for n in (controller_name(c.partition("@")[0]) for c in self.controllers) if n != "hrbc"]
+        bad = [c for c in self.reprompt_compare_controllers if c not in models]
         if bad:
-            raise ValueError(f"reprompt_compare_controllers entry {bad[0]!r} is not a controller of this run; "
-                             f"allowed: {[n for n in names if n != 'hrbc']}")
+            raise ValueError(f"reprompt_compare_controllers entry {bad[0]!r} is not a model controller of this run; "
+                             f"allowed: {models}")
         if any(t < 0 for t in self.reprompt_compare_temperatures):
             raise ValueError(f"reprompt_compare_temperatures {self.reprompt_compare_temperatures}; allowed: >= 0")
         if self.episodes < 1 or self.steps < 1 or self.benchmark_states < 1:
