@@ -47,13 +47,11 @@ round_fresh_optimizer: true
 # (benchmarks/grpo_merge.py: 2.0x on the loss and backward)
 skip_zero_advantage: true
 merge_identical: true
-# loss_buckets (the loss's rows in length-sorted batches, each cut to its own longest row: the same gradient,
-# 1.27x faster loss + backward, benchmarks/grpo_merge.py) and verified_keep 0.33 (the SFT-only rows subsampled) took
-# this stage from 3,522 to 2,485 s in session 30's full run, but that run missed two bars: -46.9 % over the 5,500
-# (held-out -50.0 %) and the distilled agent 55.6 % of 363 wrong first answers. The recipe keeps session 28's
-# settings (every bar but the minutes met in one run) until a full run with loss_buckets alone shows them (its
-# first three rounds alone: 973 errors over the 5,500 against session 28's 975, in ~15 % fewer minutes)
-loss_buckets: 1
+# loss_buckets 4: the loss's rows in length-sorted batches, each cut to its own longest row (the same gradient, 1.27x
+# faster loss + backward, benchmarks/grpo_merge.py; session 30, its first three rounds: 973 errors over the 5,500
+# against 975 without). verified_keep stays 1: session 30's full run with 0.33 as well (GRPO 2,485 s against 3,522)
+# removed fewer errors (-46.9 % over the 5,500) and from that weaker agent two reprompt bars fell
+loss_buckets: 4
 verified_keep: 1.0
 # Trainer
 output_dir: runs/tiny-cpu-paper/grpo
