@@ -368,3 +368,56 @@ def test_reprompt_compare_replays_only_the_named_controllers(tmp_path):
         EvalConfig(out=str(out), reprompt_compare_controllers=["third"], **common)
     with pytest.raises(ValueError, match="entry 'hrbc' is not a model controller"):  # a rule controller has no replay
         EvalConfig(out=str(out), reprompt_compare_controllers=["hrbc"], **common)
+
+
+def test_shard_bounds_cover_every_episode_once():
+    from pipeline.stages.evaluate import shard_bounds
+
+    assert shard_bounds(5, 2) == [(0, 2), (2, 5)] or shard_bounds(5, 2) == [(0, 3), (3, 5)]
+    for n, k in ((74, 2), (194, 3), (7, 7), (3, 5), (1, 2)):
+        b = shard_bounds(n, k)
+        assert [i for a, e in b for i in range(a, e)] == list(range(n))
+        assert len(b) == min(n, k) and max(e - a for a, e in b) - min(e - a for a, e in b) <= 1
+
+
+def test_evaluate_workers_give_the_one_process_records(tmp_path):
+    import json
+
+    from datasets import load_from_disk
+
+    from pipeline.models import TinyModelConfig, build_tiny_model
+    from pipeline.stages.evaluate import EvalConfig, run_evaluate
+
+    model = tmp_path / "m"
+    build_tiny_model(TinyModelConfig(out=str(model), hidden_size=16, num_hidden_layers=1, num_attention_heads=2,
+                                     num_key_value_heads=1, intermediate_size=32, corpus_states=200, vocab_size=400))
+    # three episodes (an uneven split), protocol (i) and (iii) in one pool, greedy plain retries (the rule teacher
+    # draws its hints' wording per batch, so its retries differ by shard as sampled ones do)
+    common = dict(controllers=[f"{model}@closed_loop,remap"], protocols=["closed_loop", "remap"], episodes=3,
+                  steps=4, remap_steps=3, starts_steps=2, feasible=False, reprompt="empty", n_max=2,
+                  max_new_tokens=8, lockstep_pool=True)
+    run_evaluate(EvalConfig(out=str(tmp_path / "one"), **common))
+    run_evaluate(EvalConfig(out=str(tmp_path / "two"), workers=2, **common))
+    drop = ("latency_s", "batch_size", "cached")  # the shard's calls; each worker has its own decision cache
+    for run in ("closed_loop", "starts", "remap_none", "remap_twin"):
+        a, b = (load_from_disk(str(tmp_path / x / "m" / run / "records")).to_list() for x in ("one", "two"))
+        assert len(a) == len(b) > 0
+        assert [{k: v for k, v in r.items() if k not in drop} for r in a] == \
+               [{k: v for k, v in r.items() if k not in drop} for r in b]
+        sa, sb = (json.loads((tmp_path / x / "m" / run / "summary.json").read_text()) for x in ("one", "two"))
+        assert sa["hrbc"] == sb["hrbc"] and sa["accuracy"] == sb["accuracy"]
+        assert "workers" not in sa and sb["workers"] == 2
+    # an untrained model: every first answer wrong, so retries ran in both
+    assert any(r["n_attempts"] == 2 for r in a)
+    # the worker count is part of a pooled run's identity: one process's runs are not taken for two's
+    run_evaluate(EvalConfig(out=str(tmp_path / "one"), workers=2, **common))
+    assert json.loads((tmp_path / "one" / "m" / "closed_loop" / "summary.json").read_text())["workers"] == 2
+
+
+def test_evaluate_workers_refuse_bad_values(tmp_path):
+    from pipeline.stages.evaluate import EvalConfig
+
+    with pytest.raises(ValueError, match="workers=0; allowed: an integer >= 1"):
+        EvalConfig(out=str(tmp_path), workers=0)
+    with pytest.raises(ValueError, match="workers > 1 with a 'vllm:' controller"):
+        EvalConfig(out=str(tmp_path), controllers=["vllm:some/model"], workers=2)
