@@ -6,7 +6,9 @@ with `--workers` processes (each with cpu_count // workers torch threads). Print
 checkpoint, the ratio, and whether every metric came out the same (it must for greedy retries: the shards change
 batching and threads, not decisions). Saves `<out>/eval_workers.json` and the evaluation folders.
 
-    python benchmarks/eval_workers.py --controllers runs/tiny-cpu-paper/refresh runs/tiny-cpu-paper/sft
+    python benchmarks/eval_workers.py --controllers runs/tiny-cpu-paper/refresh runs/tiny-cpu-paper/sft@closed_loop
+
+A controller entry may limit its protocols as in an evaluation config (`PATH@closed_loop`); else `--protocols`.
 """
 
 from __future__ import annotations
@@ -20,9 +22,9 @@ from pathlib import Path
 import yaml
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-METRICS = ("accuracy", "first_attempt_accuracy", "format_consistency", "in_range_rate", "avg_reprompts",
-           "fallback_rate", "n")
+from lockstep_pool import run_metrics  # noqa: E402  (the same metrics, read the same way)
 
 
 def run(args) -> dict:
@@ -37,23 +39,21 @@ def run(args) -> dict:
         arm = f"workers {workers}"
         result["arms"][arm] = {}
         for controller in args.controllers:
-            name = Path(controller).name
+            path_, _, only = controller.partition("@")
+            name = Path(path_).name
             folder = out / f"w{workers}"
-            cfg = {**base, "out": str(folder), "controllers": [f"{controller}@{','.join(args.protocols)}"],
+            cfg = {**base, "out": str(folder), "controllers": [f"{path_}@{only or ','.join(args.protocols)}"],
                    "protocols": args.protocols, "lockstep_pool": True, "reprompt_compare": [],
+                   "reprompt_compare_controllers": [],
                    "workers": workers}
-            path = out / f"eval_w{workers}_{name}.yaml"
-            path.write_text(yaml.safe_dump(cfg, sort_keys=False))
+            cfg_file = out / f"eval_w{workers}_{name}.yaml"
+            cfg_file.write_text(yaml.safe_dump(cfg, sort_keys=False))
             t0 = time.perf_counter()
-            rc = main(["eval", "--config", str(path), "--overwrite", "true"])
+            rc = main(["eval", "--config", str(cfg_file), "--overwrite", "true"])
             if rc:
                 raise SystemExit(f"eval_workers: the evaluation of {controller} ({arm}) failed ({rc})")
             seconds = time.perf_counter() - t0
-            runs = {}
-            for s in sorted((folder / name).glob("*/summary.json")):
-                d = json.loads(s.read_text())
-                runs[s.parent.name] = {m: d.get(m) for m in METRICS}
-            result["arms"][arm][controller] = {"seconds": round(seconds, 1), "runs": runs}
+            result["arms"][arm][controller] = {"seconds": round(seconds, 1), "runs": run_metrics(folder / name)}
     one, many = result["arms"]["workers 1"], result["arms"][f"workers {args.workers}"]
     result["same_metrics"] = all(one[c]["runs"] == many[c]["runs"] for c in args.controllers)
     t1, tn = (sum(a[c]["seconds"] for c in args.controllers) for a in (one, many))

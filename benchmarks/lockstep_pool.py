@@ -26,6 +26,15 @@ METRICS = ("accuracy", "first_attempt_accuracy", "format_consistency", "in_range
            "fallback_rate", "n")
 
 
+def run_metrics(folder: Path) -> dict:
+    """The headline metrics of every run an evaluation saved for one controller (`<eval out>/<controller>`)."""
+    runs = {}
+    for s in sorted(folder.glob("*/summary.json")):
+        d = json.loads(s.read_text())
+        runs[s.parent.name] = {m: d.get(m) for m in METRICS}
+    return runs
+
+
 def run(args) -> dict:
     from pipeline.cli import main
 
@@ -45,11 +54,7 @@ def run(args) -> dict:
         if rc:
             raise SystemExit(f"lockstep_pool: the evaluation ({arm}) failed ({rc})")
         seconds = time.perf_counter() - t0
-        runs = {}
-        for s in sorted((Path(cfg["out"]) / name).glob("*/summary.json")):
-            d = json.loads(s.read_text())
-            runs[s.parent.name] = {m: d.get(m) for m in METRICS}
-        result["arms"][arm] = {"seconds": round(seconds, 1), "runs": runs}
+        result["arms"][arm] = {"seconds": round(seconds, 1), "runs": run_metrics(Path(cfg["out"]) / name)}
     seq, pooled = result["arms"]["one by one"], result["arms"]["pooled"]
     result["speedup"] = round(seq["seconds"] / pooled["seconds"], 3)
     result["same_metrics"] = seq["runs"] == pooled["runs"]

@@ -47,11 +47,14 @@ round_fresh_optimizer: true
 # (benchmarks/grpo_merge.py: 2.0x on the loss and backward)
 skip_zero_advantage: true
 merge_identical: true
-# loss_buckets 4: the loss's rows in length-sorted batches, each cut to its own longest row (the same gradient, 1.27x
-# faster loss + backward, benchmarks/grpo_merge.py; session 30, its first three rounds: 973 errors over the 5,500
-# against 975 without). verified_keep stays 1: session 30's full run with 0.33 as well (GRPO 2,485 s against 3,522)
-# removed fewer errors (-46.9 % over the 5,500) and from that weaker agent two reprompt bars fell
-loss_buckets: 4
+# loss_buckets (the loss's rows in length-sorted batches, each cut to its own longest row: the same gradient up to
+# rounding, 1.27x faster loss + backward, benchmarks/grpo_merge.py) stays 1. Session 31's fresh-clone run with 4:
+# GRPO the same (held-out -63.3 %, 485 errors over the 5,500 against session 28's 475) in ~20 % fewer minutes, but
+# the refreshed agent's protocol (i) first attempt 96.98 % (session 28: 99.59 %) and the distilled agent 61.3 % of
+# its 501 wrong first answers: protocol (i) hangs on a few stuck closed-loop states (one miscopied digit at T 9.1
+# repeated 127 steps), so rounding alone moves its bars (README, Not yet done). The recipe keeps the one setting
+# whose full run met them. verified_keep stays 1 (session 30: 0.33 removed fewer errors, -46.9 % over the 5,500)
+loss_buckets: 1
 verified_keep: 1.0
 # Trainer
 output_dir: runs/tiny-cpu-paper/grpo
