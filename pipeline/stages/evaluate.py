@@ -35,6 +35,7 @@ from ..states import benchmark_rows
 
 logger = logging.getLogger(__name__)
 PROTOCOLS = ("closed_loop", "benchmark", "remap", "generalization", "tclab")
+STATIC_RUNS = ("benchmark", "benchmark_batch1", "generalization")  # fixed states, no plant; the rest are closed loops
 
 
 @dataclass
@@ -110,8 +111,8 @@ class EvalConfig:
                 "worker with its own copy of the agent and cpu_count // workers torch threads, the records merged "
                 "back in the one-process order. Greedy decisions are those of one process; sampled retries "
                 "(retry_temperature > 0) and the rule teacher's hint wording draw per shard, and latency_s / "
-                "batch_size are the shard's calls'. The "
-                "static runs (protocol (ii), the families, the reprompt comparison) stay in this process. 1: none."})
+                "batch_size are the shard's calls'. The static runs (protocol (ii), the families, the reprompt "
+                "comparison) stay in this process. 1: none."})
     overwrite: bool = field(default=False, metadata={"help": "Rerun finished runs."})
 
     def __post_init__(self) -> None:
@@ -311,7 +312,7 @@ def run_evaluate(cfg: EvalConfig) -> Path:
                                              "retry_temperature",
                                              "prompt_style", "max_new_tokens", "band", "safety_margin",
                                              "decision_cache", "lockstep_pool")}}
-            if cfg.workers > 1 and spec != "hrbc" and run not in ("benchmark", "benchmark_batch1", "generalization"):
+            if cfg.workers > 1 and spec != "hrbc" and run not in STATIC_RUNS:
                 key["cfg"]["workers"] = cfg.workers  # the shard's calls set latency_s and batch_size
             if run == "tclab":
                 key["cfg"].update({k: getattr(cfg, k) for k in ("tclab_episodes", "tclab_steps", "tclab_sample_time",
@@ -324,16 +325,16 @@ def run_evaluate(cfg: EvalConfig) -> Path:
         pooled = []
         sharded = cfg.workers > 1 and spec != "hrbc"
         for run, opts, folder, key in todo:
-            loop_cfg = _loop_cfg(opts, cfg)
-            if run not in ("benchmark", "benchmark_batch1", "generalization") and sharded:
+            if run not in STATIC_RUNS and sharded:
                 pooled.append((run, opts, folder, key, None))  # built by each worker
                 continue
+            loop_cfg = _loop_cfg(opts, cfg)
             if agent is None:
                 agent = make_agent(spec, cfg)
             if opts["reprompt"] not in reprompts:
                 reprompts[opts["reprompt"]] = make_reprompt(opts["reprompt"], cfg.device, cfg.batch_size)
             reprompt = reprompts[opts["reprompt"]]
-            if run not in ("benchmark", "benchmark_batch1", "generalization"):
+            if run not in STATIC_RUNS:
                 pooled.append((run, opts, folder, key, _loop_run(run, opts, cfg, loop_cfg, reprompt)))
                 continue
             t0 = time.perf_counter()
@@ -356,10 +357,8 @@ def run_evaluate(cfg: EvalConfig) -> Path:
             else:
                 records, source = _generalization_records(spec, agent, loop_cfg, reprompt, cfg)
                 opts = {**opts, "decisions_from": source}
-            _finish_run(dict(getattr(agent, "outside", {})), folder, key, records, spec, name, run, opts, None,
+            _finish_run(_take_outside(agent), folder, key, records, spec, name, run, opts, None,
                         time.perf_counter() - t0, {})
-            if hasattr(agent, "outside"):
-                agent.outside.clear()
         # lockstep_pool: protocol (i), the starts and protocol (iii) advance in ONE lockstep pool, one batched call
         # per step and attempt for all of them (never mixed: each keeps its own validator, reprompting and records);
         # else each run is its own lockstep batch
@@ -369,7 +368,7 @@ def run_evaluate(cfg: EvalConfig) -> Path:
                 results, outside = sharded_closed_loops(cfg, spec, [(p[0], p[1]) for p in group])
             else:
                 results = run_closed_loops([p[4] for p in group], agent, seed=cfg.seed)
-                outside = dict(getattr(agent, "outside", {}))
+                outside = _take_outside(agent)
             wall = time.perf_counter() - t0
             pool = {"lockstep_pool": [p[0] for p in group]} if len(group) > 1 else {}
             if sharded:
@@ -380,8 +379,6 @@ def run_evaluate(cfg: EvalConfig) -> Path:
                 hrbc = _hrbc_reference(lr.scenarios, list(lr.scenario_sets), cfg,
                                        cfg.tclab_plant() if run == "tclab" else None)
                 _finish_run(outside, folder, key, records, spec, name, run, opts, hrbc, wall, pool)
-            if hasattr(agent, "outside"):
-                agent.outside.clear()
         if (cfg.reprompt_compare and "closed_loop" in protocols and spec != "hrbc"
                 and (not cfg.reprompt_compare_controllers or name in cfg.reprompt_compare_controllers)):
             agent = _reprompt_compare(cfg, spec, name, out, agent)
@@ -402,6 +399,14 @@ def _loop_run(run: str, opts: dict[str, Any], cfg: EvalConfig, loop_cfg: LoopCon
         steps = cfg.steps if run == "closed_loop" else (cfg.remap_steps or cfg.steps)
         scn, names = scenario_sets(cfg, eps, steps)
     return LoopRun(scn, loop_cfg, reprompt, cfg.band, cfg.safety_margin, opts["unit"], run, names)
+
+
+def _take_outside(agent: Any) -> dict[str, int]:
+    """The agent's count of decisions outside its trained spec range since the last call (the count starts anew)."""
+    outside = dict(getattr(agent, "outside", {}))
+    if hasattr(agent, "outside"):
+        agent.outside.clear()
+    return outside
 
 
 def _loop_cfg(opts: dict[str, Any], cfg: EvalConfig) -> LoopConfig:
@@ -448,7 +453,7 @@ def closed_loop_shard(cfg: EvalConfig, spec: str, runs: list[tuple[str, dict[str
         for r in records:
             r["episode"] += offsets[q]
         results[q] = records
-    return results, dict(getattr(agent, "outside", {}))
+    return results, _take_outside(agent)
 
 
 def sharded_closed_loops(cfg: EvalConfig, spec: str, runs: list[tuple[str, dict[str, Any]]]
