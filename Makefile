@@ -23,7 +23,7 @@ demo: $(STAMP)
 	  --reprompt_dir runs/tiny-cpu/reprompt
 
 lint: $(STAMP)
-	$(VENV)/bin/ruff check pipeline recipes eval tests benchmarks examples
+	$(VENV)/bin/ruff check rulealign recipes eval tests benchmarks examples
 
 bench: $(STAMP)
 	$(PY) benchmarks/bench.py

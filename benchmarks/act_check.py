@@ -27,8 +27,8 @@ def write_states(path: Path, arr: dict, n: int) -> None:
 
 
 def main() -> None:
-    from pipeline.cli import main as cli
-    from pipeline.states import sample_states
+    from rulealign.cli import main as cli
+    from rulealign.states import sample_states
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", nargs="+", default=["runs/tiny-cpu/sft"])

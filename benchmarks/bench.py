@@ -7,9 +7,9 @@
 - latency: per-decision latency (p50/p95/p99) of the tiny model at batch 1.
 - decision_cache: the protocol (i) loop with and without the greedy decision cache (same actions).
 - kv_cache: batched generate with transformers' DynamicCache (a torch.cat per token and layer) against
-  pipeline.kvcache.GrowingCache (written in place), batch 1 / 30 / 512, greedy and sampled; same completions.
+  rulealign.kvcache.GrowingCache (written in place), batch 1 / 30 / 512, greedy and sampled; same completions.
 - drop_finished: greedy decisions with transformers' `generate` (every row decoded until the batch's longest ends)
-  against pipeline.decoding.greedy_generate (answered rows leave the batch), 512 and 2,000 prompts (the seven
+  against rulealign.decoding.greedy_generate (answered rows leave the batch), 512 and 2,000 prompts (the seven
   generalization families) at batch 512; same completions.
 - per_step: the Python work of one loop step for one state, the general (array) code against the one-state paths
   the loop takes since session 23 (a step record without dataclasses.asdict's per-leaf deepcopy, the rules and the
@@ -37,7 +37,7 @@ def timed(fn, repeat: int = 3) -> float:
 
 
 def bench_states() -> list[tuple[str, float, str]]:
-    from pipeline.states import sample_states, states_to_columns
+    from rulealign.states import sample_states, states_to_columns
 
     arr = sample_states(100_000, 0)
     rows = [
@@ -50,17 +50,17 @@ def bench_states() -> list[tuple[str, float, str]]:
 
 
 def _agent(model: str):
-    from pipeline.agents import ActionAgent, TransformersBackend
+    from rulealign.agents import ActionAgent, TransformersBackend
 
     return ActionAgent(TransformersBackend.from_path(model, "cpu", batch_size=512))
 
 
 def bench_lockstep(model: str = "runs/tiny-cpu/grpo", episodes: int = 30, steps: int = 40):
     """Protocol (i) loop: all episodes in lockstep vs the same episodes one after another (same model)."""
-    from pipeline.loop import LoopConfig, run_closed_loop
-    from pipeline.plant import sample_scenarios
-    from pipeline.reprompting import TeacherRepromptAgent
-    from pipeline.teachers import RuleTeacher
+    from rulealign.loop import LoopConfig, run_closed_loop
+    from rulealign.plant import sample_scenarios
+    from rulealign.reprompting import TeacherRepromptAgent
+    from rulealign.teachers import RuleTeacher
 
     agent = _agent(model)
     scn = sample_scenarios(episodes, steps, seed=7, stream="eval")
@@ -89,7 +89,7 @@ def bench_lockstep(model: str = "runs/tiny-cpu/grpo", episodes: int = 30, steps:
 
 def bench_latency(model: str = "runs/tiny-cpu/grpo", n: int = 200):
     """Per-decision latency at batch 1 (what one controller sees), greedy, p50/p95/p99."""
-    from pipeline.states import sample_states, states_to_columns
+    from rulealign.states import sample_states, states_to_columns
 
     agent = _agent(model)
     arr = sample_states(n, 0, "benchmark")
@@ -110,9 +110,9 @@ def bench_latency(model: str = "runs/tiny-cpu/grpo", n: int = 200):
 
 def bench_decision_cache(model: str = "runs/tiny-cpu/grpo", episodes: int = 30, steps: int = 100):
     """Protocol (i) loop (greedy, rule validator, no reprompts) with and without the decision cache."""
-    from pipeline.agents import ActionAgent, TransformersBackend
-    from pipeline.loop import LoopConfig, run_closed_loop
-    from pipeline.plant import sample_scenarios
+    from rulealign.agents import ActionAgent, TransformersBackend
+    from rulealign.loop import LoopConfig, run_closed_loop
+    from rulealign.plant import sample_scenarios
 
     scn = sample_scenarios(episodes, steps, seed=7, stream="eval")
     res = {}
@@ -130,9 +130,9 @@ def bench_decision_cache(model: str = "runs/tiny-cpu/grpo", episodes: int = 30, 
 
 
 def bench_kv_cache(model: str = "runs/tiny-cpu/grpo"):
-    """Batched generate, DynamicCache vs GrowingCache (pipeline/kvcache.py): seconds per call, same completions."""
-    from pipeline.agents import ActionAgent, TransformersBackend
-    from pipeline.data import load_eval_set
+    """Batched generate, DynamicCache vs GrowingCache (rulealign/kvcache.py): seconds per call, same completions."""
+    from rulealign.agents import ActionAgent, TransformersBackend
+    from rulealign.data import load_eval_set
 
     rows = load_eval_set("generalization/unseen_units")[:512]
     out = []
@@ -158,9 +158,9 @@ def bench_kv_cache(model: str = "runs/tiny-cpu/grpo"):
 
 def bench_drop_finished(model: str = "runs/tiny-cpu/grpo"):
     """Greedy batched decisions: `generate` against `greedy_generate` (finished rows dropped); same completions."""
-    from pipeline.agents import ActionAgent, TransformersBackend
-    from pipeline.data import load_eval_set
-    from pipeline.states import FAMILIES
+    from rulealign.agents import ActionAgent, TransformersBackend
+    from rulealign.data import load_eval_set
+    from rulealign.states import FAMILIES
 
     rows = [r for f in FAMILIES for r in load_eval_set(f"generalization/{f}")[:286]][:2000]
     backend = TransformersBackend.from_path(model, "cpu", batch_size=512)
@@ -185,9 +185,9 @@ def bench_drop_finished(model: str = "runs/tiny-cpu/grpo"):
 def bench_per_step() -> list[tuple[str, float, str]]:
     from dataclasses import asdict
 
-    from pipeline.records import StepRecord, step_record
-    from pipeline.rules import expert_rule_index_tenths
-    from pipeline.spec import to_tenths
+    from rulealign.records import StepRecord, step_record
+    from rulealign.rules import expert_rule_index_tenths
+    from rulealign.spec import to_tenths
 
     state = {"T": 12.3, "T_low": 10.0, "T_high": 14.0, "T_safe_low": 7.0, "T_safe_high": 17.0, "T_set": 12.0,
              "T_out": 3.0, "a_prev": 1, "unit": "Q"}
@@ -213,8 +213,8 @@ def bench_per_step() -> list[tuple[str, float, str]]:
            (f"{n:,} roundings to tenths, array path", t10_old, ""),
            (f"{n:,} roundings to tenths, one-value path", t10_new,
             f"{t10_old / t10_new:.1f}x faster; same: {int(to_tenths(x)) == int(to_tenths(xa)[0])}")]
-    from pipeline.loop import LoopConfig, RuleActionAgent, run_closed_loop
-    from pipeline.plant import sample_scenarios
+    from rulealign.loop import LoopConfig, RuleActionAgent, run_closed_loop
+    from rulealign.plant import sample_scenarios
 
     scn = sample_scenarios(30, 500, seed=7, stream="eval")
     t0 = time.perf_counter()

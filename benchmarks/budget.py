@@ -41,7 +41,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def stage(argv: list[str]) -> None:
-    from pipeline.cli import main
+    from rulealign.cli import main
 
     rc = main(argv)
     if rc:
@@ -123,7 +123,7 @@ def run(args) -> list[dict]:
 
 def sweep_settings(args, cfg: dict, n_states: int) -> dict:
     """What makes a row comparable with another: the recipe's configs and every flag of the sweep but the budgets."""
-    from pipeline.artifacts import config_hash
+    from rulealign.artifacts import config_hash
 
     return {"recipe": config_hash(cfg), "states_n": n_states, "sft_epochs": args.sft_epochs,
             "min_sft_steps": args.min_sft_steps, "max_sft_steps": args.max_sft_steps, "grpo_steps": args.grpo_steps,

@@ -28,7 +28,7 @@ from lockstep_pool import run_metrics  # noqa: E402  (the same metrics, read the
 
 
 def run(args) -> dict:
-    from pipeline.cli import main
+    from rulealign.cli import main
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

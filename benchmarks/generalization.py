@@ -1,6 +1,6 @@
 """Accuracy by generalization family through `rulealign act` (greedy, batched), side by side per checkpoint.
 
-The families (pipeline.states.FAMILIES, published in data/generalization) cover the supported spec range:
+The families (rulealign.states.FAMILIES, published in data/generalization) cover the supported spec range:
 like training, hot and negative setpoints, narrow and wide bands/margins, the unseen unit F and unit
 symbols never in the training pool; their states come from the `generalization` seed stream, which no
 stage trains on. `--fresh SEED` draws new states of every family from that stream instead (another root
@@ -25,9 +25,9 @@ STATE_FIELDS = ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev", "
 
 
 def family_states(name: str, n: int, fresh: int | None) -> list[dict]:
-    from pipeline.data import load_eval_set
-    from pipeline.states import family_states as draw
-    from pipeline.states import rows_from_columns
+    from rulealign.data import load_eval_set
+    from rulealign.states import family_states as draw
+    from rulealign.states import rows_from_columns
 
     if fresh is None:
         return load_eval_set(f"generalization/{name}")[:n]
@@ -38,7 +38,7 @@ def uniform_states(n: int, seed: int) -> list[dict]:
     """States from anywhere in the supported range, drawn without the package's samplers (see the module doc)."""
     import random
 
-    from pipeline.states import LETTERS, unit_pool
+    from rulealign.states import LETTERS, unit_pool
 
     rnd, pool, out = random.Random(seed), set(unit_pool()), []
     while len(out) < n:
@@ -62,8 +62,8 @@ def uniform_states(n: int, seed: int) -> list[dict]:
 
 
 def main() -> None:
-    from pipeline.cli import main as cli
-    from pipeline.states import FAMILIES
+    from rulealign.cli import main as cli
+    from rulealign.states import FAMILIES
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--model", nargs="+", default=["runs/tiny-cpu/grpo"])

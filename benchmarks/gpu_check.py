@@ -2,7 +2,7 @@
 
 A model with Qwen2.5-1.5B-Instruct's exact architecture (hidden 1536, 28 layers, 12 heads, 2 KV heads,
 intermediate 8960, vocab 151,936, tied embeddings) and random weights, in bf16, with the real Qwen2.5 tokenizer
-(built offline, pipeline.qwen_tokenizer) and the Qwen recipe's `full` prompts. Every decision is forced to
+(built offline, rulealign.qwen_tokenizer) and the Qwen recipe's `full` prompts. Every decision is forced to
 `--tokens` new tokens (min_new_tokens = max_new_tokens: the measured completion length of the recipe's traces),
 and the loop executes the rule teacher's answer in its place (random weights write noise), so the plant follows
 what a trained agent would do while each step costs what a trained agent's decision costs. Timed per step in
@@ -15,7 +15,7 @@ Printed side by side: p50 / p95 / p99 / max seconds per step, decisions per seco
 throughput against batch 1. Per-step records and the summary are written to `--out`.
 
 Needs only torch, transformers and numpy (plus tiktoken + qwen-tokenizer, or a tokenizer folder saved here by
-`python -m pipeline.qwen_tokenizer DIR` and passed as `--tokenizer DIR`): no trl, datasets, gymnasium or hub.
+`python -m rulealign.qwen_tokenizer DIR` and passed as `--tokenizer DIR`): no trl, datasets, gymnasium or hub.
 
     python benchmarks/gpu_check.py                        # one GPU: about 3-6 minutes on an H100
     python benchmarks/gpu_check.py --tiny --device cpu    # the same code path here, a tiny config (seconds)
@@ -66,16 +66,16 @@ def load_qwen_tokenizer(path: str | None):
         from transformers import PreTrainedTokenizerFast
 
         return PreTrainedTokenizerFast.from_pretrained(path)
-    from pipeline.qwen_tokenizer import build_qwen25_tokenizer
+    from rulealign.qwen_tokenizer import build_qwen25_tokenizer
 
     return build_qwen25_tokenizer()
 
 
 def forced_agent(model, tok, tokens: int, reasoning_style: str):
     """An ActionAgent whose every decision is `tokens` generated tokens, answered with the rule teacher's trace."""
-    from pipeline.agents import ActionAgent, Decision, TransformersBackend
-    from pipeline.states import expert_of, state_of
-    from pipeline.teachers import RuleTeacher
+    from rulealign.agents import ActionAgent, Decision, TransformersBackend
+    from rulealign.states import expert_of, state_of
+    from rulealign.teachers import RuleTeacher
 
     teacher = RuleTeacher(reasoning_style)
 
@@ -101,8 +101,8 @@ def run(args) -> dict:
     import torch
     import transformers
 
-    from pipeline.loop import LoopConfig, run_closed_loop
-    from pipeline.plant import sample_scenarios
+    from rulealign.loop import LoopConfig, run_closed_loop
+    from rulealign.plant import sample_scenarios
 
     device = args.device or ("cuda" if torch.cuda.is_available() else "cpu")
     dtype = args.dtype or ("bfloat16" if device.startswith("cuda") else "float32")

@@ -66,9 +66,9 @@ def main(argv: list[str] | None = None) -> None:
     from datasets import load_from_disk
     from trl import GRPOConfig, ModelConfig
 
-    import pipeline.stages.grpo as grpo
-    from pipeline.cli import setup_logging
-    from pipeline.commands import make_parser
+    import rulealign.stages.grpo as grpo
+    from rulealign.cli import setup_logging
+    from rulealign.commands import make_parser
 
     data = load_from_disk(args.rows)
     data = data["train"] if "train" in data else data

@@ -42,10 +42,10 @@ def main(argv: list[str] | None = None) -> None:
     import torch
     from trl import GRPOConfig, GRPOTrainer, ModelConfig
 
-    from pipeline.cli import setup_logging
-    from pipeline.commands import make_parser
-    from pipeline.stages import grpo
-    from pipeline.training import length_buckets, merge_identical_rows
+    from rulealign.cli import setup_logging
+    from rulealign.commands import make_parser
+    from rulealign.stages import grpo
+    from rulealign.training import length_buckets, merge_identical_rows
 
     setup_logging()
     parser = make_parser((grpo.GRPOScriptArguments, GRPOConfig, ModelConfig))

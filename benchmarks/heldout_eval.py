@@ -12,8 +12,8 @@ import argparse
 import json
 from pathlib import Path
 
-from pipeline.agents import ActionAgent, TransformersBackend, greedy_accuracy
-from pipeline.states import sample_states, states_to_columns
+from rulealign.agents import ActionAgent, TransformersBackend, greedy_accuracy
+from rulealign.states import sample_states, states_to_columns
 
 
 def main() -> None:

@@ -41,10 +41,10 @@ def main(argv: list[str] | None = None) -> None:
     from datasets import load_from_disk
     from transformers import GenerationConfig
 
-    from pipeline.agents import TransformersBackend
-    from pipeline.decoding import through_first_end
-    from pipeline.models import load_for_inference
-    from pipeline.training import LaggedSampler
+    from rulealign.agents import TransformersBackend
+    from rulealign.decoding import through_first_end
+    from rulealign.models import load_for_inference
+    from rulealign.training import LaggedSampler
 
     model, tok = load_for_inference(args.model, "cpu", dtype="float32")
     rows = load_from_disk(args.states)["train"].select(range(args.batch * args.batches))

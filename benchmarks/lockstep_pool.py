@@ -36,7 +36,7 @@ def run_metrics(folder: Path) -> dict:
 
 
 def run(args) -> dict:
-    from pipeline.cli import main
+    from rulealign.cli import main
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

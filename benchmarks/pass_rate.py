@@ -23,7 +23,7 @@ STATE = ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev", "expert_
 
 
 def run(args) -> dict:
-    from pipeline.agents import ActionAgent, TransformersBackend
+    from rulealign.agents import ActionAgent, TransformersBackend
 
     path = Path(args.model) / "heldout_decisions.jsonl"
     if not path.is_file():

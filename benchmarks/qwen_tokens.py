@@ -1,4 +1,4 @@
-"""Prompt and completion tokens per decision under the real Qwen2.5 tokenizer (offline, pipeline.qwen_tokenizer).
+"""Prompt and completion tokens per decision under the real Qwen2.5 tokenizer (offline, rulealign.qwen_tokenizer).
 
 The Qwen recipe's prompts (`full`: the system turn with the rules in words, the user turn with the state, the
 chat template around them) and the rule teacher's traces in each reasoning style (`brief`, the Qwen recipe's;
@@ -16,10 +16,10 @@ import numpy as np
 
 
 def main() -> None:
-    from pipeline.qwen_tokenizer import build_qwen25_tokenizer
-    from pipeline.states import STATE_KEYS, draw_units, mixed_states, rows_from_columns, states_to_columns
-    from pipeline.teachers import RuleTeacher
-    from pipeline.text import render_prompt
+    from rulealign.qwen_tokenizer import build_qwen25_tokenizer
+    from rulealign.states import STATE_KEYS, draw_units, mixed_states, rows_from_columns, states_to_columns
+    from rulealign.teachers import RuleTeacher
+    from rulealign.text import render_prompt
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--n", type=int, default=2000)

@@ -18,7 +18,7 @@ from pathlib import Path
 
 from datasets import load_from_disk
 
-from pipeline.reprompting import (
+from rulealign.reprompting import (
     EmptyRepromptAgent,
     ModelRepromptAgent,
     TeacherRepromptAgent,
@@ -26,7 +26,7 @@ from pipeline.reprompting import (
     save_comparison,
     wrong_answers,
 )
-from pipeline.teachers import RuleTeacher
+from rulealign.teachers import RuleTeacher
 
 
 def _save(args: argparse.Namespace, summary: dict, records: list[dict]) -> None:

@@ -32,7 +32,7 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 def verified(reward, rows: list[dict], completions: list[str]) -> np.ndarray:
     """True where the verified reward scores the completion `correct` (1.0 in its table)."""
-    from pipeline.stages.traces import STATE_COLUMNS  # the state and ground-truth columns a reward reads
+    from rulealign.stages.traces import STATE_COLUMNS  # the state and ground-truth columns a reward reads
 
     kw = {k: [r[k] for r in rows] for k in STATE_COLUMNS}
     scores = reward(prompts=[r["prompt"] for r in rows],
@@ -47,9 +47,9 @@ def run(args) -> dict:
     from datasets import Dataset, DatasetDict, concatenate_datasets, load_from_disk
     from transformers import AutoModelForCausalLM, AutoTokenizer
 
-    from pipeline.agents import ActionAgent, TransformersBackend
-    from pipeline.artifacts import atomic_dir, write_json_atomic, write_manifest
-    from pipeline.rewards import make_verified_action_reward
+    from rulealign.agents import ActionAgent, TransformersBackend
+    from rulealign.artifacts import atomic_dir, write_json_atomic, write_manifest
+    from rulealign.rewards import make_verified_action_reward
 
     t0 = time.perf_counter()
     torch.manual_seed(args.seed)

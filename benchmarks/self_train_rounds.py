@@ -126,7 +126,7 @@ def main(argv: list[str] | None = None) -> list[dict]:
     import self_train
     from budget import flags, stage
 
-    from pipeline.artifacts import write_json_atomic
+    from rulealign.artifacts import write_json_atomic
 
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)

@@ -33,7 +33,7 @@ def run(args) -> dict:
     from transformers import AutoModelForCausalLM
     from trl import SFTConfig
 
-    from pipeline.training import sft_trainer
+    from rulealign.training import sft_trainer
 
     tok, ds = bench_traces(args)
     arms = {}

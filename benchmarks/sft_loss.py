@@ -26,7 +26,7 @@ def bench_traces(args) -> tuple:
     (also used by benchmarks/sft_batching.py)."""
     from datasets import load_from_disk
 
-    from pipeline.models import load_tokenizer
+    from rulealign.models import load_tokenizer
 
     for p in (args.traces, args.model):
         if not Path(p).exists():
@@ -41,7 +41,7 @@ def run(args) -> dict:
     from transformers import AutoModelForCausalLM
     from trl import SFTConfig, SFTTrainer
 
-    from pipeline.training import sft_trainer
+    from rulealign.training import sft_trainer
 
     tok, ds = bench_traces(args)
     arms = {}

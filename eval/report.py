@@ -3,9 +3,9 @@
     python eval/report.py --eval_dir runs/tiny-cpu/eval --out runs/tiny-cpu/report
 """
 
-from pipeline.cli import setup_logging
-from pipeline.commands import make_parser
-from pipeline.report import ReportConfig, build_report
+from rulealign.cli import setup_logging
+from rulealign.commands import make_parser
+from rulealign.report import ReportConfig, build_report
 
 
 def main() -> None:

@@ -4,9 +4,9 @@
     python eval/run.py --controllers hrbc runs/tiny-cpu/grpo openai:gpt-4o --api_base_url https://api.openai.com/v1
 """
 
-from pipeline.cli import setup_logging
-from pipeline.commands import make_parser
-from pipeline.stages.evaluate import EvalConfig, run_evaluate
+from rulealign.cli import setup_logging
+from rulealign.commands import make_parser
+from rulealign.stages.evaluate import EvalConfig, run_evaluate
 
 
 def main() -> None:

@@ -1,4 +1,4 @@
-"""Recompute the report's numbers from the saved per-step records, independently of pipeline.metrics.
+"""Recompute the report's numbers from the saved per-step records, independently of rulealign.metrics.
 
     python eval/verify_report.py --eval_dir runs/tiny-cpu/eval --report runs/tiny-cpu/report
 

@@ -7,9 +7,9 @@
 
 from trl import GRPOConfig, ModelConfig
 
-from pipeline.cli import setup_logging
-from pipeline.commands import make_parser
-from pipeline.stages.grpo import GRPOScriptArguments, run_grpo
+from rulealign.cli import setup_logging
+from rulealign.commands import make_parser
+from rulealign.stages.grpo import GRPOScriptArguments, run_grpo
 
 
 def main() -> None:

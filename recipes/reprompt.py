@@ -5,9 +5,9 @@
 
 from trl import ModelConfig, SFTConfig
 
-from pipeline.cli import setup_logging
-from pipeline.commands import make_parser
-from pipeline.stages.reprompt import RepromptScriptArguments, run_reprompt
+from rulealign.cli import setup_logging
+from rulealign.commands import make_parser
+from rulealign.stages.reprompt import RepromptScriptArguments, run_reprompt
 
 
 def main() -> None:

@@ -6,9 +6,9 @@
 
 from trl import ModelConfig, SFTConfig
 
-from pipeline.cli import setup_logging
-from pipeline.commands import make_parser
-from pipeline.stages.sft import ActionScriptArguments, run_sft
+from rulealign.cli import setup_logging
+from rulealign.commands import make_parser
+from rulealign.stages.sft import ActionScriptArguments, run_sft
 
 
 def main() -> None:

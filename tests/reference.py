@@ -1,4 +1,4 @@
-"""An independent, deliberately plain reading of docs/method.md §2 (no numpy, no code shared with pipeline.rules)."""
+"""An independent, deliberately plain reading of docs/method.md §2 (no numpy, no code shared with rulealign.rules)."""
 
 from __future__ import annotations
 

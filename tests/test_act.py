@@ -2,9 +2,9 @@ import json
 
 import pytest
 
-from pipeline.act import normalize_state, read_states
-from pipeline.cli import main
-from pipeline.models import TinyModelConfig, build_tiny_model
+from rulealign.act import normalize_state, read_states
+from rulealign.cli import main
+from rulealign.models import TinyModelConfig, build_tiny_model
 
 
 def test_normalize_accepts_thresholds_or_setpoint():
@@ -52,7 +52,7 @@ def test_act_end_to_end(tmp_path, capsys):
 
 
 def test_act_warns_outside_the_trained_spec_range_and_strict_stops(tmp_path, capsys, caplog):
-    from pipeline.spec import PAPER_GRID, write_spec_range
+    from rulealign.spec import PAPER_GRID, write_spec_range
 
     model = tmp_path / "m"
     build_tiny_model(TinyModelConfig(out=str(model), hidden_size=32, num_hidden_layers=1, num_attention_heads=2,

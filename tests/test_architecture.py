@@ -3,7 +3,7 @@
 import ast
 from pathlib import Path
 
-PKG = Path(__file__).resolve().parents[1] / "pipeline"
+PKG = Path(__file__).resolve().parents[1] / "rulealign"
 
 
 def module_name(path: Path) -> str:
@@ -15,7 +15,7 @@ def module_name(path: Path) -> str:
 
 
 def imports_of(path: Path) -> set[str]:
-    """Every pipeline module a file imports, at module level or inside functions."""
+    """Every rulealign module a file imports, at module level or inside functions."""
     name = module_name(path)
     package = name if path.name == "__init__.py" else name.rsplit(".", 1)[0]
     out = set()
@@ -27,13 +27,13 @@ def imports_of(path: Path) -> set[str]:
                 mod = ".".join(base + ([node.module] if node.module else []))
             else:
                 mod = node.module or ""
-            if mod.startswith("pipeline"):
+            if mod.startswith("rulealign"):
                 out.add(mod)
                 for a in node.names:  # `from . import x` / `from .report import compute`
                     if (PKG.parent / (mod + "." + a.name).replace(".", "/")).with_suffix(".py").is_file():
                         out.add(f"{mod}.{a.name}")
         elif isinstance(node, ast.Import):
-            out |= {a.name for a in node.names if a.name.startswith("pipeline")}
+            out |= {a.name for a in node.names if a.name.startswith("rulealign")}
     return {m for m in out if m != name}
 
 
@@ -67,16 +67,17 @@ def test_library_and_report_import_no_stage():
     g = graph()
     # the command table names stages by string only; the runner and the CLI reach them through it
     for m, deps in g.items():
-        if m.startswith("pipeline.stages") or m in ("pipeline.commands",):
+        if m.startswith("rulealign.stages") or m in ("rulealign.commands",):
             continue
-        stages = sorted(d for d in deps if d.startswith("pipeline.stages"))
+        stages = sorted(d for d in deps if d.startswith("rulealign.stages"))
         assert not stages, f"{m} imports {stages}"
 
 
 def test_stages_import_no_other_stage_internals():
     g = graph()
     for m, deps in g.items():
-        if m.startswith("pipeline.stages."):
-            others = sorted(d for d in deps if d.startswith("pipeline.stages.") and d != m)
+        if m.startswith("rulealign.stages."):
+            others = sorted(d for d in deps if d.startswith("rulealign.stages.") and d != m)
             # a stage's config may extend another's (GRPO's script arguments extend SFT's), nothing else
-            assert others in ([], ["pipeline.stages.sft"]) and (not others or m == "pipeline.stages.grpo"), (m, others)
+            assert others in ([], ["rulealign.stages.sft"]), (m, others)
+            assert not others or m == "rulealign.stages.grpo", (m, others)

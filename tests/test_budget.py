@@ -91,7 +91,7 @@ def test_budget_benchmark_micro(tmp_path, monkeypatch):
 
     from datasets import Dataset, DatasetDict
 
-    from pipeline.teachers import RuleTeacher
+    from rulealign.teachers import RuleTeacher
 
     def kept_rows(argv):
         a = dict(zip(argv[::2], argv[1::2]))
@@ -162,9 +162,9 @@ def test_self_train_keeps_only_answers_through_the_rules_lines(tmp_path):
     import self_train
     from datasets import load_from_disk
 
-    from pipeline.cli import main as cli
-    from pipeline.rewards import make_verified_action_reward
-    from pipeline.teachers import RuleTeacher
+    from rulealign.cli import main as cli
+    from rulealign.rewards import make_verified_action_reward
+    from rulealign.teachers import RuleTeacher
 
     cli(["states", "--n", "40", "--n_test", "0", "--seed", "3", "--out", str(tmp_path / "s")])
     rows = load_from_disk(str(tmp_path / "s"))["train"].to_list()

@@ -2,8 +2,8 @@
 
 import json
 
-from pipeline.data import EVAL_SETS, build_eval_sets, eval_set_path, load_eval_set
-from pipeline.states import expert_of_row
+from rulealign.data import EVAL_SETS, build_eval_sets, eval_set_path, load_eval_set
+from rulealign.states import expert_of_row
 
 
 def test_published_sets_match_the_generator(tmp_path):

@@ -2,8 +2,8 @@ import pytest
 import torch
 from tiny_models import random_qwen
 
-from pipeline.decoding import greedy_generate
-from pipeline.kvcache import growing_cache
+from rulealign.decoding import greedy_generate
+from rulealign.kvcache import growing_cache
 
 EOS = [1, 5, 9, 13]  # several end tokens, so that random-weight rows end at different steps
 

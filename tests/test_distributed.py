@@ -15,7 +15,7 @@ from pathlib import Path
 import pytest
 import yaml
 
-from pipeline.cli import main
+from rulealign.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 pytestmark = pytest.mark.slow

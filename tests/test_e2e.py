@@ -8,7 +8,7 @@ import pytest
 import yaml
 from datasets import load_from_disk
 
-from pipeline.cli import main
+from rulealign.cli import main
 
 REPO = Path(__file__).resolve().parents[1]
 MICRO = {
@@ -166,7 +166,7 @@ def test_micro_recipe_over_the_real_qwen_vocabulary(tmp_path, capsys):
         cfg.update(kv)
         (rec / name).write_text(yaml.safe_dump(cfg))
     assert main(["run", str(rec), "--only", "states", "traces", "sft", "grpo", "eval"]) == 0
-    from pipeline.models import load_tokenizer
+    from rulealign.models import load_tokenizer
 
     tok = load_tokenizer(str(runs / "grpo"))
     assert len(tok) == 151665 and tok.convert_tokens_to_ids("<|im_end|>") == 151645

@@ -5,10 +5,10 @@ import json
 import numpy as np
 import pytest
 
-from pipeline.plant import rng_for
-from pipeline.rules import RULES, expert_action_tenths
-from pipeline.spec import PAPER_GRID, SUPPORTED_RANGE, SpecRange, read_spec_range, write_spec_range
-from pipeline.states import (
+from rulealign.plant import rng_for
+from rulealign.rules import RULES, expert_action_tenths
+from rulealign.spec import PAPER_GRID, SUPPORTED_RANGE, SpecRange, read_spec_range, write_spec_range
+from rulealign.states import (
     FAMILIES,
     NEVER_IN_POOL,
     UNIT_POOL_SIZE,
@@ -104,7 +104,7 @@ def test_spec_range_violations_name_the_field(tmp_path):
 
 
 def test_tokenizer_spells_unit_symbols_letter_by_letter():
-    from pipeline.models import build_tokenizer, task_corpus
+    from rulealign.models import build_tokenizer, task_corpus
 
     tok = build_tokenizer(task_corpus(300, 0), 1024)
     for unit in ("Q", "F", "kWh", "hi", "no", "shi"):
@@ -122,7 +122,7 @@ def test_shuffled_symbol_embeddings(tmp_path):
     import torch
     from transformers import AutoModelForCausalLM, AutoTokenizer
 
-    from pipeline.models import (
+    from rulealign.models import (
         TinyModelConfig,
         build_tiny_model,
         symbol_embedding_callback,
@@ -156,7 +156,7 @@ def test_shuffled_symbol_embeddings(tmp_path):
 
 
 def test_changed_config_never_resumes_old_checkpoints(tmp_path):
-    from pipeline.training import last_checkpoint, set_aside_stale_checkpoints
+    from rulealign.training import last_checkpoint, set_aside_stale_checkpoints
 
     (tmp_path / "checkpoint-5").mkdir()
     set_aside_stale_checkpoints(tmp_path, {"lr": 1})  # first run with this key: nothing recorded before
@@ -168,7 +168,7 @@ def test_changed_config_never_resumes_old_checkpoints(tmp_path):
 
 
 def test_training_longer_still_resumes(tmp_path):
-    from pipeline.training import set_aside_stale_checkpoints
+    from rulealign.training import set_aside_stale_checkpoints
 
     set_aside_stale_checkpoints(tmp_path, {"train": {"max_steps": 2, "learning_rate": 1e-3}})
     (tmp_path / "checkpoint-2").mkdir()
@@ -177,8 +177,8 @@ def test_training_longer_still_resumes(tmp_path):
 
 
 def test_saved_family_decisions_are_reused_only_when_they_score_the_same_states_the_same_way(tmp_path):
-    from pipeline.artifacts import write_manifest
-    from pipeline.training import FAMILY_DECISIONS, family_rows, saved_family_decisions
+    from rulealign.artifacts import write_manifest
+    from rulealign.training import FAMILY_DECISIONS, family_rows, saved_family_decisions
 
     fams = ["hot_setpoints", "unit_F"]
     script = {"prompt_style": "compact", "max_new_tokens": 96, "eval_family_n": 10, "eval_families": fams}

@@ -6,11 +6,11 @@ import transformers
 from transformers import AutoModelForCausalLM
 from trl import GRPOConfig, ModelConfig, SFTConfig
 
-from pipeline.cli import main
-from pipeline.models import TinyModelConfig, build_tiny_model
-from pipeline.rewards import CASES
-from pipeline.stages.grpo import GRPOScriptArguments, run_grpo
-from pipeline.stages.sft import ActionScriptArguments, run_sft
+from rulealign.cli import main
+from rulealign.models import TinyModelConfig, build_tiny_model
+from rulealign.rewards import CASES
+from rulealign.stages.grpo import GRPOScriptArguments, run_grpo
+from rulealign.stages.sft import ActionScriptArguments, run_sft
 
 
 @pytest.fixture(scope="module")
@@ -94,8 +94,8 @@ def test_grpo_wandb_offline(sft_model, monkeypatch, tmp_path):
 
 
 def test_rule_prefix_credit_trains_on_per_token_advantages_from_the_rules_trace(sft_model, monkeypatch):
-    import pipeline.training as training
-    from pipeline.teachers import RuleTeacher
+    import rulealign.training as training
+    from rulealign.teachers import RuleTeacher
 
     calls, real_div, real_credit = [], training.rule_divergence, training.credit_advantages
     texts = []
@@ -127,7 +127,7 @@ def test_rule_prefix_credit_trains_on_per_token_advantages_from_the_rules_trace(
 
 
 def test_verified_bonus_with_sequence_credit_adds_the_bonus_to_the_rules_own_traces(sft_model, monkeypatch):
-    import pipeline.training as training
+    import rulealign.training as training
 
     calls, real_credit = [], training.credit_advantages
     monkeypatch.setattr(training, "credit_advantages", lambda a, n, div, mode, bonus: calls.append(
@@ -148,7 +148,7 @@ def test_verified_bonus_with_sequence_credit_adds_the_bonus_to_the_rules_own_tra
 
 
 def test_lagged_sampler_samples_from_a_snapshot_refreshed_every_k_steps(sft_model, monkeypatch):
-    import pipeline.training as training
+    import rulealign.training as training
 
     seen, real_call = [], training.LaggedSampler.__call__
 
@@ -179,7 +179,7 @@ def test_lagged_sampler_writes_greedy_answers_and_seeded_samples_as_plain_genera
     from transformers import AutoTokenizer, GenerationConfig
     from trl.trainer.utils import pad
 
-    from pipeline.training import LaggedSampler
+    from rulealign.training import LaggedSampler
 
     d = sft_model
     model = AutoModelForCausalLM.from_pretrained(d / "sft").eval()
@@ -216,7 +216,7 @@ def test_lagged_sampler_writes_greedy_answers_and_seeded_samples_as_plain_genera
 def test_reusing_sampler_writes_each_prompts_group_once_a_round_greedy_answer_first(sft_model, monkeypatch):
     import json
 
-    import pipeline.training as training
+    import rulealign.training as training
 
     calls, real_call = [], training.LaggedSampler.__call__
 
@@ -258,7 +258,7 @@ def logps_of(trainer, model, out):
 
 
 def test_sampler_ratio_gives_trl_the_samplers_log_probs_equal_to_the_policys_at_each_refresh(sft_model, monkeypatch):
-    import pipeline.training as training
+    import rulealign.training as training
 
     seen, real = [], training.sampler_logps
 
@@ -284,7 +284,7 @@ def train_both_ways(d, monkeypatch, cut, flag, **script_kw):
     """Two 3-step GRPO runs from the SFT checkpoint, `flag` off then on, the rest alike (near-greedy samples: most
     groups are one answer twice); `training.<cut>` spied on: (rows in, rows out) of each batch it cut, and each
     run's trained weights."""
-    import pipeline.training as training
+    import rulealign.training as training
 
     sizes, real = [], getattr(training, cut)
 
@@ -331,7 +331,7 @@ def test_merging_identical_rows_trains_the_same_weights_from_fewer_rows(sft_mode
 
 
 def test_loss_buckets_train_the_same_weights_from_fewer_padded_cells(sft_model, monkeypatch):
-    import pipeline.training as training
+    import rulealign.training as training
 
     d = sft_model
     cells, real = [], training.length_buckets
@@ -366,7 +366,7 @@ def test_loss_buckets_train_the_same_weights_from_fewer_padded_cells(sft_model, 
 
 
 def test_length_buckets_sort_rows_by_completion_length_and_trim_each_bucket():
-    from pipeline.training import length_buckets
+    from rulealign.training import length_buckets
 
     lengths = [5, 1, 3, 2, 6, 4]
     cmask = torch.tensor([[1] * n + [0] * (6 - n) for n in lengths])
@@ -382,7 +382,7 @@ def test_length_buckets_sort_rows_by_completion_length_and_trim_each_bucket():
 
 
 def test_merge_identical_rows_scales_each_kept_rows_advantage_by_its_copies():
-    from pipeline.training import merge_identical_rows
+    from rulealign.training import merge_identical_rows
 
     p = torch.tensor([[0, 5, 6], [0, 5, 6], [7, 5, 6], [0, 5, 6]])
     batch = {"prompt_ids": p, "prompt_mask": (p != 0).long(),
@@ -400,7 +400,7 @@ def test_merge_identical_rows_scales_each_kept_rows_advantage_by_its_copies():
 
 
 def test_subsample_sft_rows_keeps_every_policy_gradient_row_and_reweights_the_sft_only_ones_unbiasedly():
-    from pipeline.training import subsample_sft_rows
+    from rulealign.training import subsample_sft_rows
 
     n = 8
     p = torch.arange(1, n + 1).repeat(3, 1).T.contiguous()
@@ -430,7 +430,7 @@ def test_subsample_sft_rows_keeps_every_policy_gradient_row_and_reweights_the_sf
 
 
 def test_verified_keep_cuts_the_sft_only_rows_of_each_training_batch(sft_model, monkeypatch):
-    import pipeline.training as training
+    import rulealign.training as training
 
     seen, real = [], training.subsample_sft_rows
 
@@ -463,7 +463,7 @@ def test_verified_keep_outside_its_values_or_without_its_terms_is_an_error_namin
 
 
 def test_round_fresh_optimizer_restarts_adams_state_at_each_rounds_first_step(sft_model, monkeypatch):
-    import pipeline.training as training
+    import rulealign.training as training
 
     seen, real = [], training.fresh_optimizer_callback
 
@@ -519,7 +519,7 @@ def test_skip_zero_advantage_refuses_the_trl_settings_where_it_would_change_the_
 
 
 def test_round_sampler_draws_each_rounds_chunks_from_its_own_block_in_shuffled_passes():
-    from pipeline.training import RoundSampler
+    from rulealign.training import RoundSampler
 
     s = RoundSampler(list(range(30)), pool=10, steps=5, mini_repeat_count=2, batch_size=4, repeat_count=1,
                      steps_per_chunk=1, seed=3)
@@ -542,7 +542,7 @@ def test_round_sampler_draws_each_rounds_chunks_from_its_own_block_in_shuffled_p
 
 
 def test_fresh_pool_rounds_train_on_disjoint_prompts_and_the_error_names_the_fields(sft_model, monkeypatch):
-    import pipeline.training as training
+    import rulealign.training as training
 
     steps, real_call = [], training.LaggedSampler.__call__
 
@@ -574,7 +574,7 @@ def test_fresh_pool_rounds_train_on_disjoint_prompts_and_the_error_names_the_fie
 
 
 def test_reused_completions_get_the_samplers_log_probs_computed_once_a_round(sft_model, monkeypatch):
-    import pipeline.training as training
+    import rulealign.training as training
 
     seen, real = [], training.sampler_logps
 
@@ -640,7 +640,7 @@ def test_symbol_shuffle_deals_the_letters_anew_each_step_and_saves_the_sfts_deal
 
     from transformers import AutoTokenizer
 
-    from pipeline.models import symbol_token_ids, symbol_vectors, write_symbol_marker
+    from rulealign.models import symbol_token_ids, symbol_vectors, write_symbol_marker
 
     d = sft_model
     src = tmp_path / "sft"
@@ -703,7 +703,7 @@ def test_grpo_missing_sft_checkpoint_names_the_field_and_the_fix(tmp_path):
 
 def test_near_threshold_prompts_follow_the_recipe_style_and_units():
     """The GRPO prompt source used to hard-code compact prompts and unit Q."""
-    from pipeline.stages.grpo import build_grpo_prompts
+    from rulealign.stages.grpo import build_grpo_prompts
 
     args = GRPOScriptArguments(prompt_source="near_threshold", prompt_pool=200, pass_rate_filter=False,
                                prompt_style="full", prompt_spec_fraction=0.5, prompt_pool_unit_share=0.5)
@@ -716,8 +716,8 @@ def test_near_threshold_prompts_follow_the_recipe_style_and_units():
 
 
 def test_hinted_prompt_share_ends_that_share_of_prompts_with_a_rule_hint_and_nothing_else_changes():
-    from pipeline.stages.grpo import build_grpo_prompts
-    from pipeline.teachers import hint_ok
+    from rulealign.stages.grpo import build_grpo_prompts
+    from rulealign.teachers import hint_ok
 
     base = dict(prompt_source="near_threshold", prompt_pool=200, pass_rate_filter=False, prompt_pool_unit_share=0.5)
     plain, _ = build_grpo_prompts(GRPOScriptArguments(**base), None, None, seed=3)
@@ -736,8 +736,8 @@ def test_hinted_prompt_share_ends_that_share_of_prompts_with_a_rule_hint_and_not
 
 
 def test_hinted_completion_prompts_carry_the_hints_rule_for_the_rewards_and_name_a_wrong_rule():
-    from pipeline.rules import RULES
-    from pipeline.stages.grpo import build_grpo_prompts
+    from rulealign.rules import RULES
+    from rulealign.stages.grpo import build_grpo_prompts
 
     base = dict(prompt_source="near_threshold", prompt_pool=200, pass_rate_filter=False, hinted_prompt_share=0.5)
     plain, _ = build_grpo_prompts(GRPOScriptArguments(**base), None, None, seed=3)
@@ -762,8 +762,8 @@ def test_pass_rate_filter_splits_the_pool_across_ranks_and_gathers_every_count(m
     import accelerate
     import accelerate.utils
 
-    from pipeline.agents import Decision
-    from pipeline.stages.grpo import _sampled_hits
+    from rulealign.agents import Decision
+    from rulealign.stages.grpo import _sampled_hits
 
     rows = [{"i": i, "expert_action": i % 5 - 2} for i in range(11)]
     seen: dict[int, list[int]] = {}
@@ -798,9 +798,9 @@ def test_pass_rate_filter_splits_the_pool_across_ranks_and_gathers_every_count(m
 def test_greedy_filter_keeps_the_prompts_the_greedy_agent_gets_wrong(monkeypatch):
     from types import SimpleNamespace
 
-    import pipeline.agents as agents
-    from pipeline.agents import Decision
-    from pipeline.stages.grpo import build_grpo_prompts
+    import rulealign.agents as agents
+    from rulealign.agents import Decision
+    from rulealign.stages.grpo import build_grpo_prompts
 
     def wrong(r):
         return round(r["T"] * 10) % 4 == 0

@@ -31,7 +31,7 @@ def test_kill_inside_every_stage_then_resume(tmp_path):
     runs = tmp_path / "runs"
     env = {**os.environ, "WANDB_MODE": "offline", "HF_HUB_OFFLINE": "1", "TOKENIZERS_PARALLELISM": "false",
            "PYTHONUNBUFFERED": "1"}
-    cmd = [sys.executable, "-m", "pipeline.cli", "run", str(rec)]
+    cmd = [sys.executable, "-m", "rulealign.cli", "run", str(rec)]
     killed: list[str] = []
     finished: dict[str, str] = {}
     for target in STAGES:

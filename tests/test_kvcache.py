@@ -2,7 +2,7 @@ import pytest
 import torch
 from tiny_models import random_qwen
 
-from pipeline.kvcache import growing_cache
+from rulealign.kvcache import growing_cache
 
 
 @pytest.fixture(scope="module")

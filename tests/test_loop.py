@@ -1,14 +1,14 @@
 import numpy as np
 import pytest
 
-from pipeline.agents import Decision
-from pipeline.loop import LoopConfig, RuleActionAgent, TwinValidator, run_closed_loop, run_static
-from pipeline.metrics import summarize
-from pipeline.plant import in_range, rollout_hrbc, sample_scenarios
-from pipeline.reprompting import EmptyRepromptAgent, TeacherRepromptAgent
-from pipeline.states import expert_of, state_of
-from pipeline.teachers import RuleTeacher
-from pipeline.text import action_text
+from rulealign.agents import Decision
+from rulealign.loop import LoopConfig, RuleActionAgent, TwinValidator, run_closed_loop, run_static
+from rulealign.metrics import summarize
+from rulealign.plant import in_range, rollout_hrbc, sample_scenarios
+from rulealign.reprompting import EmptyRepromptAgent, TeacherRepromptAgent
+from rulealign.states import expert_of, state_of
+from rulealign.teachers import RuleTeacher
+from rulealign.text import action_text
 
 
 class Scripted:
@@ -116,7 +116,7 @@ class Leaker:
 
 
 def test_compare_reprompters_same_failures_every_arm():
-    from pipeline.reprompting import compare_reprompters, summarize_comparison
+    from rulealign.reprompting import compare_reprompters, summarize_comparison
 
     scn = sample_scenarios(2, 6, seed=3, kind="feasible")
     recs = run_closed_loop(scn, RuleActionAgent(), LoopConfig(n_max=1), None, progress=False)
@@ -142,8 +142,8 @@ def test_compare_reprompters_same_failures_every_arm():
 
 
 def test_comparison_with_no_failures_saves_and_reports(tmp_path):
-    from pipeline.report import load_comparisons, reprompt_table
-    from pipeline.reprompting import compare_reprompters, save_comparison
+    from rulealign.report import load_comparisons, reprompt_table
+    from rulealign.reprompting import compare_reprompters, save_comparison
 
     summary, records = compare_reprompters(HintUser(), {"empty": EmptyRepromptAgent()}, [], 3, [0.0])
     assert records == [] and summary["results"] == []
@@ -164,7 +164,7 @@ class CountingBackend:
     def generate(self, prompts, do_sample=None, seed=None):
         import zlib
 
-        from pipeline.agents import Generation
+        from rulealign.agents import Generation
 
         self.calls += 1
         self.generated += len(prompts)
@@ -177,7 +177,7 @@ class CountingBackend:
 
 
 def test_decision_cache_answers_repeated_greedy_prompts_once():
-    from pipeline.agents import ActionAgent
+    from rulealign.agents import ActionAgent
 
     scn = sample_scenarios(4, 60, seed=3, kind="feasible")
     plain = CountingBackend()
@@ -228,7 +228,7 @@ class HintReader:
 
 
 def _pool_runs():
-    from pipeline.loop import LoopRun
+    from rulealign.loop import LoopRun
 
     rp = TeacherRepromptAgent(RuleTeacher())
     return [LoopRun(sample_scenarios(4, 30, seed=1, kind="paper"), LoopConfig(n_max=3), rp, protocol="closed_loop"),
@@ -241,7 +241,7 @@ def _pool_runs():
 
 
 def test_lockstep_pool_gives_each_run_its_own_records_in_fewer_calls():
-    from pipeline.loop import run_closed_loops
+    from rulealign.loop import run_closed_loops
 
     runs = _pool_runs()
     alone, calls_alone = [], 0
@@ -290,7 +290,7 @@ def test_evaluate_lockstep_pool_saves_the_same_runs(tmp_path):
 
     from datasets import load_from_disk
 
-    from pipeline.stages.evaluate import EvalConfig, run_evaluate
+    from rulealign.stages.evaluate import EvalConfig, run_evaluate
 
     common = dict(controllers=["hrbc"], protocols=["closed_loop", "remap"], episodes=2, steps=12, remap_steps=6,
                   starts_steps=4)
@@ -312,15 +312,15 @@ def test_evaluate_lockstep_pool_saves_the_same_runs(tmp_path):
 def test_a_reasoning_reprompt_agent_hands_on_only_its_hint(tmp_path):
     import json
 
-    from pipeline.agents import Generation
-    from pipeline.reprompting import (
+    from rulealign.agents import Generation
+    from rulealign.reprompting import (
         REPROMPT_AGENT_FILE,
         ModelRepromptAgent,
         failure_record,
         hint_of,
         reprompt_max_new_tokens,
     )
-    from pipeline.stages.hints import reasoned_hint
+    from rulealign.stages.hints import reasoned_hint
 
     row = dict(T=253, T_low=200, T_high=240, T_safe_low=150, T_safe_high=290, a_prev=0, unit="Q", T_out=0, T_set=220)
     f = failure_record(row, "<think>\nshi ++ 22 59 < no\n</think>\n<answer>0 Q</answer>", 0)
@@ -346,8 +346,8 @@ def test_a_reasoning_reprompt_agent_hands_on_only_its_hint(tmp_path):
 def test_reprompt_compare_replays_only_the_named_controllers(tmp_path):
     import shutil
 
-    from pipeline.models import TinyModelConfig, build_tiny_model
-    from pipeline.stages.evaluate import EvalConfig, run_evaluate
+    from rulealign.models import TinyModelConfig, build_tiny_model
+    from rulealign.stages.evaluate import EvalConfig, run_evaluate
 
     # an untrained model answers garbage: every first answer is wrong, so both would have failures to replay
     build_tiny_model(TinyModelConfig(out=str(tmp_path / "first"), hidden_size=16, num_hidden_layers=1,
@@ -371,7 +371,7 @@ def test_reprompt_compare_replays_only_the_named_controllers(tmp_path):
 
 
 def test_shard_bounds_cover_every_episode_once():
-    from pipeline.stages.evaluate import shard_bounds
+    from rulealign.stages.evaluate import shard_bounds
 
     assert shard_bounds(5, 2) == [(0, 2), (2, 5)] or shard_bounds(5, 2) == [(0, 3), (3, 5)]
     for n, k in ((74, 2), (194, 3), (7, 7), (3, 5), (1, 2)):
@@ -385,8 +385,8 @@ def test_evaluate_workers_give_the_one_process_records(tmp_path):
 
     from datasets import load_from_disk
 
-    from pipeline.models import TinyModelConfig, build_tiny_model
-    from pipeline.stages.evaluate import EvalConfig, run_evaluate
+    from rulealign.models import TinyModelConfig, build_tiny_model
+    from rulealign.stages.evaluate import EvalConfig, run_evaluate
 
     model = tmp_path / "m"
     build_tiny_model(TinyModelConfig(out=str(model), hidden_size=16, num_hidden_layers=1, num_attention_heads=2,
@@ -415,7 +415,7 @@ def test_evaluate_workers_give_the_one_process_records(tmp_path):
 
 
 def test_evaluate_workers_refuse_bad_values(tmp_path):
-    from pipeline.stages.evaluate import EvalConfig
+    from rulealign.stages.evaluate import EvalConfig
 
     with pytest.raises(ValueError, match="workers=0; allowed: an integer >= 1"):
         EvalConfig(out=str(tmp_path), workers=0)

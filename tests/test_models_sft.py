@@ -5,10 +5,10 @@ import torch
 from transformers import AutoModelForCausalLM, AutoTokenizer
 from trl import ModelConfig, SFTConfig
 
-from pipeline.cli import main
-from pipeline.models import TinyModelConfig, build_tiny_model
-from pipeline.stages.sft import ActionScriptArguments, run_sft
-from pipeline.teachers import RuleTeacher
+from rulealign.cli import main
+from rulealign.models import TinyModelConfig, build_tiny_model
+from rulealign.stages.sft import ActionScriptArguments, run_sft
+from rulealign.teachers import RuleTeacher
 
 
 @pytest.fixture(scope="module")
@@ -49,7 +49,7 @@ def test_tiny_model_round_trips(tiny):
 def test_tiny_tokenizer_keeps_its_pre_tokenizer_through_save_and_load(tiny, tmp_path):
     """AutoTokenizer alone would load a Qwen2Tokenizer that rebuilds Qwen's pre-tokenizer, so a unit such as `le`
     (a merge of the task's words) became one learned token: unseen symbols then failed where pool ones did not."""
-    from pipeline.models import load_tokenizer
+    from rulealign.models import load_tokenizer
 
     tok = load_tokenizer(str(tiny))
     tok.save_pretrained(tmp_path / "ckpt")  # what every trainer stage does with the tokenizer it was given
@@ -107,7 +107,7 @@ def test_packed_batches_score_every_trace_as_alone(tiny, tmp_path):
     from datasets import Dataset
     from trl import SFTTrainer
 
-    from pipeline.models import load_tokenizer
+    from rulealign.models import load_tokenizer
 
     states, traces = tmp_path / "states", tmp_path / "traces"
     main(["states", "--n", "200", "--n_test", "4", "--seed", "2", "--out", str(states)])
@@ -138,7 +138,7 @@ def test_packed_batches_score_every_trace_as_alone(tiny, tmp_path):
 
 
 def test_torch_compile_falls_back_to_eager_without_a_cpu_compiler(tmp_path, monkeypatch, caplog):
-    from pipeline.training import compile_or_eager
+    from rulealign.training import compile_or_eager
 
     monkeypatch.delenv("CXX", raising=False)
     monkeypatch.setenv("PATH", str(tmp_path))  # no compiler on PATH
@@ -162,8 +162,8 @@ def test_cpu_logits_loss_equals_trl_fused_lm_head(tiny, hinted_traces, tmp_path,
     fused LM head: the same loss, the same gradients, the same token accuracy and entropy, packed or not."""
     from trl import SFTTrainer
 
-    from pipeline.models import load_tokenizer
-    from pipeline.training import sft_trainer
+    from rulealign.models import load_tokenizer
+    from rulealign.training import sft_trainer
 
     ds = hinted_traces
     tok = load_tokenizer(str(tiny))
@@ -195,8 +195,8 @@ def test_batch_rebalance_micro_batches_take_the_step_one_batch_takes(tiny, hinte
     """The recipes' `train_sampling_strategy: batch_rebalance` cuts each optimizer step's rows into length-sorted
     micro-batches (less padding). With the loss divided by the whole step's completion tokens the step is the one
     a single batch of the same rows takes: same loss, same updated weights; and the micro-batches pad less."""
-    from pipeline.models import load_tokenizer
-    from pipeline.training import sft_trainer
+    from rulealign.models import load_tokenizer
+    from rulealign.training import sft_trainer
 
     ds = hinted_traces.select(range(24))
     # 24 rows: one optimizer step holds every row, in both arms
@@ -237,7 +237,7 @@ def test_a_model_trained_by_a_compiled_trainer_is_compiled_again_by_the_next(tin
     from accelerate.utils import TorchDynamoPlugin
     from accelerate.utils.other import is_compiled_module
 
-    from pipeline.training import release_model
+    from rulealign.training import release_model
 
     model = AutoModelForCausalLM.from_pretrained(tiny)
     AcceleratorState._reset_state(reset_partial_state=True)  # the state is a process-wide singleton
@@ -254,7 +254,7 @@ def test_a_model_trained_by_a_compiled_trainer_is_compiled_again_by_the_next(tin
 def test_ensure_tiny_model_builds_the_sizes_asked_rebuilds_on_a_change_and_leaves_a_users_model(tmp_path):
     from types import SimpleNamespace
 
-    from pipeline.training import ensure_tiny_model
+    from rulealign.training import ensure_tiny_model
 
     out = tmp_path / "tiny"
     args = SimpleNamespace(build_tiny_model=True, tiny_hidden_size=32, tiny_layers=1, tiny_intermediate_size=48,

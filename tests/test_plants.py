@@ -7,10 +7,10 @@ import math
 import numpy as np
 import pytest
 
-from pipeline.loop import LoopConfig, RuleActionAgent, run_closed_loop
-from pipeline.plant import Plant, PlantParams, ThermalZones, rollout_hrbc, sample_scenarios
-from pipeline.plants import PlantConfig, make_plant
-from pipeline.tclab_plant import TCLAB_MODEL_GAIN, HeaterMap, TCLabModels
+from rulealign.loop import LoopConfig, RuleActionAgent, run_closed_loop
+from rulealign.plant import Plant, PlantParams, ThermalZones, rollout_hrbc, sample_scenarios
+from rulealign.plants import PlantConfig, make_plant
+from rulealign.tclab_plant import TCLAB_MODEL_GAIN, HeaterMap, TCLabModels
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -144,7 +144,7 @@ def test_tclab_model_runs_see_the_same_sensor_noise():
 # ----------------------------------------------------------------------------------------------------------------
 def test_gym_adapter_drives_a_user_env_and_reports_its_errors():
     from examples.heated_room import heater_kw, outside, temperature
-    from pipeline.gym_plant import GymPlant
+    from rulealign.gym_plant import GymPlant
 
     scn = sample_scenarios(2, 150, seed=1)
     scn.T_set[:] = 21.0
@@ -183,8 +183,8 @@ def _log(path):
 
 
 def test_control_logs_resumes_by_replay_and_refuses_another_run(tmp_path, monkeypatch):
-    from pipeline.cli import main
-    from pipeline.loop import RuleActionAgent as R
+    from rulealign.cli import main
+    from rulealign.loop import RuleActionAgent as R
 
     out = tmp_path / "log.jsonl"
     args = ["control", "--model", "hrbc", "--plant", "tclab_model", "--T_set", "45", "--out", str(out)]
@@ -242,7 +242,7 @@ def test_control_logs_resumes_by_replay_and_refuses_another_run(tmp_path, monkey
 
 @pytest.fixture
 def board():
-    from pipeline.fake_tclab import FakeBoard
+    from rulealign.fake_tclab import FakeBoard
 
     fb = FakeBoard(speedup=50.0)
     yield fb
@@ -252,8 +252,8 @@ def board():
 def test_control_drives_the_tclab_board_and_leaves_the_heater_off(tmp_path, board, monkeypatch):
     """`rulealign control --plant tclab --port PTY` through tclab.TCLab and pyserial against the fake board: the
     heater is on during the run and off afterwards, also when the run dies mid-way."""
-    from pipeline.cli import main
-    from pipeline.loop import RuleActionAgent as R
+    from rulealign.cli import main
+    from rulealign.loop import RuleActionAgent as R
 
     out = tmp_path / "board.jsonl"
     seen = []
@@ -287,8 +287,8 @@ def test_control_drives_the_tclab_board_and_leaves_the_heater_off(tmp_path, boar
 
 
 def test_eval_tclab_protocol_and_its_report_section(tmp_path):
-    from pipeline.report import ReportConfig, build_report
-    from pipeline.stages.evaluate import EvalConfig, run_evaluate
+    from rulealign.report import ReportConfig, build_report
+    from rulealign.stages.evaluate import EvalConfig, run_evaluate
 
     cfg = EvalConfig(out=str(tmp_path / "eval"), controllers=["hrbc"], protocols=["tclab"], tclab_episodes=3,
                      tclab_steps=120, seed=7)
@@ -310,8 +310,8 @@ def test_eval_tclab_protocol_and_its_report_section(tmp_path):
 
 
 def test_ctrl_c_on_the_board_leaves_the_heater_off(tmp_path, board, monkeypatch):
-    from pipeline.cli import main
-    from pipeline.loop import RuleActionAgent as R
+    from rulealign.cli import main
+    from rulealign.loop import RuleActionAgent as R
 
     orig = R.act
 

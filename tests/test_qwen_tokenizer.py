@@ -8,18 +8,18 @@ pytest.importorskip("tiktoken")
 
 @pytest.fixture(scope="module")
 def qwen(tmp_path_factory):
-    from pipeline.qwen_tokenizer import build_qwen25_tokenizer
+    from rulealign.qwen_tokenizer import build_qwen25_tokenizer
 
     out = tmp_path_factory.mktemp("qwen") / "tok"
     build_qwen25_tokenizer(out)
-    from pipeline.models import load_tokenizer
+    from rulealign.models import load_tokenizer
 
     return load_tokenizer(str(out))
 
 
 def project_texts():
-    from pipeline.states import sample_states, states_to_columns
-    from pipeline.teachers import RuleTeacher
+    from rulealign.states import sample_states, states_to_columns
+    from rulealign.teachers import RuleTeacher
 
     arr = sample_states(60, 3, "train")
     cols = states_to_columns(arr, ["Q"], "full", 3, ["Q", "kWh", "F"] * 20)
@@ -31,7 +31,7 @@ def project_texts():
 
 
 def test_layout_and_specials(qwen):
-    from pipeline.qwen_tokenizer import ADDED_TOKENS, N_RANKS
+    from rulealign.qwen_tokenizer import ADDED_TOKENS, N_RANKS
 
     assert len(qwen) == N_RANKS + len(ADDED_TOKENS) == 151665
     assert qwen.convert_tokens_to_ids(["<|endoftext|>", "<|im_start|>", "<|im_end|>"]) == [151643, 151644, 151645]

@@ -32,8 +32,8 @@ def test_every_stage_config_of_a_recipe_exists_and_points_inside_its_run_folder(
 
 @pytest.mark.parametrize("recipe", RECIPES)
 def test_every_stage_of_a_recipe_parses_with_its_args_and_its_stages_argument_classes(recipe):
-    from pipeline.commands import make_parser
-    from pipeline.runner import _stage_table
+    from rulealign.commands import make_parser
+    from rulealign.runner import _stage_table
 
     pipe = yaml.safe_load((REPO / "recipes" / recipe / "pipeline.yaml").read_text())
     table = _stage_table()

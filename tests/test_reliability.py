@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from pipeline.cli import main
+from rulealign.cli import main
 
 sys.path.insert(0, str(Path(__file__).parent))
 
@@ -101,13 +101,13 @@ def test_act_refuses_huge_and_non_finite(tmp_path, capsys, line):
 
 
 def test_plant_parameters_must_be_finite_and_stable(capsys):
-    from pipeline.plant import PlantParams
+    from rulealign.plant import PlantParams
 
     for kw in ({"UA": float("inf")}, {"C": float("nan")}, {"UA": 30.0}):
         with pytest.raises(ValueError, match="UA|C"):
             PlantParams(**kw)
     assert main(["simulate", "--UA", "inf", "--out", "/dev/null"]) == 2
-    from pipeline.spec import to_tenths
+    from rulealign.spec import to_tenths
 
     with pytest.raises(ValueError, match="finite"):
         to_tenths([1.0, float("inf")])
@@ -154,7 +154,7 @@ def test_traces_kept_when_the_states_were_remade_with_the_same_content(tmp_path,
 
 
 def test_content_digest_covers_data_not_manifests_cards_or_checkpoints(tmp_path):
-    from pipeline.artifacts import content_digest, input_identity, write_manifest
+    from rulealign.artifacts import content_digest, input_identity, write_manifest
 
     a = tmp_path / "a"
     (a / "train").mkdir(parents=True)
@@ -184,7 +184,7 @@ def test_content_digest_covers_data_not_manifests_cards_or_checkpoints(tmp_path)
 def test_content_digest_ignores_a_datasets_fingerprint_but_not_its_columns(tmp_path):
     """A split's `_fingerprint` hashes the code that made it: the same rows made by an edited map function are the
     same content."""
-    from pipeline.artifacts import content_digest
+    from rulealign.artifacts import content_digest
 
     a = tmp_path / "a" / "train"
     a.mkdir(parents=True)
@@ -206,9 +206,9 @@ def test_an_option_added_at_its_neutral_value_leaves_the_config_hash_as_it_was()
     did before it (artifacts.NEUTRAL_DEFAULTS) is not part of the hash; any other value is."""
     import dataclasses
 
-    from pipeline.artifacts import NEUTRAL_DEFAULTS, config_hash
-    from pipeline.stages.hints import HintsConfig
-    from pipeline.stages.traces import TracesConfig
+    from rulealign.artifacts import NEUTRAL_DEFAULTS, config_hash
+    from rulealign.stages.hints import HintsConfig
+    from rulealign.stages.traces import TracesConfig
 
     for cfg, name in ((TracesConfig(n=7), "hinted_completion"), (HintsConfig(target=9), "reasoning")):
         before = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg) if f.name != name}
@@ -225,7 +225,7 @@ def test_env_conventions():
     import gymnasium as gym
     from gymnasium.utils.env_checker import check_env
 
-    from pipeline.env import ThermalZoneEnv
+    from rulealign.env import ThermalZoneEnv
 
     env = gym.make("rulealign/ThermalZone-v0", steps=3).unwrapped
     check_env(env, skip_render_check=True)
@@ -295,7 +295,7 @@ def test_leftovers_of_a_killed_run_are_removed(tmp_path):
     (tmp_path / f".a.jsonl.tmp-{dead}").write_text("half")
     assert main(["states", "--n", "20", "--n_test", "0", "--out", str(out)]) == 0
     assert not (tmp_path / f"s.tmp-{dead}").exists()
-    from pipeline.artifacts import write_jsonl_atomic
+    from rulealign.artifacts import write_jsonl_atomic
 
     write_jsonl_atomic(tmp_path / "a.jsonl", [{"x": 1}])
     assert not (tmp_path / f".a.jsonl.tmp-{dead}").exists()
@@ -306,7 +306,7 @@ def test_leftovers_of_a_killed_run_are_removed(tmp_path):
 # ---- D11: the grammar's whitespace is ASCII; the unit is validated ------------------------------------------
 @pytest.mark.parametrize("ws", ["\x1c", "\x1f", "\x85", "\xa0", "\u2028", "\u3000"])
 def test_unicode_whitespace_is_invalid(ws):
-    from pipeline.text import parse_completion
+    from rulealign.text import parse_completion
 
     assert parse_completion(f"<answer>{ws}+Q{ws}</answer>", "Q").action is None
     assert parse_completion(f"<answer>+Q</answer>{ws}", "Q").action is None
@@ -314,7 +314,7 @@ def test_unicode_whitespace_is_invalid(ws):
 
 
 def test_empty_unit_parses_nothing():
-    from pipeline.text import parse_action_text
+    from rulealign.text import parse_action_text
 
     assert parse_action_text("+", "") is None and parse_action_text("+2", "") is None
     assert parse_action_text("0", "") is None and parse_action_text("-2Q", "Q") == -2
@@ -324,7 +324,7 @@ def test_empty_unit_parses_nothing():
 def test_zero_steps_and_inverted_thresholds_and_empty_input(tmp_path, capsys):
     from trl import ModelConfig, SFTConfig
 
-    from pipeline.stages.sft import ActionScriptArguments, run_sft
+    from rulealign.stages.sft import ActionScriptArguments, run_sft
 
     args = SFTConfig(output_dir=str(tmp_path / "sft"), max_steps=0, use_cpu=True, bf16=False, report_to="none")
     with pytest.raises(ValueError, match="max_steps=0"):
@@ -344,7 +344,7 @@ def test_incomplete_checkpoints_are_skipped(tmp_path):
     import torch
     from safetensors.torch import save_file
 
-    from pipeline.training import last_checkpoint
+    from rulealign.training import last_checkpoint
 
     def ckpt(step: int, truncate: bool = False, empty_config: bool = False) -> Path:
         c = tmp_path / f"checkpoint-{step}"
@@ -376,7 +376,7 @@ def test_repeated_set_flags_all_apply(tmp_path):
 
 
 def test_trace_figure_shows_a_correction_or_a_feasible_episode_at_work():
-    from pipeline.report.compute import trace_episode
+    from rulealign.report.compute import trace_episode
 
     def ep(e, sset, in_range, reprompts=0):
         return [{"episode": e, "step": t, "scenario_set": sset, "in_range": ok, "n_attempts": 1 + (t == 3) * reprompts,
@@ -391,10 +391,10 @@ def test_trace_figure_shows_a_correction_or_a_feasible_episode_at_work():
     assert trace_episode(recs, requested=1) == 1
 
 
-@pytest.mark.parametrize("command", sorted(__import__("pipeline.commands", fromlist=["COMMANDS"]).COMMANDS))
+@pytest.mark.parametrize("command", sorted(__import__("rulealign.commands", fromlist=["COMMANDS"]).COMMANDS))
 def test_every_command_prints_its_help(command, capsys):
     # argparse %-formats help strings: a field whose help said "(%)" made `rulealign eval --help` crash
-    from pipeline.cli import main
+    from rulealign.cli import main
 
     with pytest.raises(SystemExit) as e:
         main([command, "--help"])
@@ -405,7 +405,7 @@ def test_every_command_prints_its_help(command, capsys):
 @pytest.mark.parametrize("script", ["recipes/sft.py", "recipes/grpo.py", "recipes/reprompt.py", "eval/run.py",
                                     "eval/report.py"])
 def test_every_script_prints_its_help(script):
-    # the same parser as the commands (pipeline.cli.make_parser): `python recipes/grpo.py --help` crashed on a '%'
+    # the same parser as the commands (rulealign.cli.make_parser): `python recipes/grpo.py --help` crashed on a '%'
     import subprocess
     import sys
     from pathlib import Path
@@ -420,7 +420,7 @@ def test_every_script_prints_its_help(script):
 def test_stage_logging_drops_a_library_line_repeated_every_step_and_keeps_the_rest(caplog):
     import logging
 
-    from pipeline.cli import setup_logging
+    from rulealign.cli import setup_logging
 
     setup_logging()
     setup_logging()  # idempotent: one filter, however often a process sets logging up
@@ -429,17 +429,17 @@ def test_stage_logging_drops_a_library_line_repeated_every_step_and_keeps_the_re
     with caplog.at_level(logging.INFO):
         acc.info("[RANK 0] The used dataset had no length, returning gathered tensors. You should drop the remainder.")
         acc.info("Gradient accumulation steps: 4")
-        logging.getLogger("pipeline.stages.sft").info("The used dataset had no length")  # only accelerate's is dropped
+        logging.getLogger("rulealign.stages.sft").info("The used dataset had no length")  # only accelerate's is dropped
     assert [(r.name, r.getMessage()) for r in caplog.records] == [
         ("accelerate.accelerator", "Gradient accumulation steps: 4"),
-        ("pipeline.stages.sft", "The used dataset had no length")]
+        ("rulealign.stages.sft", "The used dataset had no length")]
 
 
 # ---- D18: a hints stage whose STaR filter kept nothing (a GRPO agent that lost its hint reading) ----------------
 def test_empty_split_stays_loadable_and_reprompt_says_why_it_cannot_train(tmp_path, capsys):
     from datasets import Dataset, DatasetDict, load_from_disk
 
-    from pipeline.artifacts import save_dataset_dir
+    from rulealign.artifacts import save_dataset_dir
 
     hints = tmp_path / "hints"
     empty = Dataset.from_dict({"prompt": [], "completion": [], "hint": []})

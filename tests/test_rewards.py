@@ -1,7 +1,7 @@
 import numpy as np
 import pytest
 
-from pipeline.rewards import CASES, RewardTable, classify, format_reward, get_reward_funcs, make_action_reward
+from rulealign.rewards import CASES, RewardTable, classify, format_reward, get_reward_funcs, make_action_reward
 
 
 def completion(ans, think=True):
@@ -29,7 +29,7 @@ def test_reward_table_rows(answer, truth, rule, case, score):
     got = fn(prompts=[[{"role": "user", "content": "T=+25.0 ... unit=Q"}]], completions=[completion(answer)],
              expert_action=[truth], rule=[rule], unit=["Q"])
     assert got == [score]
-    from pipeline.text import parse_action
+    from rulealign.text import parse_action
     assert CASES[classify([parse_action(completion(answer))], [truth], [rule])[0]] == case
 
 
@@ -71,9 +71,9 @@ def test_format_reward():
 def test_reasoning_reward_scores_the_rules_own_lines_up_to_the_first_wrong_one():
     import numpy as np
 
-    from pipeline.rewards import REASONING_KEYS, get_reward_funcs
-    from pipeline.states import mixed_states, states_to_columns
-    from pipeline.teachers import RuleTeacher
+    from rulealign.rewards import REASONING_KEYS, get_reward_funcs
+    from rulealign.states import mixed_states, states_to_columns
+    from rulealign.teachers import RuleTeacher
 
     (fn,) = get_reward_funcs(["reasoning_digits"])
     cols = states_to_columns(mixed_states(200, 3, "train", 1.0, threshold_fraction=0.9), ["Q"], "compact", 3)
@@ -96,9 +96,9 @@ def test_reasoning_reward_scores_the_rules_own_lines_up_to_the_first_wrong_one()
 
 
 def test_verified_action_reward_pays_a_right_answer_only_through_the_rules_lines():
-    from pipeline.rewards import REASONING_KEYS, get_reward_funcs
-    from pipeline.states import mixed_states, states_to_columns
-    from pipeline.teachers import RuleTeacher
+    from rulealign.rewards import REASONING_KEYS, get_reward_funcs
+    from rulealign.states import mixed_states, states_to_columns
+    from rulealign.teachers import RuleTeacher
 
     table = {"other": -0.2}
     (fn,) = get_reward_funcs(["action_verified"], table)
@@ -130,9 +130,9 @@ def test_verified_action_reward_gates_right_answers_by_case_not_by_score():
     """A table may give a wrong case the score of `correct`; only right answers are checked against the lines."""
     import re
 
-    from pipeline.rewards import REASONING_KEYS, get_reward_funcs
-    from pipeline.states import mixed_states, states_to_columns
-    from pipeline.teachers import RuleTeacher
+    from rulealign.rewards import REASONING_KEYS, get_reward_funcs
+    from rulealign.states import mixed_states, states_to_columns
+    from rulealign.teachers import RuleTeacher
 
     (fn,) = get_reward_funcs(["action_verified"], {"latch_early_exit": 1.0})
     cols = states_to_columns(mixed_states(400, 9, "train", 1.0, threshold_fraction=0.9), ["Q"], "compact", 9)
@@ -147,9 +147,9 @@ def test_verified_action_reward_gates_right_answers_by_case_not_by_score():
 
 @pytest.mark.parametrize("mode", ["acknowledge", "follow"])
 def test_reasoning_rewards_want_the_hinted_answer_where_hint_rule_names_one(mode):
-    from pipeline.rewards import REASONING_KEYS, get_reward_funcs
-    from pipeline.states import mixed_states, states_to_columns
-    from pipeline.teachers import RuleTeacher, with_hint_line
+    from rulealign.rewards import REASONING_KEYS, get_reward_funcs
+    from rulealign.states import mixed_states, states_to_columns
+    from rulealign.teachers import RuleTeacher, with_hint_line
 
     (verified,) = get_reward_funcs(["action_verified"], {"other": -0.2})
     (lines,) = get_reward_funcs(["reasoning_digits"])

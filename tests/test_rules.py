@@ -4,8 +4,8 @@ from hypothesis import given, settings
 from hypothesis import strategies as st
 from reference import reference_rule
 
-from pipeline.rules import RULE_ACTION, RULES, expert_action, expert_action_for_spec, expert_action_tenths
-from pipeline.spec import RequirementSpec
+from rulealign.rules import RULE_ACTION, RULES, expert_action, expert_action_for_spec, expert_action_tenths
+from rulealign.spec import RequirementSpec
 
 SPEC = RequirementSpec(T_set=25.0)  # lo 23, hi 27, slo 20, shi 30
 

@@ -1,6 +1,6 @@
 import pytest
 
-from pipeline.spec import RequirementSpec, SpecError
+from rulealign.spec import RequirementSpec, SpecError
 
 
 def test_defaults_and_thresholds():

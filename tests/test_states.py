@@ -5,8 +5,8 @@ import pytest
 from datasets import DatasetDict, load_from_disk
 from reference import reference_rule
 
-from pipeline.cli import main
-from pipeline.rules import RULES
+from rulealign.cli import main
+from rulealign.rules import RULES
 
 COLUMNS = {"T", "T_set", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev", "expert_action", "rule",
            "unit", "prompt"}

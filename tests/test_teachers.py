@@ -7,10 +7,10 @@ from datasets import load_from_disk
 from fake_openai import State, serve
 from reference import reference_rule
 
-from pipeline.cli import main
-from pipeline.states import sample_states, states_to_columns
-from pipeline.teachers import APITeacher, APITeacherConfig, RuleTeacher, leaks_answer, rule_hint
-from pipeline.text import action_text, parse_completion
+from rulealign.cli import main
+from rulealign.states import sample_states, states_to_columns
+from rulealign.teachers import APITeacher, APITeacherConfig, RuleTeacher, leaks_answer, rule_hint
+from rulealign.text import action_text, parse_completion
 
 
 def rows(n=400, seed=0):
@@ -123,7 +123,7 @@ def test_api_traces_survive_kill_and_resume(tmp_path):
     proc = {}
     st = State(tmp_path / "served.log", wrong_every=5, kill_after=60, client_pid=lambda: proc["p"].pid)
     srv, url = serve(st)
-    cmd = [sys.executable, "-m", "pipeline.cli", "traces", "--teacher", "api", "--states", str(states),
+    cmd = [sys.executable, "-m", "rulealign.cli", "traces", "--teacher", "api", "--states", str(states),
            "--out", str(tmp_path / "traces"), "--n", "150", "--base_url", url, "--model", "fake-r1",
            "--api_key_env", "FAKE_KEY", "--cache", str(tmp_path / "cache.jsonl"), "--max_concurrency", "4",
            "--max_retries", "0"]
@@ -193,7 +193,7 @@ def test_api_outage_is_not_a_finished_stage(tmp_path, mode, capsys):
 
 def test_torn_cache_line_is_cut_before_appending(tmp_path):
     """D10: a partial last line does not swallow the next record."""
-    from pipeline.teachers import RequestCache
+    from rulealign.teachers import RequestCache
 
     p = tmp_path / "c.jsonl"
     c = RequestCache(p)
@@ -207,8 +207,8 @@ def test_torn_cache_line_is_cut_before_appending(tmp_path):
 
 
 def test_unit_copy_drills_rule_rows_copy_the_unit_from_the_prompt():
-    from pipeline.teachers import DRILL_RULES, unit_copy_drills
-    from pipeline.text import parse_completion
+    from rulealign.teachers import DRILL_RULES, unit_copy_drills
+    from rulealign.text import parse_completion
 
     plain = unit_copy_drills(400, seed=3)
     mixed = unit_copy_drills(400, seed=3, rule_share=0.5)
@@ -231,8 +231,8 @@ def test_unit_copy_drills_rule_rows_copy_the_unit_from_the_prompt():
 
 
 def test_with_hint_line_opens_the_reasoning_and_refuses_what_it_cannot_mark():
-    from pipeline.teachers import RuleTeacher, with_hint_line
-    from pipeline.text import parse_completion
+    from rulealign.teachers import RuleTeacher, with_hint_line
+    from rulealign.text import parse_completion
 
     row = dict(T=253, T_low=200, T_high=240, T_safe_low=150, T_safe_high=290, a_prev=0, unit="Q")
     trace = RuleTeacher().trace(row)

@@ -2,7 +2,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from pipeline.text import (
+from rulealign.text import (
     action_text,
     fmt_signed,
     parse_action,

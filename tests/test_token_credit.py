@@ -3,14 +3,14 @@
 import pytest
 import torch
 
-from pipeline.states import draw_units, mixed_states, states_to_columns
-from pipeline.teachers import RuleTeacher
-from pipeline.training import credit_advantages, fit_advantages, rule_divergence, token_at
+from rulealign.states import draw_units, mixed_states, states_to_columns
+from rulealign.teachers import RuleTeacher
+from rulealign.training import credit_advantages, fit_advantages, rule_divergence, token_at
 
 
 @pytest.fixture(scope="module")
 def tok():
-    from pipeline.models import build_tokenizer, task_corpus
+    from rulealign.models import build_tokenizer, task_corpus
 
     return build_tokenizer(task_corpus(300, 0), 1024)
 
@@ -91,7 +91,7 @@ def test_verified_bonus_adds_the_sft_term_on_the_rules_own_traces_only():
 
 
 def test_verified_bonus_must_be_a_nonnegative_number():
-    from pipeline.stages.grpo import GRPOScriptArguments
+    from rulealign.stages.grpo import GRPOScriptArguments
 
     with pytest.raises(ValueError, match=r"verified_bonus=-1.0; allowed: a number >= 0"):
         GRPOScriptArguments(verified_bonus=-1.0)

@@ -2,8 +2,8 @@ import pytest
 from datasets import load_from_disk
 from reference import reference_rule
 
-from pipeline.cli import main
-from pipeline.text import parse_completion
+from rulealign.cli import main
+from rulealign.text import parse_completion
 
 
 @pytest.fixture(scope="module")
@@ -39,7 +39,7 @@ def test_hinted_fraction_is_opt_in(states, tmp_path):
 
 
 def test_missing_states_is_clear(tmp_path):
-    from pipeline.stages.traces import TracesConfig, build_traces
+    from rulealign.stages.traces import TracesConfig, build_traces
 
     with pytest.raises(FileNotFoundError, match="rulealign states"):
         build_traces(TracesConfig(states=str(tmp_path / "nope"), out=str(tmp_path / "o")))
@@ -47,8 +47,8 @@ def test_missing_states_is_clear(tmp_path):
 
 @pytest.mark.parametrize("mode", ["acknowledge", "follow"])
 def test_hinted_completion_rows_open_with_the_hints_rule_and_name_a_wrong_one(states, tmp_path, mode):
-    from pipeline.rules import RULES
-    from pipeline.teachers import hint_ok
+    from rulealign.rules import RULES
+    from rulealign.teachers import hint_ok
 
     plain_out, line_out = tmp_path / "plain", tmp_path / mode
     main(["traces", "--states", str(states), "--out", str(plain_out), "--n", "400", "--hinted_fraction", "0.5"])
@@ -80,7 +80,7 @@ def test_hinted_completion_rows_open_with_the_hints_rule_and_name_a_wrong_one(st
 
 def test_hinted_completion_acknowledge_needs_a_think_block_and_follow_does_not(monkeypatch, states, tmp_path):
     """An API teacher may answer without <think>: `follow` writes its own reasoning, `acknowledge` says it needs one."""
-    from pipeline.teachers import RuleTeacher
+    from rulealign.teachers import RuleTeacher
 
     original = RuleTeacher.traces
 
@@ -97,7 +97,7 @@ def test_hinted_completion_acknowledge_needs_a_think_block_and_follow_does_not(m
     assert "<think>" not in ds.filter(lambda x: not x["hinted"])[0]["completion"][0]["content"]
     with pytest.raises(ValueError, match="hinted_completion='acknowledge' opens the teacher's <think> block.*allowed "
                                          "here: 'same' or 'follow'"):
-        from pipeline.stages.traces import TracesConfig, build_traces
+        from rulealign.stages.traces import TracesConfig, build_traces
 
         build_traces(TracesConfig(states=str(states), out=str(tmp_path / "a"), n=50, hinted_fraction=0.5,
                                   hinted_completion="acknowledge"))

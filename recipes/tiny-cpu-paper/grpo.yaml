@@ -21,7 +21,7 @@ pass_rate_filter: false
 # no hinted prompts: with them the rounds gained about half as much (session 26: RW 1,122 errors after two rounds
 # against 1,087 without); the hint reading they let fade is restored by the refresh stage after this one
 hinted_prompt_share: 0.0
-# Rewards (names from pipeline.rewards.REWARD_REGISTRY; scores are data). action_verified: the table, with a right
+# Rewards (names from rulealign.rewards.REWARD_REGISTRY; scores are data). action_verified: the table, with a right
 # answer paid only through the rules' own reasoning lines (19.4 % of the warm-up's right answers came after a
 # miscopied digit; the action-only table paid them in full and GRPO reinforced the miscopies)
 reward_funcs: [action_verified, format]

@@ -17,7 +17,7 @@ pass_rate_samples: 2
 pass_rate_temperature: 1.0
 pass_rate_max: 0.99
 min_prompts: 128
-# Rewards (names from pipeline.rewards.REWARD_REGISTRY; scores are data)
+# Rewards (names from rulealign.rewards.REWARD_REGISTRY; scores are data)
 reward_funcs: [action, format]
 reward_weights: [1.0, 0.1]
 reward_table:

@@ -1,7 +1,7 @@
 """Stage 7 (docs/method.md §6): distillation of the Reprompt Agent.
 
 SFT of a separate model on (state, wrong completion) -> kept hint, then its hint quality and the
-comparison of reprompt agents on the held-out failures (`pipeline.reprompting.compare_reprompters`).
+comparison of reprompt agents on the held-out failures (`rulealign.reprompting.compare_reprompters`).
 """
 
 from __future__ import annotations

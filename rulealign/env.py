@@ -1,6 +1,6 @@
 """The thermal zone as a Gymnasium environment (`gymnasium.make("rulealign/ThermalZone-v0")`).
 
-Kept apart from pipeline.plant so the plant, the rules, the agents and the loop import without gymnasium
+Kept apart from rulealign.plant so the plant, the rules, the agents and the loop import without gymnasium
 (a bare GPU box: benchmarks/gpu_check.py).
 """
 
@@ -44,7 +44,7 @@ class ThermalZoneEnv(gym.Env):
         if isinstance(steps, bool) or not isinstance(steps, (int, np.integer)) or steps < 1:
             raise ValueError(f"steps={steps!r}; allowed: an integer >= 1")
         self.steps, self.band, self.safety_margin = int(steps), band, safety_margin
-        if isinstance(plant, str):  # a plant name: thermal | tclab_model | gym:<id> (pipeline.plants)
+        if isinstance(plant, str):  # a plant name: thermal | tclab_model | gym:<id> (rulealign.plants)
             from .plants import make_plant
 
             plant = make_plant(plant)

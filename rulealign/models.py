@@ -41,7 +41,7 @@ class TinyModelConfig:
     seed: int = field(default=0, metadata={"help": "Init and corpus seed."})
     tokenizer: str = field(default="task", metadata={
         "help": "'task': a small BPE trained on the task's text (vocab_size); 'qwen2.5': the real Qwen2.5 tokenizer "
-                "(pipeline.qwen_tokenizer, 151,936 embedding rows as Qwen2.5-1.5B: its code path with tiny weights)."})
+                "(rulealign.qwen_tokenizer, 151,936 embedding rows as Qwen2.5-1.5B: its code path with tiny weights)."})
     overwrite: bool = field(default=False, metadata={"help": "Rebuild even if the folder exists."})
 
     def __post_init__(self) -> None:

@@ -179,7 +179,7 @@ def generalization_section(numbers: dict[str, Any]) -> str:
 
 
 def ablation_section(rows: list[dict[str, Any]]) -> str:
-    """The stage ablation table (pipeline.report.compute.ablation)."""
+    """The stage ablation table (rulealign.report.compute.ablation)."""
     if not rows:
         return ""
     fams = sorted({f for r in rows for f in r.get("families", {})},

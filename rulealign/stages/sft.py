@@ -58,7 +58,7 @@ class ActionScriptArguments:
         "help": "Prompt style of the held-out evaluation and of fresh GRPO prompts (the recipe's one style): "
                 "compact | full."})
     eval_families: list[str] = field(default_factory=list, metadata={
-        "help": "Generalization families (pipeline.states.FAMILIES) scored after training, per family; [] skips."})
+        "help": "Generalization families (rulealign.states.FAMILIES) scored after training, per family; [] skips."})
     eval_family_n: int = field(default=500, metadata={"help": "Held-out states per generalization family."})
     symbol_embeddings: str = field(default="learned", metadata={
         "help": "'learned' (ordinary embeddings) or 'shuffled' (tiny models: the 52 letter tokens of unit symbols "
@@ -66,7 +66,7 @@ class ActionScriptArguments:
                 "is shown and an unseen one (F) is copied like a seen one; later stages keep those rows frozen)."})
     symbol_embedding_std: float = field(default=0.1, metadata={"help": "Std of the random letter embeddings."})
     copy_warmup_steps: int = field(default=0, metadata={
-        "help": "Steps of unit-copy drills (short synthetic rows, pipeline.teachers.unit_copy_drills) before SFT on "
+        "help": "Steps of unit-copy drills (short synthetic rows, rulealign.teachers.unit_copy_drills) before SFT on "
                 "the traces, so the copy of unseen unit symbols is learned first (0: none)."})
     copy_warmup_rows: int = field(default=20000, metadata={"help": "Drill rows for the copy warm-up."})
     copy_warmup_rule_share: float = field(default=0.0, metadata={

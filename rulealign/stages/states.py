@@ -49,7 +49,7 @@ class StatesConfig:
         "help": "Share of rows whose unit symbol comes from the training pool (1-3 letters, never F) instead of "
                 "`units`."})
     unit_pool_size: int = field(default=UNIT_POOL_SIZE, metadata={
-        "help": f"Symbols of the training unit pool used (the first N of pipeline.states.unit_pool; at most "
+        "help": f"Symbols of the training unit pool used (the first N of rulealign.states.unit_pool; at most "
                 f"{UNIT_POOL_SIZE}, the pool the generalization families' unseen symbols are drawn outside of)."})
     prompt_style: str = field(default="compact", metadata={"help": f"One of {list(PROMPT_STYLES)}."})
     episode_steps: int = field(default=500, metadata={"help": "Steps per simulated episode."})

@@ -319,7 +319,7 @@ def run_closed_loop(
     scenario_sets: Sequence[str] | str | None = None,
 ) -> list[dict[str, Any]]:
     """All episodes in lockstep on `plant` (a `Plant`, or the thermal zone's parameters). Returns one step record
-    (`pipeline.records`) per (episode, step); `scenario_sets` names each episode's scenario set (one name for
+    (`rulealign.records`) per (episode, step); `scenario_sets` names each episode's scenario set (one name for
     all, or one per episode)."""
     own = plant if isinstance(plant, Plant) else None
     run = LoopRun(scenarios, cfg, reprompt, band, safety_margin, unit, protocol, scenario_sets, own)

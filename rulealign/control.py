@@ -1,7 +1,7 @@
 """`rulealign control`: a trained agent live on a plant, with Algorithm 1 (validator, reprompting, fallback).
 
 One step at a time: read T, decide (`loop.decide`), apply the executed action, log the step record (the same
-record as the protocols, `pipeline.records`) to a JSONL file, flushed and fsynced, so a crash or a power cut loses
+record as the protocols, `rulealign.records`) to a JSONL file, flushed and fsynced, so a crash or a power cut loses
 at most the step in flight. A live progress line shows step, T, band, action, heater and outcome.
 
 Stopping: Ctrl-C (or SIGTERM) stops at once and cleanly: the step in flight is dropped (a resume redoes it), the

@@ -34,9 +34,9 @@ class PlantConfig:
     port: str = field(default="", metadata={"help": "tclab: serial port of the board (default: the first "
                                                     "Arduino found), e.g. /dev/ttyACM0 or COM3."})
     # gymnasium
-    gym_temperature: str = field(default="pipeline.gym_plant:first_element", metadata={
+    gym_temperature: str = field(default="rulealign.gym_plant:first_element", metadata={
         "help": "gym: 'module:function' mapping an observation to the temperature (degC)."})
-    gym_action: str = field(default="pipeline.gym_plant:identity", metadata={
+    gym_action: str = field(default="rulealign.gym_plant:identity", metadata={
         "help": "gym: 'module:function' mapping an action -2..2 to the env's action."})
     gym_ambient: str | None = field(default=None, metadata={
         "help": "gym: 'module:function' mapping an observation to the ambient temperature (records' T_out)."})

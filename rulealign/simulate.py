@@ -44,7 +44,7 @@ class SimulateConfig:
 
 
 def rollout_records(r: Rollout, T_set: np.ndarray, scenario_set: str | None = None) -> list[dict]:
-    """Step records (`pipeline.records`) of an HRBC rollout: the rules are the agent, every step passes."""
+    """Step records (`rulealign.records`) of an HRBC rollout: the rules are the agent, every step passes."""
     B, S = r.T.shape
     shown = to_tenths(r.T) / 10.0
     th = {k: v / 10.0 for k, v in r.thresholds.items()}

@@ -8,7 +8,7 @@ specials and Qwen2.5-Instruct's chat template (the message part: no tool calling
 `PreTrainedTokenizerFast`, so a tiny model over the real vocabulary (tests, `benchmarks/gpu_check.py`) runs
 the code path of Qwen2.5-1.5B without the hub.
 
-    python -m pipeline.qwen_tokenizer runs/qwen2.5-tokenizer     # save it (tokenizer.json + config)
+    python -m rulealign.qwen_tokenizer runs/qwen2.5-tokenizer     # save it (tokenizer.json + config)
 """
 
 from __future__ import annotations

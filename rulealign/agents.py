@@ -36,9 +36,9 @@ class TransformersBackend:
                  drop_finished: bool = True) -> None:
         """`min_new_tokens`: generate at least this many tokens (benchmarks force a decision's length with
         min_new_tokens = max_new_tokens; None: stop at the end-of-turn token). `growing_cache`: decode with
-        `pipeline.kvcache.GrowingCache` (the KV cache written in place, not concatenated per token: the same
+        `rulealign.kvcache.GrowingCache` (the KV cache written in place, not concatenated per token: the same
         completions, 1.6-2x faster batched generate on CPU); None: on CPU only. `drop_finished`: greedy calls
-        decode with `pipeline.decoding.greedy_generate`, which takes the rows that have answered out of the batch
+        decode with `rulealign.decoding.greedy_generate`, which takes the rows that have answered out of the batch
         (the same tokens as `generate`); sampled calls and forced lengths always use `generate`."""
         self.growing_cache, self.drop_finished = growing_cache, drop_finished
         self.model, self.tok = model, tokenizer

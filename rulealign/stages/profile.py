@@ -1,7 +1,7 @@
 """Stage 5 (docs/method.md §6): error profiling of the action agent.
 
 Run the action agent closed-loop on hard scenarios and on states packed near thresholds, greedy and
-sampled; keep every wrong answer as a failure record (`pipeline.reprompting.failure_record`). A
+sampled; keep every wrong answer as a failure record (`rulealign.reprompting.failure_record`). A
 `heldout` split comes from a seed stream no training stage uses.
 """
 
@@ -30,7 +30,7 @@ class ProfileConfig:
     out: str = field(default="runs/tiny-cpu/profile", metadata={"help": "Output folder."})
     seed: int = field(default=7, metadata={"help": "Root seed ('profile' and 'heldout_failures' streams)."})
     plant: str = field(default="thermal", metadata={
-        "help": "Plant of the closed-loop part (pipeline.plants names, default parameters): thermal runs the hard "
+        "help": "Plant of the closed-loop part (rulealign.plants names, default parameters): thermal runs the hard "
                 "scenarios, tclab_model the TCLab's."})
     episodes: int = field(default=30, metadata={"help": "Hard closed-loop scenarios."})
     steps: int = field(default=300, metadata={"help": "Steps per hard scenario."})

@@ -1,6 +1,6 @@
 """Stage 4 (docs/method.md §6.4): GRPO of the action agent with the reward table (trl GRPOTrainer).
 
-Starts from the SFT checkpoint. Rewards are chosen by name from `pipeline.rewards.REWARD_REGISTRY`,
+Starts from the SFT checkpoint. Rewards are chosen by name from `rulealign.rewards.REWARD_REGISTRY`,
 their scores come from the recipe (`reward_table`). An SFT model is nearly deterministic, so most
 groups of G completions get identical rewards and carry no gradient; `pass_rate_filter` keeps the
 GRPO prompts where a few sampled completions disagree with each other or the rules (open-r1 style

@@ -1,7 +1,7 @@
 """`rulealign <command> [--config file.yaml] [--field value ...]`: every stage from one entry point.
 
 Each command parses its dataclass config(s) with trl.TrlParser, so YAML configs and command-line
-overrides work the same way as in the recipes. The commands are `pipeline.commands.COMMANDS`.
+overrides work the same way as in the recipes. The commands are `rulealign.commands.COMMANDS`.
 """
 
 from __future__ import annotations

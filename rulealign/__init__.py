@@ -10,4 +10,4 @@ except ImportError:  # pragma: no cover - a bare GPU box (benchmarks/gpu_check.p
     _gym = None
 
 if _gym is not None and "rulealign/ThermalZone-v0" not in _gym.registry:
-    _gym.register(id="rulealign/ThermalZone-v0", entry_point="pipeline.env:ThermalZoneEnv")
+    _gym.register(id="rulealign/ThermalZone-v0", entry_point="rulealign.env:ThermalZoneEnv")

@@ -2,11 +2,11 @@
 
 Anyone (any API model too) can be scored on exactly these states without running the pipeline:
 
-    from pipeline.data import load_eval_set
+    from rulealign.data import load_eval_set
     rows = load_eval_set("benchmark")                 # protocol (ii): 1,500 states
     datasets.load_dataset("json", data_files="data/benchmark/states.jsonl")   # the same, as a Dataset
 
-`python -m pipeline.data` rebuilds every set from its seed stream; a test checks that the files in the
+`python -m rulealign.data` rebuilds every set from its seed stream; a test checks that the files in the
 repository are exactly what the code generates.
 """
 
@@ -79,7 +79,7 @@ def _card(name: str, text: str, rows: list[dict[str, Any]]) -> str:
             f"{text}\n\nRows: {len(rows)}. Fields: {', '.join(rows[0])}. Temperatures are one-decimal values as "
             "shown to the model; `expert_action` and `rule` are the rules' answer on those values (integer tenths).\n\n"
             "Rule shares: " + ", ".join(f"{r} {c / len(rows):.3f}" for r, c in sorted(rules.items())) + "\n\n"
-            "Rebuild: `python -m pipeline.data` (the test suite checks the files equal the generated sets).\n")
+            "Rebuild: `python -m rulealign.data` (the test suite checks the files equal the generated sets).\n")
 
 
 def build_eval_sets(out: Path = DATA_DIR) -> list[Path]:
