@@ -58,8 +58,8 @@ def _agent(model: str):
 def bench_lockstep(model: str = "runs/tiny-cpu/grpo", episodes: int = 30, steps: int = 40):
     """Protocol (i) loop: all episodes in lockstep vs the same episodes one after another (same model)."""
     from rulealign.loop import LoopConfig, run_closed_loop
-    from rulealign.plant import sample_scenarios
     from rulealign.reprompting import TeacherRepromptAgent
+    from rulealign.scenarios import sample_scenarios
     from rulealign.teachers import RuleTeacher
 
     agent = _agent(model)
@@ -112,7 +112,7 @@ def bench_decision_cache(model: str = "runs/tiny-cpu/grpo", episodes: int = 30, 
     """Protocol (i) loop (greedy, rule validator, no reprompts) with and without the decision cache."""
     from rulealign.agents import ActionAgent, TransformersBackend
     from rulealign.loop import LoopConfig, run_closed_loop
-    from rulealign.plant import sample_scenarios
+    from rulealign.scenarios import sample_scenarios
 
     scn = sample_scenarios(episodes, steps, seed=7, stream="eval")
     res = {}
@@ -214,7 +214,7 @@ def bench_per_step() -> list[tuple[str, float, str]]:
            (f"{n:,} roundings to tenths, one-value path", t10_new,
             f"{t10_old / t10_new:.1f}x faster; same: {int(to_tenths(x)) == int(to_tenths(xa)[0])}")]
     from rulealign.loop import LoopConfig, RuleActionAgent, run_closed_loop
-    from rulealign.plant import sample_scenarios
+    from rulealign.scenarios import sample_scenarios
 
     scn = sample_scenarios(30, 500, seed=7, stream="eval")
     t0 = time.perf_counter()

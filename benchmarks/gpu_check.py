@@ -102,7 +102,7 @@ def run(args) -> dict:
     import transformers
 
     from rulealign.loop import LoopConfig, run_closed_loop
-    from rulealign.plant import sample_scenarios
+    from rulealign.scenarios import sample_scenarios
 
     device = args.device or ("cuda" if torch.cuda.is_available() else "cpu")
     dtype = args.dtype or ("bfloat16" if device.startswith("cuda") else "float32")

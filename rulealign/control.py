@@ -28,8 +28,8 @@ import numpy as np
 
 from .artifacts import write_json_atomic
 from .loop import FALLBACKS, LoopConfig, apply_step, decide, make_validator, state_rows, step_seed
-from .plant import Scenarios, rng_for
 from .plants import PlantConfig
+from .scenarios import Scenarios, rng_for
 from .spec import RequirementSpec, thresholds_tenths, to_tenths
 
 logger = logging.getLogger(__name__)

@@ -1,6 +1,6 @@
 """The thermal zone as a Gymnasium environment (`gymnasium.make("rulealign/ThermalZone-v0")`).
 
-Kept apart from rulealign.plant so the plant, the rules, the agents and the loop import without gymnasium
+Kept apart from rulealign.plants so the plant, the rules, the agents and the loop import without gymnasium
 (a bare GPU box: benchmarks/gpu_check.py).
 """
 
@@ -10,7 +10,9 @@ import gymnasium as gym
 import numpy as np
 from gymnasium import spaces
 
-from .plant import SCENARIO_KINDS, Plant, PlantParams, Scenarios, ThermalZones, sample_scenarios
+from .plants.base import Plant
+from .plants.thermal import PlantParams, ThermalZones
+from .scenarios import SCENARIO_KINDS, Scenarios, sample_scenarios
 from .spec import THRESHOLD_KEYS, thresholds_tenths, to_tenths
 
 OBS_FIELDS = ("T", "T_set", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev")

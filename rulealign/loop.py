@@ -17,10 +17,12 @@ from typing import Any, Protocol
 import numpy as np
 
 from .agents import Decision
-from .plant import Plant, PlantParams, Scenarios, ThermalPlant, ThermalZones
+from .plants.base import Plant
+from .plants.thermal import PlantParams, ThermalPlant, ThermalZones
 from .records import step_record
 from .reprompting import RepromptAgent, failure_record
 from .rules import RULES, expert_action_tenths
+from .scenarios import Scenarios
 from .spec import thresholds_tenths, to_tenths
 from .states import expert_of, state_of
 from .teachers import hint_ok

@@ -76,7 +76,7 @@ def summarize(records: Sequence[dict[str, Any]], after: int = 100) -> dict[str, 
 
 def in_range_of_rollout(T: np.ndarray, T_low_tenths: np.ndarray, T_high_tenths: np.ndarray,
                         after: int = 100) -> tuple[float, float]:
-    from .plant import in_range
+    from .plants.base import in_range
 
     ir = in_range(T, T_low_tenths, T_high_tenths)
     return float(ir.mean()), float(ir[:, after:].mean()) if ir.shape[1] > after else float("nan")

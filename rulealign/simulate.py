@@ -10,10 +10,11 @@ import numpy as np
 
 from .artifacts import write_jsonl_atomic
 from .metrics import in_range_of_rollout
-from .plant import SCENARIO_KINDS, Rollout, rollout_hrbc, sample_scenarios
 from .plants import PlantConfig
+from .plants.base import Rollout, rollout_hrbc
 from .records import step_record
 from .rules import RULES
+from .scenarios import SCENARIO_KINDS, sample_scenarios
 from .spec import RequirementSpec, to_tenths
 
 logger = logging.getLogger(__name__)

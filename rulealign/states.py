@@ -12,8 +12,10 @@ from typing import Any
 
 import numpy as np
 
-from .plant import PlantParams, rng_for, rollout_hrbc, sample_scenarios
+from .plants.base import rollout_hrbc
+from .plants.thermal import PlantParams
 from .rules import RULES, expert_action_tenths
+from .scenarios import rng_for, sample_scenarios
 from .spec import THRESHOLD_KEYS, thresholds_tenths, to_tenths
 from .text import render_prompts
 

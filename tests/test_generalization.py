@@ -5,8 +5,8 @@ import json
 import numpy as np
 import pytest
 
-from rulealign.plant import rng_for
 from rulealign.rules import RULES, expert_action_tenths
+from rulealign.scenarios import rng_for
 from rulealign.spec import PAPER_GRID, SUPPORTED_RANGE, SpecRange, read_spec_range, write_spec_range
 from rulealign.states import (
     FAMILIES,

@@ -4,8 +4,9 @@ import pytest
 from rulealign.agents import Decision
 from rulealign.loop import LoopConfig, RuleActionAgent, TwinValidator, run_closed_loop, run_static
 from rulealign.metrics import summarize
-from rulealign.plant import in_range, rollout_hrbc, sample_scenarios
+from rulealign.plants.base import in_range, rollout_hrbc
 from rulealign.reprompting import EmptyRepromptAgent, TeacherRepromptAgent
+from rulealign.scenarios import sample_scenarios
 from rulealign.states import expert_of, state_of
 from rulealign.teachers import RuleTeacher
 from rulealign.text import action_text

@@ -7,7 +7,9 @@ from gymnasium.utils.env_checker import check_env
 
 import rulealign  # noqa: F401  (registers the env)
 from rulealign.cli import main
-from rulealign.plant import PlantParams, ThermalPlant, rollout_hrbc, sample_scenarios
+from rulealign.plants.base import rollout_hrbc
+from rulealign.plants.thermal import PlantParams, ThermalPlant
+from rulealign.scenarios import sample_scenarios
 
 
 def test_steady_state_and_time_constant():
@@ -59,7 +61,7 @@ def test_simulate_records_obey_the_energy_balance(tmp_path, capsys):
 
 def test_feasible_irr_close_to_spec():
     r = rollout_hrbc(sample_scenarios(30, 500, seed=7, kind="feasible"))
-    from rulealign.plant import in_range
+    from rulealign.plants.base import in_range
     ir = in_range(r.T, r.thresholds["T_low"], r.thresholds["T_high"])
     assert 0.85 < ir.mean() < 0.97 and ir[:, 100:].mean() > 0.9
 

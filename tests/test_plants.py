@@ -8,9 +8,11 @@ import numpy as np
 import pytest
 
 from rulealign.loop import LoopConfig, RuleActionAgent, run_closed_loop
-from rulealign.plant import Plant, PlantParams, ThermalZones, rollout_hrbc, sample_scenarios
 from rulealign.plants import PlantConfig, make_plant
-from rulealign.tclab_plant import TCLAB_MODEL_GAIN, HeaterMap, TCLabModels
+from rulealign.plants.base import Plant, rollout_hrbc
+from rulealign.plants.tclab import TCLAB_MODEL_GAIN, HeaterMap, TCLabModels
+from rulealign.plants.thermal import PlantParams, ThermalZones
+from rulealign.scenarios import sample_scenarios
 
 
 # ----------------------------------------------------------------------------------------------------------------
@@ -144,7 +146,7 @@ def test_tclab_model_runs_see_the_same_sensor_noise():
 # ----------------------------------------------------------------------------------------------------------------
 def test_gym_adapter_drives_a_user_env_and_reports_its_errors():
     from examples.heated_room import heater_kw, outside, temperature
-    from rulealign.gym_plant import GymPlant
+    from rulealign.plants.gym import GymPlant
 
     scn = sample_scenarios(2, 150, seed=1)
     scn.T_set[:] = 21.0
@@ -242,7 +244,7 @@ def test_control_logs_resumes_by_replay_and_refuses_another_run(tmp_path, monkey
 
 @pytest.fixture
 def board():
-    from rulealign.fake_tclab import FakeBoard
+    from rulealign.plants.fake_tclab import FakeBoard
 
     fb = FakeBoard(speedup=50.0)
     yield fb

@@ -101,7 +101,7 @@ def test_act_refuses_huge_and_non_finite(tmp_path, capsys, line):
 
 
 def test_plant_parameters_must_be_finite_and_stable(capsys):
-    from rulealign.plant import PlantParams
+    from rulealign.plants.thermal import PlantParams
 
     for kw in ({"UA": float("inf")}, {"C": float("nan")}, {"UA": 30.0}):
         with pytest.raises(ValueError, match="UA|C"):

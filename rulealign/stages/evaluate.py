@@ -28,8 +28,10 @@ from ..artifacts import atomic_dir, input_identity, is_fresh, write_json_atomic,
 from ..controllers import make_agent as _make_agent
 from ..loop import LoopConfig, LoopRun, run_closed_loops, run_static
 from ..metrics import in_range_of_rollout, summarize
-from ..plant import PlantParams, Scenarios, rng_for, rollout_hrbc, sample_scenarios
+from ..plants.base import rollout_hrbc
+from ..plants.thermal import PlantParams
 from ..reprompting import arm_name, make_reprompt
+from ..scenarios import Scenarios, rng_for, sample_scenarios
 from ..spec import validate_unit
 from ..states import benchmark_rows
 

@@ -15,10 +15,10 @@ from typing import Any
 
 from ..artifacts import dataset_card, input_identity, is_fresh, save_dataset_dir
 from ..loop import LoopConfig, run_closed_loop
-from ..plant import sample_scenarios
 from ..plants import PlantConfig
 from ..reprompting import FAILURE_COLUMNS, first_attempt_failures, wrong_decisions
 from ..rules import RULES
+from ..scenarios import sample_scenarios
 from ..states import STATE_KEYS, rows_from_columns, sample_states, states_to_columns
 
 logger = logging.getLogger(__name__)

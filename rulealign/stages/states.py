@@ -71,7 +71,7 @@ class StatesConfig:
                 raise ValueError(f"{name}={v!r}; allowed: a number in [0, 1]")
         if self.prompt_style not in PROMPT_STYLES:
             raise ValueError(f"prompt_style={self.prompt_style!r}; allowed: {list(PROMPT_STYLES)}")
-        from ..plant import SCENARIO_KINDS
+        from ..scenarios import SCENARIO_KINDS
 
         bad = [k for k in self.scenario_kinds if k not in SCENARIO_KINDS]
         if bad or not self.scenario_kinds:

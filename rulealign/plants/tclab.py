@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from .plant import Scenarios
+from ..scenarios import Scenarios
 
 logger = logging.getLogger(__name__)
 

@@ -1,7 +1,7 @@
 """A fake Temperature Control Lab on a pseudo-terminal: the board's firmware text protocol backed by
 `tclab.TCLabModel` physics, so `rulealign control --plant tclab` can be tried and tested without hardware.
 
-    python -m rulealign.fake_tclab --speedup 60      # prints the port, serves until Ctrl-C
+    python -m rulealign.plants.fake_tclab --speedup 60      # prints the port, serves until Ctrl-C
     rulealign control --plant tclab --port /dev/pts/N --sample_time 0.1 ...
 
 Commands (case-insensitive, one per line, as TCLab-sketch): A, LED x, P1 x, P2 x, Q1 x, Q2 x, R1, R2, SCAN, T1, T2,
@@ -133,7 +133,7 @@ class FakeBoard:
 def main(argv: list[str] | None = None) -> int:
     import argparse
 
-    ap = argparse.ArgumentParser(prog="python -m rulealign.fake_tclab", description=__doc__.splitlines()[0])
+    ap = argparse.ArgumentParser(prog="python -m rulealign.plants.fake_tclab", description=__doc__.splitlines()[0])
     ap.add_argument("--speedup", type=float, default=1.0, help="lab seconds per wall second")
     ap.add_argument("--ambient", type=float, default=21.0, help="ambient temperature (degC)")
     args = ap.parse_args(argv)

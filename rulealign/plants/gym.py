@@ -17,7 +17,7 @@ from typing import Any
 
 import numpy as np
 
-from .plant import Scenarios
+from ..scenarios import Scenarios
 
 
 def first_element(obs: Any) -> float:

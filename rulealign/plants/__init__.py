@@ -7,8 +7,9 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from .plant import Plant, PlantParams, ThermalZones
-from .tclab_plant import TCLAB_MODEL_GAIN, TCLAB_SENSOR_NOISE, HeaterMap
+from .base import Plant
+from .tclab import TCLAB_MODEL_GAIN, TCLAB_SENSOR_NOISE, HeaterMap
+from .thermal import PlantParams, ThermalZones
 
 PLANT_NAMES = ("thermal", "tclab_model", "tclab", "gym:<env id>")
 
@@ -34,9 +35,9 @@ class PlantConfig:
     port: str = field(default="", metadata={"help": "tclab: serial port of the board (default: the first "
                                                     "Arduino found), e.g. /dev/ttyACM0 or COM3."})
     # gymnasium
-    gym_temperature: str = field(default="rulealign.gym_plant:first_element", metadata={
+    gym_temperature: str = field(default="rulealign.plants.gym:first_element", metadata={
         "help": "gym: 'module:function' mapping an observation to the temperature (degC)."})
-    gym_action: str = field(default="rulealign.gym_plant:identity", metadata={
+    gym_action: str = field(default="rulealign.plants.gym:identity", metadata={
         "help": "gym: 'module:function' mapping an action -2..2 to the env's action."})
     gym_ambient: str | None = field(default=None, metadata={
         "help": "gym: 'module:function' mapping an observation to the ambient temperature (records' T_out)."})
@@ -72,14 +73,14 @@ def make_plant(cfg: PlantConfig | str = "thermal", seed: int = 0) -> Plant:
     if cfg.plant == "thermal":
         return ThermalZones(cfg.params)
     if cfg.plant == "tclab_model":
-        from .tclab_plant import TCLabModels
+        from .tclab import TCLabModels
 
         return TCLabModels(cfg.heater, cfg.sample_time, cfg.sensor_noise)
     if cfg.plant == "tclab":
-        from .tclab_plant import TCLabBoard
+        from .tclab import TCLabBoard
 
         return TCLabBoard(cfg.port, cfg.heater, cfg.sample_time)
-    from .gym_plant import GymPlant, load_function
+    from .gym import GymPlant, load_function
 
     amb = load_function(cfg.gym_ambient, "gym_ambient") if cfg.gym_ambient else None
     return GymPlant(cfg.plant[4:], load_function(cfg.gym_temperature, "gym_temperature"),
