@@ -37,9 +37,9 @@ def main(argv: list[str] | None = None) -> None:
         raise SystemExit(f"--run {run}: needs {run}/states and checkpoints under {run}/{args.grpo} "
                          "(run `rulealign run recipes/tiny-cpu-paper` first)")
     from rulealign.artifacts import write_json_atomic
+    from rulealign.heldout import evaluate_families, evaluate_heldout, heldout_rows
     from rulealign.models import assign_symbol_rows, load_for_inference, read_symbol_marker, symbol_vectors
     from rulealign.states import FAMILIES
-    from rulealign.training import evaluate_families, evaluate_heldout, heldout_rows
 
     script = SimpleNamespace(eval_families=list(FAMILIES), eval_family_n=args.family_n, eval_batch_size=256,
                              max_new_tokens=160, prompt_style="compact")

@@ -5,16 +5,17 @@
         --config recipes/qwen2.5-1.5b/grpo.yaml
 """
 
-from trl import GRPOConfig, ModelConfig
+from trl import ModelConfig
 
 from rulealign.cli import setup_logging
 from rulealign.commands import make_parser
+from rulealign.grpo import RuleGRPOConfig
 from rulealign.stages.grpo import GRPOScriptArguments, run_grpo
 
 
 def main() -> None:
     setup_logging()
-    parser = make_parser((GRPOScriptArguments, GRPOConfig, ModelConfig))
+    parser = make_parser((GRPOScriptArguments, RuleGRPOConfig, ModelConfig))
     script_args, training_args, model_args = parser.parse_args_and_config()
     run_grpo(script_args, training_args, model_args)
 

@@ -44,32 +44,10 @@ def jsonable(obj: Any) -> Any:
     return str(obj)
 
 
-# options added after artifacts were made, with the value that does what the code did before them: at that value
-# they are left out of the config hash, so upgrading the package leaves every finished stage fresh (an option that
-# is new but inert must not retrain a pipeline); any other value is part of it as usual
-NEUTRAL_DEFAULTS: dict[str, Any] = {
-    "hinted_completion": "same",  # traces, grpo (session 17)
-    "reasoning": False,  # hints (session 17)
-    "verified_bonus": 0.0,  # grpo (session 21)
-    "symbol_shuffle": False,  # grpo (session 21)
-}
-
-
-def _drop_neutral(d: Any) -> Any:
-    """`d` without the NEUTRAL_DEFAULTS entries at their neutral value, at every depth (a stage key nests configs)."""
-    if isinstance(d, dict):
-        return {k: _drop_neutral(v) for k, v in d.items()
-                if not (k in NEUTRAL_DEFAULTS and v == NEUTRAL_DEFAULTS[k] and type(v) is type(NEUTRAL_DEFAULTS[k]))}
-    if isinstance(d, list):
-        return [_drop_neutral(v) for v in d]
-    return d
-
-
 def config_hash(config: Any, ignore: tuple[str, ...] = ()) -> str:
     d = jsonable(config)
     if isinstance(d, dict):
         d = {k: v for k, v in d.items() if k not in ignore and k not in NON_SEMANTIC}
-    d = _drop_neutral(d)
     return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

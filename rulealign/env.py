@@ -54,8 +54,11 @@ class ThermalZoneEnv(gym.Env):
         self.scenario_kind = scenario_kind
         self.table = RewardTable.from_dict(reward_table)
         self.action_space = spaces.Discrete(5, start=-2)
-        low = np.array([-100.0] * 7 + [-2.0], dtype=np.float32)
-        high = np.array([200.0] * 7 + [2.0], dtype=np.float32)
+        # the declared temperature range, widened by the largest margin so that every threshold of it fits too
+        from .spec import SUPPORTED_RANGE as R
+
+        low = np.array([R.T[0] - R.margin_max] * 7 + [-2.0], dtype=np.float32)
+        high = np.array([R.T[1] + R.margin_max] * 7 + [2.0], dtype=np.float32)
         self.observation_space = spaces.Box(low, high, dtype=np.float32)
         self._scn: Scenarios | None = None
 

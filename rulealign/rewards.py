@@ -133,21 +133,17 @@ REASONING_KEYS: tuple[str, ...] = ("T", *THRESHOLD_KEYS, "a_prev")
 def _reasoning_shares(parsed: Sequence[Any], units: Sequence[str], kwargs: dict[str, Any]) -> list[float]:
     """Per parsed completion (`text.parse_completion`): the share of the rules' `digits` reasoning lines it writes,
     from the first line to the first that differs, over max(lines wanted, lines written) (1.0: exactly the rules'
-    lines). Where the optional column `hint_rule` names a rule (a hinted prompt of an agent trained with
-    `hinted_completion` acknowledge / follow, column `hinted_completion`), the wanted lines are that answer's."""
+    lines)."""
     from .states import state_of
-    from .teachers import _digits_reasoning, hinted_reasoning
+    from .teachers import _digits_reasoning
 
     missing = [k for k in REASONING_KEYS if kwargs.get(k) is None]
     if missing:
         raise KeyError(f"reasoning rewards need the state columns {list(REASONING_KEYS)} in the GRPO dataset; "
                        f"missing: {missing}")
-    hint_rules, modes = kwargs.get("hint_rule"), kwargs.get("hinted_completion")
     out = []
     for i, (p, u) in enumerate(zip(parsed, units)):
         want = _digits_reasoning(state_of({k: kwargs[k][i] for k in REASONING_KEYS}), u)[0]
-        if hint_rules is not None and hint_rules[i]:
-            want = hinted_reasoning(want, hint_rules[i], modes[i] if modes is not None else "acknowledge")
         want = want.split("\n")
         got = [ln.strip() for ln in p.reasoning.strip().split("\n")] if p.reasoning else []
         n = 0
@@ -157,21 +153,10 @@ def _reasoning_shares(parsed: Sequence[Any], units: Sequence[str], kwargs: dict[
     return out
 
 
-def reasoning_reward(prompts=None, completions=None, **kwargs) -> list[float]:
-    """The share of the rules' own reasoning lines (the `digits` style: one comparison of T with a threshold per
-    line, in rule order, up to the rule that fires) that the completion writes, counted from the first line to the
-    first line that differs. Every line is a comparison of two numbers of the prompt, so the rules check it as they
-    check the answer: a verifiable reward on the steps, with no teacher call and nothing but the state. It tells
-    apart completions whose answers score alike (a right answer after a miscopied digit; a wrong answer after one
-    wrong line against one after many). Needs the state columns (REASONING_KEYS) beside the prompt."""
-    completions = list(completions or [])
-    units = _units(prompts, len(completions), kwargs)
-    return _reasoning_shares([parse_completion(c, u) for c, u in zip(completions, units)], units, kwargs)
-
 
 def make_verified_action_reward(table: RewardTable | None = None) -> Callable[..., list[float]]:
     """The reward table with the answer's reasoning checked: a right answer scores `correct` only when its
-    reasoning lines are exactly the rules' own (the `digits` style, `reasoning_reward` = 1); a right answer after
+    reasoning lines are exactly the rules' own (the `digits` style); a right answer after
     a wrong line (a miscopied digit that happened not to flip a comparison) scores `other`. Wrong answers keep
     their table score. An action-only reward pays such lucky answers in full, so GRPO reinforces the miscopies that
     make the greedy agent's errors elsewhere; this one pays only the rules' path. Needs the state columns
@@ -197,7 +182,6 @@ def make_verified_action_reward(table: RewardTable | None = None) -> Callable[..
 REWARD_REGISTRY: dict[str, Callable[[RewardTable], Callable[..., list[float]]]] = {
     "action": make_action_reward,
     "format": lambda table: format_reward,
-    "reasoning_digits": lambda table: reasoning_reward,  # the `digits` reasoning style's lines (the tiny recipes)
     "action_verified": make_verified_action_reward,  # the table, right answers only via the rules' lines (digits)
 }
 

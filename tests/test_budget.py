@@ -1,13 +1,11 @@
 """benchmarks/budget.py at micro size: every budget gets SFT, + GRPO and + the same minutes of SFT, one table."""
 
 import json
-import sys
 from pathlib import Path
 
 import pytest
 
 ROOT = Path(__file__).resolve().parents[1]
-sys.path.insert(0, str(ROOT / "benchmarks"))
 
 SFT = ["tiny_hidden_size=32", "tiny_layers=2", "eval_n=16", "curve_every=0", "eval_family_n=8",
        "copy_warmup_steps=2", "copy_warmup_rows=32", "per_device_train_batch_size=16", "max_new_tokens=64",
@@ -19,7 +17,7 @@ GRPO = ["prompt_pool=32", "min_prompts=8", "pass_rate_samples=1", "eval_n=16", "
 
 @pytest.mark.slow
 def test_budget_benchmark_micro(tmp_path, monkeypatch):
-    import budget
+    from benchmarks import budget
 
     monkeypatch.chdir(ROOT)
     out = tmp_path / "budget"
@@ -56,74 +54,12 @@ def test_budget_benchmark_micro(tmp_path, monkeypatch):
     assert json.loads((out / "budget.json").read_text()) == rows and "| 120 |" in (out / "budget.md").read_text()
     with pytest.raises(SystemExit):
         budget.main(["--budgets", "0"])
-    # self-training on the budget's warm-up: the teacher's rows plus the kept self-written ones, each verified
-    import self_train
-
-    st = tmp_path / "self"
-    args = ["--model", str(out / "b60" / "sft"), "--traces", str(out / "b60" / "traces"), "--states",
-            str(out / "states"), "--n", "24", "--start", "0", "--samples", "1", "--batch_size", "8",
-            "--max_new_tokens", "64", "--out", str(st)]
-    stats = self_train.main(args)
-    ds = load_from_disk(str(st))["train"]
-    teacher = load_from_disk(str(out / "b60" / "traces"))["train"]
-    assert stats["rows"] == len(ds) == len(teacher) + stats["kept"] and stats["states"] <= 24
-    assert ds["teacher"].count("self") == stats["kept"] and (st / "spec_range.json").is_file()
-    assert json.loads((st / "manifest.json").read_text())["stage"] == "self_train"
-    assert self_train.main(args)["rows"] == stats["rows"]  # its own earlier output is replaced, not refused
-    # --self_only keeps the self-written rows alone; this micro agent verifies none, so there is nothing to write
-    with pytest.raises(SystemExit, match="kept no verified answer of"):
-        self_train.main([*args[:-1], str(tmp_path / "own"), "--self_only"])
-    assert not (tmp_path / "own").exists()
-    # rounds of it: each round trains the last round's agent on its own verified answers alone, scored held out.
-    # This micro agent verifies nothing, so a round stops with a clear message...
-    import self_train_rounds
-
-    rounds = tmp_path / "rounds"
-    rargs = ["--model", str(out / "b60" / "sft"), "--traces", str(out / "b60" / "traces"), "--states",
-             str(out / "states"), "--rounds", "1", "--n", "24", "--start", "0", "--samples", "1", "--max_steps", "2",
-             "--out", str(rounds), "--sft", "eval_n=16", "eval_family_n=8", "per_device_train_batch_size=8",
-             "max_new_tokens=64", "save_steps=2", "logging_steps=1"]
-    with pytest.raises(SystemExit, match="kept no verified answer of"):
-        self_train_rounds.main(rargs)
-    # ... and with self_train's kept rows standing in for a trained agent's (the rules' own traces of its states),
-    # the round fine-tunes on them, scores the agent and tables it; a rerun resumes
-    import shutil
-
-    from datasets import Dataset, DatasetDict
-
-    from rulealign.teachers import RuleTeacher
-
-    def kept_rows(argv):
-        a = dict(zip(argv[::2], argv[1::2]))
-        pool = load_from_disk(a["--states"])["train"].select(range(int(a["--start"]), int(a["--start"]) + 24))
-        rows = pool.to_list()
-        done = [{**r, "completion": [{"role": "assistant", "content": c}], "teacher": "self", "hinted": False}
-                for r, c in zip(rows, RuleTeacher().traces(rows))]
-        shutil.rmtree(a["--out"], ignore_errors=True)
-        DatasetDict({"train": Dataset.from_dict({k: [r[k] for r in done] for k in teacher.features},
-                                                features=teacher.features)}).save_to_disk(a["--out"])
-        return {"states": 24, "kept": 24}
-
-    monkeypatch.setattr(self_train, "main", lambda argv: kept_rows([x for x in argv if x != "--self_only"]))
-    table = self_train_rounds.main(rargs)
-    assert [r["round"] for r in table] == [0, 1] and table[0]["kept"] is None and table[1]["kept"] == 24
-    assert table[1]["heldout_n"] == 16 and table[1]["n_all"] == 16 + 7 * 8
-    assert table[1]["checkpoint"] == str(rounds / "r1_sft") and (rounds / "r1_sft" / "model.safetensors").is_file()
-    assert json.loads((rounds / "rounds.json").read_text()) == table and (rounds / "rounds.png").is_file()
-    assert "| 1 | 24 → 24 |" in (rounds / "rounds.md").read_text()
-    monkeypatch.setattr(self_train, "main", None)  # a rerun resumes: round 1 is not made again
-    assert self_train_rounds.main(rargs) == table
-    with pytest.raises(SystemExit, match="other settings"):
-        self_train_rounds.main([*rargs, "--learning_rate", "1e-4"])
-    with pytest.raises(SystemExit):
-        self_train_rounds.main([*rargs[:6], "--rounds", "100", "--out", str(tmp_path / "r2")])
-    assert not (tmp_path / "r2").exists()  # refused before anything was made
 
 
 def test_budget_states_do_not_follow_the_budgets_a_run_asks_for():
     import argparse
 
-    import budget
+    from benchmarks import budget
 
     ns = lambda *b, n=None: argparse.Namespace(budgets=list(b), states_n=n)  # noqa: E731
     full = budget.states_n(ns(1000, 5000, 20000, 60000), 1 / 9)
@@ -138,7 +74,7 @@ def test_budget_states_do_not_follow_the_budgets_a_run_asks_for():
 
 
 def test_budget_table_keeps_only_rows_made_with_the_same_settings(tmp_path, capsys):
-    import budget
+    from benchmarks import budget
 
     same, other = {"grpo_steps": 100}, {"grpo_steps": 80}
     rows = [{"budget": 1000, "settings": same}, {"budget": 5000, "settings": same}]
@@ -152,29 +88,3 @@ def test_budget_table_keeps_only_rows_made_with_the_same_settings(tmp_path, caps
     assert json.loads((tmp_path / "budget.1.json").read_text()) == rows and not (tmp_path / "budget.json").exists()
     assert "other settings" in capsys.readouterr().out
     assert budget.earlier_rows(tmp_path / "none", same, [1000]) == []
-
-
-def test_self_train_keeps_only_answers_through_the_rules_lines(tmp_path):
-    """benchmarks/self_train.py's filter: the rules' own trace is kept; an answer after a miscopied digit, a wrong
-    answer and an unparsable one are not."""
-    import re
-
-    import self_train
-    from datasets import load_from_disk
-
-    from rulealign.cli import main as cli
-    from rulealign.rewards import make_verified_action_reward
-    from rulealign.teachers import RuleTeacher
-
-    cli(["states", "--n", "40", "--n_test", "0", "--seed", "3", "--out", str(tmp_path / "s")])
-    rows = load_from_disk(str(tmp_path / "s"))["train"].to_list()
-    good = RuleTeacher().traces(rows)
-    reward = make_verified_action_reward()
-    assert self_train.verified(reward, rows, good).all()
-    # the same answers after a changed digit in the first reasoning line: whatever the action, wrong lines
-    miscopied = [re.sub(r"\d", lambda m: str((int(m.group()) + 1) % 10), g, count=1) for g in good]
-    assert not self_train.verified(reward, rows, miscopied).any()
-    wrong = [g.replace(f"<answer>{g.split('<answer>')[1].split('</answer>')[0]}</answer>", "<answer>9</answer>")
-             for g in good]
-    assert not self_train.verified(reward, rows, wrong).any()
-    assert not self_train.verified(reward, rows, ["no answer"] * len(rows)).any()

@@ -178,7 +178,7 @@ def test_training_longer_still_resumes(tmp_path):
 
 def test_saved_family_decisions_are_reused_only_when_they_score_the_same_states_the_same_way(tmp_path):
     from rulealign.artifacts import write_manifest
-    from rulealign.training import FAMILY_DECISIONS, family_rows, saved_family_decisions
+    from rulealign.heldout import FAMILY_DECISIONS, family_rows, saved_family_decisions
 
     fams = ["hot_setpoints", "unit_F"]
     script = {"prompt_style": "compact", "max_new_tokens": 96, "eval_family_n": 10, "eval_families": fams}

@@ -179,7 +179,7 @@ def test_lagged_sampler_writes_greedy_answers_and_seeded_samples_as_plain_genera
     from transformers import AutoTokenizer, GenerationConfig
     from trl.trainer.utils import pad
 
-    from rulealign.training import LaggedSampler
+    from rulealign.grpo.sampler import LaggedSampler
 
     d = sft_model
     model = AutoModelForCausalLM.from_pretrained(d / "sft").eval()
@@ -382,7 +382,7 @@ def test_length_buckets_sort_rows_by_completion_length_and_trim_each_bucket():
 
 
 def test_merge_identical_rows_scales_each_kept_rows_advantage_by_its_copies():
-    from rulealign.training import merge_identical_rows
+    from rulealign.grpo.rows import merge_identical_rows
 
     p = torch.tensor([[0, 5, 6], [0, 5, 6], [7, 5, 6], [0, 5, 6]])
     batch = {"prompt_ids": p, "prompt_mask": (p != 0).long(),
@@ -519,7 +519,7 @@ def test_skip_zero_advantage_refuses_the_trl_settings_where_it_would_change_the_
 
 
 def test_round_sampler_draws_each_rounds_chunks_from_its_own_block_in_shuffled_passes():
-    from rulealign.training import RoundSampler
+    from rulealign.grpo.sampler import RoundSampler
 
     s = RoundSampler(list(range(30)), pool=10, steps=5, mini_repeat_count=2, batch_size=4, repeat_count=1,
                      steps_per_chunk=1, seed=3)
@@ -601,26 +601,6 @@ def test_sampler_reuse_or_greedy_first_without_a_lagged_sampler_is_an_error_nami
     for name in ("sampler_reuse", "sampler_greedy_first", "sampler_ratio", "sampler_fresh_pool"):
         with pytest.raises(ValueError, match=f"{name}=true needs a lagged sampler; allowed: sampler_refresh_steps"):
             GRPOScriptArguments(**{name: True})
-
-
-def test_fixed_rows_completion_ids_are_the_sft_tokens_of_the_completion_through_its_end_of_turn(sft_model):
-    import sys
-    from pathlib import Path
-
-    from transformers import AutoTokenizer
-
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "benchmarks"))
-    from grpo_fixed_rows import completion_ids
-
-    tok = AutoTokenizer.from_pretrained(sft_model / "sft")
-    prompt = [{"role": "user", "content": "T=+014.8 lo=+000.1 hi=+005.1 slo=-007.8 shi=+013.0 prev=0 unit=pxA"}]
-    text = "<think>\nshi ++ 11 43 > yes safety_high\n</think>\n<answer>-2pxA</answer>"
-    ids = completion_ids(tok, prompt, [{"role": "assistant", "content": text}], [tok.eos_token_id])
-    head = tok.apply_chat_template(prompt, add_generation_prompt=True, tokenize=False)
-    full = tok(head + text + tok.eos_token, add_special_tokens=False)["input_ids"]
-    assert ids[-1] == tok.eos_token_id and ids.count(tok.eos_token_id) == 1
-    assert tok.decode(ids) == text + tok.eos_token
-    assert full[-len(ids):] == ids
 
 
 def test_sampler_refresh_steps_outside_its_values_is_an_error_naming_it():

@@ -163,7 +163,7 @@ def test_cpu_logits_loss_equals_trl_fused_lm_head(tiny, hinted_traces, tmp_path,
     from trl import SFTTrainer
 
     from rulealign.models import load_tokenizer
-    from rulealign.training import sft_trainer
+    from rulealign.sft_trainer import sft_trainer
 
     ds = hinted_traces
     tok = load_tokenizer(str(tiny))
@@ -196,7 +196,7 @@ def test_batch_rebalance_micro_batches_take_the_step_one_batch_takes(tiny, hinte
     micro-batches (less padding). With the loss divided by the whole step's completion tokens the step is the one
     a single batch of the same rows takes: same loss, same updated weights; and the micro-batches pad less."""
     from rulealign.models import load_tokenizer
-    from rulealign.training import sft_trainer
+    from rulealign.sft_trainer import sft_trainer
 
     ds = hinted_traces.select(range(24))
     # 24 rows: one optimizer step holds every row, in both arms

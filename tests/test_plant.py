@@ -81,3 +81,19 @@ def test_gym_env():
     env.reset(seed=1)
     with pytest.raises(ValueError, match="allowed"):
         env.unwrapped.step(3)
+
+
+def test_gym_env_observation_space_covers_the_declared_temperature_range():
+    """A zone at the top or bottom of the declared T range (and every threshold of a supported spec) is observed as
+    it is, not clipped to the space's edge."""
+    from rulealign.spec import SUPPORTED_RANGE
+
+    env = gym.make("rulealign/ThermalZone-v0", steps=5).unwrapped
+    env.reset(seed=0)
+    for T in SUPPORTED_RANGE.T:
+        env.T = T
+        obs = env._obs()
+        assert obs[0] == np.float32(T) and env.observation_space.contains(obs)
+    lo, hi = env.observation_space.low[:7], env.observation_space.high[:7]
+    assert (lo <= SUPPORTED_RANGE.T[0] - SUPPORTED_RANGE.margin_max).all()
+    assert (hi >= SUPPORTED_RANGE.T[1] + SUPPORTED_RANGE.margin_max).all()

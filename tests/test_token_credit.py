@@ -3,9 +3,10 @@
 import pytest
 import torch
 
+from rulealign.grpo.rows import fit_advantages, rule_divergence, token_at
 from rulealign.states import draw_units, mixed_states, states_to_columns
 from rulealign.teachers import RuleTeacher
-from rulealign.training import credit_advantages, fit_advantages, rule_divergence, token_at
+from rulealign.training import credit_advantages
 
 
 @pytest.fixture(scope="module")

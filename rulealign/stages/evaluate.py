@@ -105,16 +105,7 @@ class EvalConfig:
         "help": "Run protocol (i), the starts and protocol (iii) of a controller in one lockstep pool (one batched "
                 "call per step and attempt for all). Records and metrics stay per protocol, except latency, which "
                 "is that of the shared, larger calls. Saves wall time wherever a call has a per-call overhead (a GPU; "
-                "on the 2-core CPU too: 363 -> 252 s for the demo agent's closed-loop runs side by side, "
-                "benchmarks/lockstep_pool.py). The latency per step it reports is the pooled call's."})
-    workers: int = field(default=1, metadata={
-        "help": "Processes that share each model controller's closed-loop runs (protocol (i), the starts, protocol "
-                "(iii), tclab): every run's episodes split into this many contiguous shards, each decided by a "
-                "worker with its own copy of the agent and cpu_count // workers torch threads, the records merged "
-                "back in the one-process order. Greedy decisions are those of one process; sampled retries "
-                "(retry_temperature > 0) and the rule teacher's hint wording draw per shard, and latency_s / "
-                "batch_size are the shard's calls'. The static runs (protocol (ii), the families, the reprompt "
-                "comparison) stay in this process. 1: none."})
+                "on the 2-core CPU too, docs/results.md). The latency per step it reports is the pooled call's."})
     overwrite: bool = field(default=False, metadata={"help": "Rerun finished runs."})
 
     def __post_init__(self) -> None:
@@ -142,12 +133,6 @@ class EvalConfig:
             raise ValueError(f"reprompt_compare_temperatures {self.reprompt_compare_temperatures}; allowed: >= 0")
         if self.episodes < 1 or self.steps < 1 or self.benchmark_states < 1:
             raise ValueError("episodes, steps and benchmark_states must be integers >= 1")
-        if not isinstance(self.workers, int) or self.workers < 1:
-            raise ValueError(f"workers={self.workers!r}; allowed: an integer >= 1 (1: the closed loops in this "
-                             "process)")
-        if self.workers > 1 and any(c.partition("@")[0].startswith("vllm:") for c in self.controllers):
-            raise ValueError("workers > 1 with a 'vllm:' controller: each worker would start its own vLLM engine on "
-                             "the same GPU; allowed: workers 1 with vllm controllers")
         if self.tclab_episodes < 1 or self.tclab_steps < 1:
             raise ValueError(f"tclab_episodes={self.tclab_episodes}, tclab_steps={self.tclab_steps}; allowed: "
                              "integers >= 1")
@@ -228,8 +213,8 @@ def _generalization_records(spec: str, agent: Any, loop_cfg: LoopConfig, repromp
     own stage saved its decisions on these very states, scored the same way, is not asked again (with
     decision_cache): its records are built from those decisions, marked cached."""
     from ..data import load_eval_set
+    from ..heldout import FAMILY_DECISIONS, saved_family_decisions
     from ..records import step_record
-    from ..training import FAMILY_DECISIONS, saved_family_decisions
 
     saved = None
     if Path(spec).is_dir() and cfg.decision_cache:
@@ -314,8 +299,6 @@ def run_evaluate(cfg: EvalConfig) -> Path:
                                              "retry_temperature",
                                              "prompt_style", "max_new_tokens", "band", "safety_margin",
                                              "decision_cache", "lockstep_pool")}}
-            if cfg.workers > 1 and spec != "hrbc" and run not in STATIC_RUNS:
-                key["cfg"]["workers"] = cfg.workers  # the shard's calls set latency_s and batch_size
             if run == "tclab":
                 key["cfg"].update({k: getattr(cfg, k) for k in ("tclab_episodes", "tclab_steps", "tclab_sample_time",
                                                                 "tclab_heater_step")})
@@ -325,11 +308,7 @@ def run_evaluate(cfg: EvalConfig) -> Path:
             todo.append((run, opts, folder, key))
         reprompts: dict[str, Any] = {}  # one reprompt agent per kind, shared by the runs (and their batched calls)
         pooled = []
-        sharded = cfg.workers > 1 and spec != "hrbc"
         for run, opts, folder, key in todo:
-            if run not in STATIC_RUNS and sharded:
-                pooled.append((run, opts, folder, key, None))  # built by each worker
-                continue
             loop_cfg = _loop_cfg(opts, cfg)
             if agent is None:
                 agent = make_agent(spec, cfg)
@@ -366,18 +345,11 @@ def run_evaluate(cfg: EvalConfig) -> Path:
         # else each run is its own lockstep batch
         for group in ([pooled] if cfg.lockstep_pool else [[p] for p in pooled]) if pooled else []:
             t0 = time.perf_counter()
-            if sharded:
-                results, outside = sharded_closed_loops(cfg, spec, [(p[0], p[1]) for p in group])
-            else:
-                results = run_closed_loops([p[4] for p in group], agent, seed=cfg.seed)
-                outside = _take_outside(agent)
+            results = run_closed_loops([p[4] for p in group], agent, seed=cfg.seed)
+            outside = _take_outside(agent)
             wall = time.perf_counter() - t0
             pool = {"lockstep_pool": [p[0] for p in group]} if len(group) > 1 else {}
-            if sharded:
-                pool["workers"] = cfg.workers
             for (run, opts, folder, key, lr), records in zip(group, results):
-                if lr is None:
-                    lr = _loop_run(run, opts, cfg, _loop_cfg(opts, cfg), None)  # its scenarios, for HRBC
                 hrbc = _hrbc_reference(lr.scenarios, list(lr.scenario_sets), cfg,
                                        cfg.tclab_plant() if run == "tclab" else None)
                 _finish_run(outside, folder, key, records, spec, name, run, opts, hrbc, wall, pool)
@@ -414,75 +386,6 @@ def _take_outside(agent: Any) -> dict[str, int]:
 def _loop_cfg(opts: dict[str, Any], cfg: EvalConfig) -> LoopConfig:
     return LoopConfig(n_max=opts.get("n_max", cfg.n_max), validator=opts["validator"], fallback=opts["fallback"],
                       retry_temperature=cfg.retry_temperature)
-
-
-def shard_bounds(n: int, shards: int) -> list[tuple[int, int]]:
-    """Contiguous [start, end) episode ranges of `shards` near-equal shards of n episodes (empty ones dropped)."""
-    cuts = np.linspace(0, n, shards + 1).round().astype(int)
-    return [(int(a), int(b)) for a, b in zip(cuts[:-1], cuts[1:]) if b > a]
-
-
-def closed_loop_shard(cfg: EvalConfig, spec: str, runs: list[tuple[str, dict[str, Any]]], shard: int, shards: int,
-                      threads: int | None = None, progress: bool = False
-                      ) -> tuple[list[list[dict[str, Any]]], dict[str, int]]:
-    """Shard `shard` of `shards` of one lockstep pool of closed-loop runs (names and options as run_evaluate
-    builds them): each run's episodes [start, end) of `shard_bounds`, decided by a fresh copy of the agent, the
-    records' episode numbers those of the whole run. Returns the records per run and the agent's count of
-    decisions outside its spec range. A worker process's job (`sharded_closed_loops`)."""
-    if threads:
-        import torch
-
-        torch.set_num_threads(int(threads))
-    agent = make_agent(spec, cfg)
-    reprompts: dict[str, Any] = {}
-    loop_runs, offsets = [], []
-    for run, opts in runs:
-        if opts["reprompt"] not in reprompts:
-            reprompts[opts["reprompt"]] = make_reprompt(opts["reprompt"], cfg.device, cfg.batch_size)
-        lr = _loop_run(run, opts, cfg, _loop_cfg(opts, cfg), reprompts[opts["reprompt"]])
-        bounds = shard_bounds(len(lr.scenarios), shards)
-        a, b = bounds[shard] if shard < len(bounds) else (0, 0)
-        sets = lr.scenario_sets
-        lr.scenarios = lr.scenarios.subset(np.arange(a, b))
-        if sets is not None and not isinstance(sets, str):
-            lr.scenario_sets = list(sets)[a:b]
-        loop_runs.append(lr)
-        offsets.append(a)
-    keep = [q for q, lr in enumerate(loop_runs) if len(lr.scenarios)]
-    done = run_closed_loops([loop_runs[q] for q in keep], agent, seed=cfg.seed, progress=progress) if keep else []
-    results: list[list[dict[str, Any]]] = [[] for _ in runs]
-    for q, records in zip(keep, done):
-        for r in records:
-            r["episode"] += offsets[q]
-        results[q] = records
-    return results, _take_outside(agent)
-
-
-def sharded_closed_loops(cfg: EvalConfig, spec: str, runs: list[tuple[str, dict[str, Any]]]
-                         ) -> tuple[list[list[dict[str, Any]]], dict[str, int]]:
-    """One lockstep pool of closed-loop runs split over cfg.workers processes (`closed_loop_shard`), each with
-    cpu_count // workers torch threads; the records merged in the one-process order (by step, then episode). The
-    first worker shows the progress bar. A worker that fails raises here: nothing is saved for the pool."""
-    import multiprocessing as mp
-    import os
-    from concurrent.futures import ProcessPoolExecutor
-
-    threads = max(1, (os.cpu_count() or 1) // cfg.workers)
-    # spawn: a fresh interpreter per worker (a fork would copy this process's torch thread pools and open files)
-    with ProcessPoolExecutor(cfg.workers, mp_context=mp.get_context("spawn")) as ex:
-        futs = [ex.submit(closed_loop_shard, cfg, spec, runs, k, cfg.workers, threads, k == 0)
-                for k in range(cfg.workers)]
-        shards = [f.result() for f in futs]
-    merged = []
-    for q in range(len(runs)):
-        recs = [r for part, _ in shards for r in part[q]]
-        recs.sort(key=lambda r: (r["step"], r["episode"]))
-        merged.append(recs)
-    outside: dict[str, int] = {}
-    for _, out in shards:
-        for k, v in out.items():
-            outside[k] = outside.get(k, 0) + v
-    return merged, outside
 
 
 def _finish_run(outside: dict[str, Any], folder: Path, key: Any, records: list[dict[str, Any]], spec: str, name: str,

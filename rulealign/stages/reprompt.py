@@ -23,7 +23,8 @@ from ..reprompting import (
     hint_quality,
     save_comparison,
 )
-from ..training import sft_trainer, train_resumable, trainer_stage_start
+from ..sft_trainer import sft_trainer
+from ..training import train_resumable, trainer_stage_start
 
 logger = logging.getLogger(__name__)
 

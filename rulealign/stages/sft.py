@@ -12,21 +12,17 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from ..spec import copy_spec_range
-from ..training import (
-    ensure_tiny_model,
+from ..heldout import (
     evaluate_families,
     evaluate_heldout,
     format_families,
     heldout_rows,
     learning_curve_callback,
-    release_model,
-    resume_checkpoint,
-    sft_trainer,
-    train_resumable,
-    trainer_stage_start,
     write_heldout,
 )
+from ..sft_trainer import sft_trainer
+from ..spec import copy_spec_range
+from ..training import ensure_tiny_model, release_model, resume_checkpoint, train_resumable, trainer_stage_start
 
 logger = logging.getLogger(__name__)
 
