@@ -26,8 +26,8 @@ def expected_errors() -> tuple[type[BaseException], ...]:
     Anything else is a bug and keeps its traceback."""
     import yaml
 
+    from .api_teacher import TeacherError
     from .artifacts import ArtifactPathError
-    from .teachers import TeacherError
 
     return (ValueError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError, yaml.YAMLError,
             UnicodeDecodeError, ArtifactPathError, TeacherError)

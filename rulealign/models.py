@@ -62,8 +62,9 @@ class TinyModelConfig:
 
 def task_corpus(n_states: int = 4000, seed: int = 0) -> list[str]:
     """Text the pipeline writes: prompts in both styles and units, digit and word reasoning, hints."""
+    from .api_teacher import AUDITOR_SYSTEM
     from .states import sample_states, states_to_columns
-    from .teachers import _HINT_TEMPLATES, AUDITOR_SYSTEM, RuleTeacher
+    from .teachers import _HINT_TEMPLATES, RuleTeacher
     from .text import FULL_SYSTEM, action_texts
 
     arr = sample_states(n_states, seed, "train")

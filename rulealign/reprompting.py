@@ -132,7 +132,8 @@ def hint_quality(agent: ModelRepromptAgent, failures: list[dict[str, Any]]) -> d
 
 def make_reprompt(spec: str, device: str | None = None, batch_size: int = 256) -> Any:
     """A reprompt agent by name: 'rule', 'empty', 'none' (no retry), 'api', or a checkpoint path."""
-    from .teachers import APITeacher, APITeacherConfig, RuleTeacher
+    from .api_teacher import APITeacher, APITeacherConfig
+    from .teachers import RuleTeacher
 
     if spec == "rule":
         return TeacherRepromptAgent(RuleTeacher())

@@ -21,24 +21,17 @@ Reasoning styles:
 
 from __future__ import annotations
 
-import hashlib
-import json
 import logging
-import os
 import re
-import threading
-import time
 from collections.abc import Sequence
-from concurrent.futures import ThreadPoolExecutor
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 from typing import Any, Protocol
 
 import numpy as np
 
 from .rules import RULES
 from .states import draw_units, expert_of, state_of
-from .text import HINT_PREFIX, action_text, fmt_plain, render_prompt
+from .text import HINT_PREFIX, action_text, fmt_plain
 
 logger = logging.getLogger(__name__)
 REASONING_STYLES = ("digits", "words", "brief")
@@ -318,215 +311,13 @@ class RuleTeacher:
         return [self.hint(f, int(v)) for f, v in zip(failures, variants)]
 
 
-# --------------------------------------------------------------------------------------------
-# OpenAI-compatible API teacher
-# --------------------------------------------------------------------------------------------
-AUDITOR_SYSTEM = (
-    "You are a Logic Auditor for a rule-based thermal controller. You see a state, the rules in priority "
-    "order, and an action agent's wrong reasoning and answer. Write ONE short corrective hint that starts "
-    "with 'Wait...', points at the boundary or rule the agent overlooked, and never states the correct "
-    "action or says what the answer is."
-)
-
-
-API_TRACE_STYLES = ("model", "brief")
-BRIEF_INSTRUCTION = (
-    "\nInside <think> </think> write one line only: T=<T>: then each threshold in rule order with its comparison "
-    "and yes/no, stopping at the rule that decides, e.g. `T=16.4: >=25.6 no, <=15.6 no, >22.6 no, <18.6 yes -> "
-    "lower_band` (inside the band: `-> in band, previous +Q -> latch_heat`).")
-
-
-@dataclass
-class APITeacherConfig:
-    base_url: str = field(default="https://api.deepseek.com", metadata={"help": "OpenAI-compatible endpoint."})
-    model: str = field(default="deepseek-reasoner", metadata={"help": "Model name at the endpoint."})
-    api_key_env: str = field(default="DEEPSEEK_API_KEY", metadata={"help": "Env var holding the API key."})
-    max_concurrency: int = field(default=8, metadata={"help": "Requests in flight at once."})
-    timeout_s: float = field(default=120.0, metadata={"help": "Per-request timeout."})
-    max_retries: int = field(default=5, metadata={"help": "Retries per request (exponential backoff)."})
-    backoff_s: float = field(default=1.0, metadata={"help": "First backoff; doubles each retry."})
-    temperature: float = field(default=0.6, metadata={"help": "Sampling temperature."})
-    max_tokens: int = field(default=2048, metadata={"help": "Completion budget per request."})
-    cache: str = field(default="runs/teacher_cache.jsonl", metadata={"help": "Append-only request cache."})
-    trace_style: str = field(default="model", metadata={
-        "help": "'model': the teacher reasons its own way (a reasoning model's chain of thought becomes the <think> "
-                "part: long); 'brief': the teacher is told to write the `brief` format inside <think> (about 47 "
-                "Qwen2.5 tokens a decision) and a reasoning model's separate chain of thought is dropped."})
-
-    def __post_init__(self) -> None:
-        if self.trace_style not in API_TRACE_STYLES:
-            raise ValueError(f"trace_style={self.trace_style!r}; allowed: {list(API_TRACE_STYLES)}")
-        if self.max_concurrency < 1 or self.max_retries < 0 or self.timeout_s <= 0:
-            raise ValueError(f"APITeacherConfig: max_concurrency={self.max_concurrency} (>= 1), max_retries="
-                             f"{self.max_retries} (>= 0), timeout_s={self.timeout_s} (> 0)")
-
-
-class TeacherError(RuntimeError):
-    """The teacher cannot answer (authentication refused, or fewer answers than asked)."""
-
-
-class RequestCache:
-    """Append-only JSONL cache: one line per finished request, keyed by the hash of the request body.
-
-    A line is written (and flushed, fsync'd) as soon as its answer arrives, so a killed run loses at
-    most the requests in flight. A torn last line (a kill mid-write) is cut off on open, so the next
-    record starts on a line of its own.
-    """
-
-    def __init__(self, path: str | Path) -> None:
-        self.path = Path(path)
-        self.path.parent.mkdir(parents=True, exist_ok=True)
-        self._lock = threading.Lock()
-        self._data: dict[str, Any] = {}
-        if self.path.exists():
-            raw = self.path.read_bytes()
-            if raw and not raw.endswith(b"\n"):  # torn tail: keep every complete line, drop the partial one
-                keep = raw[: raw.rfind(b"\n") + 1]
-                with open(self.path, "r+b") as f:
-                    f.truncate(len(keep))
-                logger.warning("RequestCache: %s ended in a partial line (an interrupted write); removed it",
-                               self.path)
-            for line in self.path.read_text().splitlines():
-                try:
-                    rec = json.loads(line)
-                    self._data[rec["key"]] = rec["response"]
-                except (json.JSONDecodeError, KeyError, TypeError):
-                    continue
-
-    @staticmethod
-    def key(request: dict[str, Any]) -> str:
-        return hashlib.sha256(json.dumps(request, sort_keys=True).encode()).hexdigest()
-
-    def get(self, key: str) -> Any:
-        return self._data.get(key)
-
-    def __contains__(self, key: str) -> bool:
-        return key in self._data
-
-    def __len__(self) -> int:
-        return len(self._data)
-
-    def put(self, key: str, response: Any) -> None:
-        with self._lock:
-            self._data[key] = response
-            with open(self.path, "a") as f:
-                f.write(json.dumps({"key": key, "response": response}) + "\n")
-                f.flush()
-                os.fsync(f.fileno())
-
-
-class APITeacher:
-    """A teacher behind an OpenAI-compatible chat endpoint. The API key is read from the environment
-    variable the config names and is never logged or cached."""
-
-    name = "api"
-
-    def __init__(self, cfg: APITeacherConfig, client: Any = None) -> None:
-        self.cfg = cfg
-        self.cache = RequestCache(cfg.cache)
-        if client is None:
-            from openai import OpenAI
-
-            key = os.environ.get(cfg.api_key_env)
-            if not key:
-                raise RuntimeError(f"APITeacher: set the environment variable {cfg.api_key_env} to the API key "
-                                   f"for {cfg.base_url} (api_key_env names it)")
-            client = OpenAI(base_url=cfg.base_url, api_key=key, timeout=cfg.timeout_s, max_retries=0)
-        self.client = client
-        self.requests_sent = 0
-        self._refused: TeacherError | None = None  # set on 401/403: nothing more is sent
-
-    def _request(self, messages: list[dict[str, str]]) -> dict[str, Any]:
-        return {"model": self.cfg.model, "messages": messages, "temperature": self.cfg.temperature,
-                "max_tokens": self.cfg.max_tokens}
-
-    def _call(self, request: dict[str, Any]) -> dict[str, str] | None:
-        key = RequestCache.key(request)
-        if key in self.cache:
-            return self.cache.get(key)
-        if self._refused is not None:
-            raise self._refused
-        delay = self.cfg.backoff_s
-        for attempt in range(self.cfg.max_retries + 1):
-            try:
-                self.requests_sent += 1
-                resp = self.client.chat.completions.create(**request)
-                msg = resp.choices[0].message
-                out = {"content": msg.content or "", "reasoning": getattr(msg, "reasoning_content", None) or ""}
-                if not out["content"].strip():
-                    raise ValueError("empty answer (null content)")  # never cached: a rerun asks again
-                self.cache.put(key, out)
-                return out
-            except Exception as e:  # noqa: BLE001  (network errors, rate limits, 5xx, bad bodies: retried)
-                status = getattr(e, "status_code", None) or getattr(getattr(e, "response", None), "status_code", None)
-                if status in (401, 403):  # a wrong key or no access: retrying cannot help
-                    self._refused = TeacherError(
-                        f"APITeacher: {self.cfg.base_url} refused the request (HTTP {status}); check the key in "
-                        f"${self.cfg.api_key_env} and access to model {self.cfg.model!r}")
-                    raise self._refused from None
-                if attempt == self.cfg.max_retries:
-                    logger.warning("APITeacher: request failed after %d tries: %s", attempt + 1, type(e).__name__)
-                    return None
-                time.sleep(delay)
-                delay *= 2
-        return None
-
-    def _map(self, requests: list[dict[str, Any]]) -> list[dict[str, str] | None]:
-        """Each distinct request is sent at most once (identical states share one answer)."""
-        from tqdm.auto import tqdm
-
-        keys = [RequestCache.key(r) for r in requests]
-        unique = dict(zip(keys, requests))
-        with ThreadPoolExecutor(self.cfg.max_concurrency) as pool:
-            answers = list(tqdm(pool.map(self._call, unique.values()), total=len(unique),
-                                desc=f"teacher {self.cfg.model}", disable=len(unique) < 50))
-        by_key = dict(zip(unique, answers))
-        return [by_key[k] for k in keys]
-
-    def traces(self, rows: Sequence[dict[str, Any]], seed: int = 0) -> list[str | None]:
-        reqs = []
-        for r in rows:
-            s = state_of(r)
-            msgs = render_prompt(s["T"], s["T_low"], s["T_high"], s["T_safe_low"], s["T_safe_high"], s["a_prev"],
-                                 r.get("unit", "Q"), "full")
-            if self.cfg.trace_style == "brief":
-                msgs[0] = {**msgs[0], "content": msgs[0]["content"] + BRIEF_INSTRUCTION}
-            reqs.append(self._request(msgs))
-        out = []
-        for r in self._map(reqs):
-            if r is None:
-                out.append(None)
-                continue
-            content, reasoning = r["content"].strip(), r["reasoning"].strip()
-            if self.cfg.trace_style == "brief":
-                reasoning = ""  # the brief line inside the answer is the trace; the model's own thinking is not
-            if reasoning and "<think>" not in content:  # reasoning models return the chain of thought apart
-                content = f"<think>\n{reasoning}\n</think>\n{content}"
-            out.append(content)
-        return out
-
-    def hints(self, failures: Sequence[dict[str, Any]], seed: int = 0) -> list[str | None]:
-        reqs = []
-        for f in failures:
-            s = state_of(f)
-            unit = f.get("unit", "Q")
-            state = render_prompt(s["T"], s["T_low"], s["T_high"], s["T_safe_low"], s["T_safe_high"], s["a_prev"],
-                                  unit, "full")
-            user = (f"{state[0]['content']}\n\n{state[1]['content']}\n\nAgent's completion:\n{f.get('completion', '')}"
-                    f"\n\nWrite the hint.")
-            reqs.append(self._request([{"role": "system", "content": AUDITOR_SYSTEM},
-                                       {"role": "user", "content": user}]))
-        out = []
-        for r in self._map(reqs):
-            h = (r or {}).get("content", "").strip() if r else None
-            out.append(h or None)
-        return out
-
-
-def make_teacher(kind: str, style: str = "digits", api: APITeacherConfig | None = None) -> Teacher:
+def make_teacher(kind: str, style: str = "digits", api: Any = None) -> Teacher:
+    """`api`: an `api_teacher.APITeacherConfig` (kind 'api'; its defaults when None)."""
     if kind == "rule":
         return RuleTeacher(style=style)
     if kind == "api":
+        from .api_teacher import APITeacher, APITeacherConfig
+
         return APITeacher(api or APITeacherConfig())
     raise ValueError(f"teacher={kind!r}; allowed: ['rule', 'api']")
 

@@ -4,9 +4,10 @@ import pytest
 import torch
 import transformers
 from transformers import AutoModelForCausalLM
-from trl import GRPOConfig, ModelConfig, SFTConfig
+from trl import ModelConfig, SFTConfig
 
 from rulealign.cli import main
+from rulealign.grpo import RuleGRPOConfig
 from rulealign.models import TinyModelConfig, build_tiny_model
 from rulealign.rewards import CASES
 from rulealign.stages.grpo import GRPOScriptArguments, run_grpo
@@ -34,7 +35,7 @@ def grpo_args(out, **kw):
                 per_device_train_batch_size=16, max_completion_length=96, temperature=1.2, learning_rate=1e-3,
                 beta=0.0, max_steps=2, logging_steps=1, report_to="none", save_strategy="no", disable_tqdm=True)
     base.update(kw)
-    return GRPOConfig(**base)
+    return RuleGRPOConfig(**base)
 
 
 def test_two_grpo_steps_change_parameters_and_log_case_shares(sft_model):
@@ -93,62 +94,29 @@ def test_grpo_wandb_offline(sft_model, monkeypatch, tmp_path):
     assert runs and any(p.suffix == ".wandb" for p in runs[0].iterdir())
 
 
-def test_rule_prefix_credit_trains_on_per_token_advantages_from_the_rules_trace(sft_model, monkeypatch):
-    import rulealign.training as training
-    from rulealign.teachers import RuleTeacher
+def test_verified_bonus_adds_the_bonus_to_the_rules_own_traces(sft_model, monkeypatch):
+    import rulealign.grpo.trainer as training
 
-    calls, real_div, real_credit = [], training.rule_divergence, training.credit_advantages
-    texts = []
-    monkeypatch.setattr(training, "rule_divergence", lambda c, e: texts.append((c, e)) or real_div(c, e))
-    monkeypatch.setattr(training, "credit_advantages", lambda a, n, div, mode, bonus: calls.append(
-        (a.clone(), div, real_credit(a, n, div, mode, bonus))) or calls[-1][2])
-    d = sft_model
-    before = {k: v.clone() for k, v in AutoModelForCausalLM.from_pretrained(d / "sft").state_dict().items()}
-    script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
-                                 pass_rate_filter=False, prompt_pool=32, token_credit="rule_prefix")
-    run_grpo(script, grpo_args(d / "grpo_credit", max_steps=2), ModelConfig(model_name_or_path=str(d / "sft"),
-                                                                           dtype="float32"))
-    assert len(calls) == 2 and len(texts) == 32  # one generation batch of 16 a step
-    rules = {RuleTeacher("digits").trace(r) for r in _pool_rows(d)}
-    assert {e for _, e in texts} <= rules  # each completion is checked against its own state's rules' trace
-    for adv, div, out in calls:
-        assert out.shape[0] == len(div) == adv.shape[0] == 16 and out.dim() == 2
-        for a, j, row in zip(adv, div, out):
-            if j is None:
-                assert torch.all(row == a)
-            else:
-                assert torch.all(row[:j] == a.clamp(min=0)) and torch.all(row[j:] == a.clamp(max=0))
-    assert any(j is not None for _, div, _ in calls for j in div)  # a tiny model leaves the trace somewhere
-    after = AutoModelForCausalLM.from_pretrained(d / "grpo_credit").state_dict()
-    assert any(not torch.equal(before[k], after[k]) for k in before)
-    logs = [h for h in json.loads((d / "grpo_credit" / "manifest.json").read_text())["log_history"]
-            if "credit/off_trace" in h]
-    assert len(logs) == 2 and all(0.0 < h["credit/off_trace"] <= 1.0 for h in logs)
-
-
-def test_verified_bonus_with_sequence_credit_adds_the_bonus_to_the_rules_own_traces(sft_model, monkeypatch):
-    import rulealign.training as training
-
-    calls, real_credit = [], training.credit_advantages
-    monkeypatch.setattr(training, "credit_advantages", lambda a, n, div, mode, bonus: calls.append(
-        (a.clone(), div, mode, bonus, real_credit(a, n, div, mode, bonus))) or calls[-1][-1])
+    calls, real_credit = [], training.verified_advantages
+    monkeypatch.setattr(training, "verified_advantages", lambda a, n, div, bonus: calls.append(
+        (a.clone(), div, bonus, real_credit(a, n, div, bonus))) or calls[-1][-1])
     d = sft_model
     script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
-                                 pass_rate_filter=False, prompt_pool=32, verified_bonus=0.7)
+                                 pass_rate_filter=False, prompt_pool=32)
     # a generation batch of 32 cut into two steps of 16: trl trims each step's padding columns, the (B, T)
-    # advantages with them (a crash before session 21)
-    run_grpo(script, grpo_args(d / "grpo_bonus", max_steps=2, generation_batch_size=32),
+    # advantages with them
+    run_grpo(script, grpo_args(d / "grpo_bonus", verified_bonus=0.7, max_steps=2, generation_batch_size=32),
              ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
     assert len(calls) == 1  # one generation for the two steps
-    adv, div, mode, bonus, out = calls[0]
+    adv, div, bonus, out = calls[0]
     assert adv.shape[0] == len(div) == 32
-    assert (mode, bonus) == ("sequence", 0.7)
+    assert bonus == 0.7
     for a, j, row in zip(adv, div, out):
         assert torch.allclose(row, torch.full_like(row, float(a) + (0.7 if j is None else 0.0)))
 
 
 def test_lagged_sampler_samples_from_a_snapshot_refreshed_every_k_steps(sft_model, monkeypatch):
-    import rulealign.training as training
+    import rulealign.grpo.trainer as training
 
     seen, real_call = [], training.LaggedSampler.__call__
 
@@ -165,8 +133,8 @@ def test_lagged_sampler_samples_from_a_snapshot_refreshed_every_k_steps(sft_mode
     monkeypatch.setattr(training.LaggedSampler, "__call__", spy)
     d = sft_model
     script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
-                                 pass_rate_filter=False, prompt_pool=32, sampler_refresh_steps=2)
-    run_grpo(script, grpo_args(d / "grpo_lagged", max_steps=4),
+                                 pass_rate_filter=False, prompt_pool=32)
+    run_grpo(script, grpo_args(d / "grpo_lagged", sampler_refresh_steps=2, max_steps=4),
              ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
     # step 0: the input checkpoint; step 1: the policy has moved, the sampler has not; step 2: refreshed
     assert seen == [(0, 0, True), (1, 0, False), (2, 2, True), (3, 2, False)]
@@ -216,7 +184,7 @@ def test_lagged_sampler_writes_greedy_answers_and_seeded_samples_as_plain_genera
 def test_reusing_sampler_writes_each_prompts_group_once_a_round_greedy_answer_first(sft_model, monkeypatch):
     import json
 
-    import rulealign.training as training
+    import rulealign.grpo.trainer as training
 
     calls, real_call = [], training.LaggedSampler.__call__
 
@@ -230,10 +198,10 @@ def test_reusing_sampler_writes_each_prompts_group_once_a_round_greedy_answer_fi
     monkeypatch.setattr(training.LaggedSampler, "__call__", spy)
     d = sft_model
     script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
-                                 pass_rate_filter=False, prompt_pool=8, sampler_refresh_steps=4, sampler_reuse=True,
-                                 sampler_greedy_first=True)
+                                 pass_rate_filter=False, prompt_pool=8)
     # 4 prompts (2 completions each) a step over a pool of 8: a round of 4 steps is two passes over the pool
-    run_grpo(script, grpo_args(d / "grpo_reuse", max_steps=8, num_generations=2, per_device_train_batch_size=8),
+    run_grpo(script, grpo_args(d / "grpo_reuse", sampler_refresh_steps=4, sampler_reuse=True, sampler_greedy_first=True,
+                               max_steps=8, num_generations=2, per_device_train_batch_size=8),
              ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
     assert [c[0] for c in calls] == list(range(8))
     for first, last in ((0, 4), (4, 8)):  # each round: every prompt's group written once, served alike twice
@@ -258,7 +226,7 @@ def logps_of(trainer, model, out):
 
 
 def test_sampler_ratio_gives_trl_the_samplers_log_probs_equal_to_the_policys_at_each_refresh(sft_model, monkeypatch):
-    import rulealign.training as training
+    import rulealign.grpo.trainer as training
 
     seen, real = [], training.sampler_logps
 
@@ -273,18 +241,18 @@ def test_sampler_ratio_gives_trl_the_samplers_log_probs_equal_to_the_policys_at_
     monkeypatch.setattr(training, "sampler_logps", spy)
     d = sft_model
     script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
-                                 pass_rate_filter=False, prompt_pool=32, sampler_refresh_steps=2, sampler_ratio=True)
-    run_grpo(script, grpo_args(d / "grpo_ratio", max_steps=3), ModelConfig(model_name_or_path=str(d / "sft"),
-                                                                          dtype="float32"))
+                                 pass_rate_filter=False, prompt_pool=32)
+    run_grpo(script, grpo_args(d / "grpo_ratio", sampler_refresh_steps=2, sampler_ratio=True, max_steps=3),
+             ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
     # at a refresh the sampler is the policy (ratio 1); one step later the policy has moved, the sampler has not
     assert seen == [(0, True), (1, False), (2, True)]
 
 
-def train_both_ways(d, monkeypatch, cut, flag, **script_kw):
+def train_both_ways(d, monkeypatch, cut, flag, **trainer_kw):
     """Two 3-step GRPO runs from the SFT checkpoint, `flag` off then on, the rest alike (near-greedy samples: most
     groups are one answer twice); `training.<cut>` spied on: (rows in, rows out) of each batch it cut, and each
     run's trained weights."""
-    import rulealign.training as training
+    import rulealign.grpo.trainer as training
 
     sizes, real = [], getattr(training, cut)
 
@@ -297,10 +265,11 @@ def train_both_ways(d, monkeypatch, cut, flag, **script_kw):
     weights = {}
     for on in (False, True):
         script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
-                                     pass_rate_filter=False, prompt_pool=32, sampler_refresh_steps=2,
-                                     sampler_ratio=True, verified_bonus=1.0, **script_kw, **{flag: on})
+                                     pass_rate_filter=False, prompt_pool=32)
         out = d / f"grpo_{flag}{int(on)}"
-        run_grpo(script, grpo_args(out, max_steps=3, num_generations=2, generation_kwargs={"temperature": 0.1}),
+        run_grpo(script, grpo_args(out, sampler_refresh_steps=2, sampler_ratio=True, verified_bonus=1.0, max_steps=3,
+                                   num_generations=2, generation_kwargs={"temperature": 0.1}, **trainer_kw,
+                                   **{flag: on}),
                  ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
         weights[on] = AutoModelForCausalLM.from_pretrained(out).state_dict()
     return sizes, weights
@@ -330,57 +299,6 @@ def test_merging_identical_rows_trains_the_same_weights_from_fewer_rows(sft_mode
         assert torch.allclose(weights[False][k], weights[True][k], atol=1e-5, rtol=1e-4), k
 
 
-def test_loss_buckets_train_the_same_weights_from_fewer_padded_cells(sft_model, monkeypatch):
-    import rulealign.training as training
-
-    d = sft_model
-    cells, real = [], training.length_buckets
-
-    def spy(inputs, buckets):
-        out = real(inputs, buckets)
-        size = inputs["completion_ids"].size(0)
-        cells.append((size * (inputs["prompt_ids"].size(1) + inputs["completion_ids"].size(1)),
-                      sum(p["completion_ids"].size(0) * (p["prompt_ids"].size(1) + p["completion_ids"].size(1))
-                          for p in out), sum(p["completion_ids"].size(0) for p in out), size))
-        return out
-
-    monkeypatch.setattr(training, "length_buckets", spy)
-    weights = {}
-    for buckets in (1, 3):
-        script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
-                                     pass_rate_filter=False, prompt_pool=32, sampler_refresh_steps=2,
-                                     sampler_ratio=True, verified_bonus=1.0, skip_zero_advantage=True,
-                                     loss_buckets=buckets)
-        out = d / f"grpo_buckets{buckets}"
-        # plain SGD: the update is the gradient (Adam would magnify rounding where a gradient is about 0)
-        run_grpo(script, grpo_args(out, max_steps=3, num_generations=2, generation_kwargs={"temperature": 1.0},
-                                   optim="sgd", learning_rate=0.1),
-                 ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
-        weights[buckets] = AutoModelForCausalLM.from_pretrained(out).state_dict()
-    assert len(cells) == 3  # one cut a step, only with buckets
-    assert all(rows == size for _, _, rows, size in cells)  # every row in exactly one bucket ...
-    assert sum(after for _, after, _, _ in cells) < sum(before for before, _, _, _ in cells)  # ... less padding ...
-    assert any(not torch.equal(weights[3][k], before_sft(d)[k]) for k in weights[3])
-    for k in weights[1]:  # ... and the training is the same, up to rounding
-        assert torch.allclose(weights[1][k], weights[3][k], atol=1e-5, rtol=1e-4), k
-
-
-def test_length_buckets_sort_rows_by_completion_length_and_trim_each_bucket():
-    from rulealign.training import length_buckets
-
-    lengths = [5, 1, 3, 2, 6, 4]
-    cmask = torch.tensor([[1] * n + [0] * (6 - n) for n in lengths])
-    batch = {"prompt_ids": torch.ones(6, 2, dtype=torch.long), "prompt_mask": torch.ones(6, 2, dtype=torch.long),
-             "completion_ids": cmask.clone(), "completion_mask": cmask, "advantages": torch.arange(6.0)}
-    parts = length_buckets(batch, 2)
-    assert [p["completion_mask"].sum(dim=1).tolist() for p in parts] == [[1, 3, 2], [5, 6, 4]]
-    assert [p["completion_ids"].size(1) for p in parts] == [3, 6]
-    assert sorted(sum((p["advantages"].tolist() for p in parts), [])) == list(range(6))
-    assert length_buckets(batch, 4) == [batch]  # fewer than two rows a bucket: whole
-    with pytest.raises(ValueError, match="loss_buckets=0; allowed: an integer >= 1"):
-        GRPOScriptArguments(loss_buckets=0)
-
-
 def test_merge_identical_rows_scales_each_kept_rows_advantage_by_its_copies():
     from rulealign.grpo.rows import merge_identical_rows
 
@@ -399,71 +317,8 @@ def test_merge_identical_rows_scales_each_kept_rows_advantage_by_its_copies():
     assert merge_identical_rows(batch)["completion_ids"].size(0) == 4
 
 
-def test_subsample_sft_rows_keeps_every_policy_gradient_row_and_reweights_the_sft_only_ones_unbiasedly():
-    from rulealign.training import subsample_sft_rows
-
-    n = 8
-    p = torch.arange(1, n + 1).repeat(3, 1).T.contiguous()
-    cmask = torch.ones(n, 4, dtype=torch.long)
-    cmask[1, 3] = 0  # a shorter completion: its padding's advantage does not count
-    adv = torch.full((n, 4), 1.0)  # bonus 1 on every token: verified, its group scored alike (SFT term only)
-    adv[1, 3] = 0.25
-    adv[2] = 1.5  # verified in a group with an advantage (0.5 + the bonus): a policy-gradient row
-    adv[3] = -0.5  # a wrong answer pushed down
-    batch = {"prompt_ids": p, "prompt_mask": torch.ones_like(p), "completion_ids": torch.arange(n * 4).view(n, 4),
-             "completion_mask": cmask, "advantages": adv}
-    sft_only = [0, 1, 4, 5, 6, 7]
-    seen = torch.zeros(n)
-    draws = 4000
-    g = torch.Generator().manual_seed(0)
-    for _ in range(draws):
-        out = subsample_sft_rows(batch, bonus=1.0, keep=0.25, generator=g)
-        rows = [int(r) // 4 for r in out["completion_ids"][:, 0]]
-        assert {2, 3} <= set(rows)  # the rows with a policy-gradient term are always kept, as they were
-        for i, r in enumerate(rows):
-            a = out["advantages"][i, : int(cmask[r].sum())]
-            assert torch.allclose(a, adv[r, : int(cmask[r].sum())] * (4.0 if r in sft_only else 1.0))
-            seen[r] += out["advantages"][i, 0] / adv[r, 0]  # the weight this draw gives the row
-    # in expectation every row's weight is 1: the gradient is unbiased (4,000 draws: within a few percent)
-    assert torch.allclose(seen / draws, torch.ones(n), atol=0.08)
-    assert subsample_sft_rows(batch, 1.0, 1.0, g) is batch
-
-
-def test_verified_keep_cuts_the_sft_only_rows_of_each_training_batch(sft_model, monkeypatch):
-    import rulealign.training as training
-
-    seen, real = [], training.subsample_sft_rows
-
-    def spy(inputs, bonus, keep, generator):
-        out = real(inputs, bonus, keep, generator)
-        adv, m = inputs["advantages"], inputs["completion_mask"].bool()
-        sft_only = int((((adv[:, : m.size(1)] == bonus) | ~m[:, : adv.size(1)]).all(dim=1)).sum())
-        seen.append((inputs["completion_ids"].size(0), out["completion_ids"].size(0), sft_only, bonus, keep))
-        return out
-
-    monkeypatch.setattr(training, "subsample_sft_rows", spy)
-    d = sft_model
-    script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
-                                 pass_rate_filter=False, prompt_pool=32, sampler_refresh_steps=3, sampler_ratio=True,
-                                 sampler_reuse=True, sampler_greedy_first=True, verified_bonus=1.0,
-                                 skip_zero_advantage=True, verified_keep=0.25)
-    run_grpo(script, grpo_args(d / "grpo_keep", max_steps=3, num_generations=2, generation_kwargs={"temperature": 0.1}),
-             ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
-    assert len(seen) == 3 and all(b == 1.0 and k == 0.25 for *_, b, k in seen)
-    assert sum(s for _, _, s, *_ in seen) > 0  # the fixture's agent solves some states: SFT-only rows exist ...
-    assert sum(o for _, o, *_ in seen) < sum(i for i, *_ in seen)  # ... and some were left out
-    assert all(i - o <= s for i, o, s, *_ in seen)  # only they
-
-
-def test_verified_keep_outside_its_values_or_without_its_terms_is_an_error_naming_the_fields():
-    with pytest.raises(ValueError, match="verified_keep=0; allowed: a number in \\(0, 1\\]"):
-        GRPOScriptArguments(verified_keep=0)
-    with pytest.raises(ValueError, match="verified_keep=0.5 .*allowed: verified_bonus > 0 and skip_zero_advantage"):
-        GRPOScriptArguments(verified_keep=0.5, verified_bonus=1.0)
-
-
 def test_round_fresh_optimizer_restarts_adams_state_at_each_rounds_first_step(sft_model, monkeypatch):
-    import rulealign.training as training
+    import rulealign.grpo.trainer as training
 
     seen, real = [], training.fresh_optimizer_callback
 
@@ -483,40 +338,29 @@ def test_round_fresh_optimizer_restarts_adams_state_at_each_rounds_first_step(sf
     monkeypatch.setattr(training, "fresh_optimizer_callback", spy)
     d = sft_model
     script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
-                                 pass_rate_filter=False, prompt_pool=32, sampler_refresh_steps=2,
-                                 round_fresh_optimizer=True)
-    run_grpo(script, grpo_args(d / "grpo_fresh_opt", max_steps=4),
+                                 pass_rate_filter=False, prompt_pool=32)
+    run_grpo(script, grpo_args(d / "grpo_fresh_opt", sampler_refresh_steps=2, round_fresh_optimizer=True, max_steps=4),
              ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
     # AdamW's step count before each step: it starts anew at step 2, the second round's first
     assert seen == [(0, 0), (1, 1), (2, 0), (3, 1)]
     with pytest.raises(ValueError, match="round_fresh_optimizer=true needs a lagged sampler"):
-        GRPOScriptArguments(train_data="x", round_fresh_optimizer=True)
+        grpo_args(d / "x", round_fresh_optimizer=True)
 
 
 def before_sft(d):
     return AutoModelForCausalLM.from_pretrained(d / "sft").state_dict()
 
 
-def test_skip_zero_advantage_refuses_the_trl_settings_where_it_would_change_the_gradient(sft_model):
-    d = sft_model
-    script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
-                                 pass_rate_filter=False, prompt_pool=32, skip_zero_advantage=True)
+def test_skip_zero_advantage_refuses_the_trl_settings_where_it_would_change_the_gradient(tmp_path):
     for kw, name in (({"beta": 0.04}, "beta"), ({"loss_type": "grpo"}, "loss_type"),
                      ({"top_entropy_quantile": 0.2}, "top_entropy_quantile")):
-        with pytest.raises(ValueError, match=f"skip_zero_advantage=true changes the gradient with {name}="):
-            run_grpo(script, grpo_args(d / "grpo_skip_bad", **kw),
-                     ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
-    merge = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
-                                pass_rate_filter=False, prompt_pool=32, merge_identical=True)
-    with pytest.raises(ValueError, match="merge_identical=true changes the gradient with loss_type="):
-        run_grpo(merge, grpo_args(d / "grpo_merge_bad", loss_type="grpo"),
-                 ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
-    buckets = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
-                                  pass_rate_filter=False, prompt_pool=32, loss_buckets=2)
-    with pytest.raises(ValueError, match="loss_buckets=2 changes the gradient with beta=.*or loss_buckets=1"):
-        run_grpo(buckets, grpo_args(d / "grpo_buckets_bad", beta=0.04),
-                 ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
-
+        with pytest.raises(ValueError, match=f"skip_zero_advantage=true changes the gradient with {name}=.*or "
+                                             "skip_zero_advantage=false"):
+            grpo_args(tmp_path, skip_zero_advantage=True, merge_identical=True, **kw)
+    with pytest.raises(ValueError, match="merge_identical=true changes the gradient with loss_type=.*or "
+                                         "merge_identical=false"):
+        grpo_args(tmp_path, merge_identical=True, loss_type="grpo")
+    assert grpo_args(tmp_path, skip_zero_advantage=True, merge_identical=True).merge_identical
 
 def test_round_sampler_draws_each_rounds_chunks_from_its_own_block_in_shuffled_passes():
     from rulealign.grpo.sampler import RoundSampler
@@ -542,7 +386,7 @@ def test_round_sampler_draws_each_rounds_chunks_from_its_own_block_in_shuffled_p
 
 
 def test_fresh_pool_rounds_train_on_disjoint_prompts_and_the_error_names_the_fields(sft_model, monkeypatch):
-    import rulealign.training as training
+    import rulealign.grpo.trainer as training
 
     steps, real_call = [], training.LaggedSampler.__call__
 
@@ -553,9 +397,9 @@ def test_fresh_pool_rounds_train_on_disjoint_prompts_and_the_error_names_the_fie
     monkeypatch.setattr(training.LaggedSampler, "__call__", spy)
     d = sft_model
     script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
-                                 pass_rate_filter=False, prompt_pool=8, sampler_refresh_steps=2, sampler_reuse=True,
-                                 sampler_fresh_pool=True)
-    run_grpo(script, grpo_args(d / "grpo_fresh", max_steps=6, num_generations=2, per_device_train_batch_size=8),
+                                 pass_rate_filter=False, prompt_pool=8)
+    run_grpo(script, grpo_args(d / "grpo_fresh", sampler_refresh_steps=2, sampler_reuse=True, sampler_fresh_pool=True,
+                               max_steps=6, num_generations=2, per_device_train_batch_size=8),
              ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
     assert [s for s, _ in steps] == list(range(6))
     rounds = [steps[0][1] | steps[1][1], steps[2][1] | steps[3][1], steps[4][1] | steps[5][1]]
@@ -565,16 +409,17 @@ def test_fresh_pool_rounds_train_on_disjoint_prompts_and_the_error_names_the_fie
     assert manifest["prompts"]["pool"] == 24 and manifest["prompts"]["rounds"] == 3
     with pytest.raises(ValueError, match=r"needs prompt_pool x rounds = 9000 x 3 training states; train_data="):
         run_grpo(GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
-                                     pass_rate_filter=False, prompt_pool=9000, sampler_refresh_steps=2,
-                                     sampler_fresh_pool=True),
-                 grpo_args(d / "grpo_fresh_bad", max_steps=6), ModelConfig(model_name_or_path=str(d / "sft"),
-                                                                           dtype="float32"))
+                                     pass_rate_filter=False, prompt_pool=9000),
+                 grpo_args(d / "grpo_fresh_bad", max_steps=6, sampler_refresh_steps=2, sampler_fresh_pool=True),
+                 ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
     with pytest.raises(ValueError, match="sampler_fresh_pool=true draws each round's prompts from its own block"):
-        GRPOScriptArguments(sampler_refresh_steps=2, sampler_fresh_pool=True, pass_rate_filter=True)
+        run_grpo(GRPOScriptArguments(train_data=str(d / "states"), pass_rate_filter=True),
+                 grpo_args(d / "grpo_fresh_bad2", max_steps=6, sampler_refresh_steps=2, sampler_fresh_pool=True),
+                 ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
 
 
 def test_reused_completions_get_the_samplers_log_probs_computed_once_a_round(sft_model, monkeypatch):
-    import rulealign.training as training
+    import rulealign.grpo.trainer as training
 
     seen, real = [], training.sampler_logps
 
@@ -588,9 +433,9 @@ def test_reused_completions_get_the_samplers_log_probs_computed_once_a_round(sft
     monkeypatch.setattr(training, "sampler_logps", spy)
     d = sft_model
     script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
-                                 pass_rate_filter=False, prompt_pool=8, sampler_refresh_steps=4, sampler_reuse=True,
-                                 sampler_ratio=True)
-    run_grpo(script, grpo_args(d / "grpo_ratio_reuse", max_steps=8, num_generations=2, per_device_train_batch_size=8),
+                                 pass_rate_filter=False, prompt_pool=8)
+    run_grpo(script, grpo_args(d / "grpo_ratio_reuse", sampler_refresh_steps=4, sampler_reuse=True, sampler_ratio=True,
+                               max_steps=8, num_generations=2, per_device_train_batch_size=8),
              ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
     assert seen == [True] * 8  # every step, cached or not, the round's sampler's own log-probs
     manifest = json.loads((d / "grpo_ratio_reuse" / "manifest.json").read_text())
@@ -600,18 +445,17 @@ def test_reused_completions_get_the_samplers_log_probs_computed_once_a_round(sft
 def test_sampler_reuse_or_greedy_first_without_a_lagged_sampler_is_an_error_naming_both_fields():
     for name in ("sampler_reuse", "sampler_greedy_first", "sampler_ratio", "sampler_fresh_pool"):
         with pytest.raises(ValueError, match=f"{name}=true needs a lagged sampler; allowed: sampler_refresh_steps"):
-            GRPOScriptArguments(**{name: True})
+            grpo_args("x", **{name: True})
 
 
 def test_sampler_refresh_steps_outside_its_values_is_an_error_naming_it():
     with pytest.raises(ValueError, match="sampler_refresh_steps=-1; allowed: an integer >= 0"):
-        GRPOScriptArguments(sampler_refresh_steps=-1)
+        grpo_args("x", sampler_refresh_steps=-1)
 
 
 def test_sampler_refresh_steps_with_vllm_is_an_error_naming_both_fields(tmp_path):
-    script = GRPOScriptArguments(train_data=str(tmp_path / "states"), sampler_refresh_steps=2)
     with pytest.raises(ValueError, match="sampler_refresh_steps=2 .*use_vllm=true; allowed: use_vllm=false"):
-        run_grpo(script, grpo_args(tmp_path / "out", use_vllm=True), ModelConfig(model_name_or_path="x/y"))
+        grpo_args(tmp_path / "out", sampler_refresh_steps=2, use_vllm=True)
     assert not (tmp_path / "out").exists()
 
 
@@ -668,12 +512,6 @@ def _pool_rows(d):
     return list(load_from_disk(str(d / "states"))["train"])
 
 
-def test_token_credit_outside_its_values_is_an_error_naming_it():
-    with pytest.raises(ValueError,
-                       match=r"token_credit='token'; allowed: \['sequence', 'rule_prefix', 'verified_positive'\]"):
-        GRPOScriptArguments(token_credit="token")
-
-
 def test_grpo_missing_sft_checkpoint_names_the_field_and_the_fix(tmp_path):
     script = GRPOScriptArguments(train_data=str(tmp_path / "states"), eval_states=str(tmp_path / "states"))
     missing = str(tmp_path / "runs" / "tiny-cpu" / "sft")
@@ -693,45 +531,6 @@ def test_near_threshold_prompts_follow_the_recipe_style_and_units():
     compact, _ = build_grpo_prompts(GRPOScriptArguments(prompt_source="near_threshold", prompt_pool=50,
                                                         pass_rate_filter=False), None, None, seed=1)
     assert all(len(p) == 1 and p[0]["content"].startswith("T=") for p in compact["prompt"])
-
-
-def test_hinted_prompt_share_ends_that_share_of_prompts_with_a_rule_hint_and_nothing_else_changes():
-    from rulealign.stages.grpo import build_grpo_prompts
-    from rulealign.teachers import hint_ok
-
-    base = dict(prompt_source="near_threshold", prompt_pool=200, pass_rate_filter=False, prompt_pool_unit_share=0.5)
-    plain, _ = build_grpo_prompts(GRPOScriptArguments(**base), None, None, seed=3)
-    ds, stats = build_grpo_prompts(GRPOScriptArguments(**base, hinted_prompt_share=0.25), None, None, seed=3)
-    assert stats["hinted"] == sum(ds["hinted"]) == 50 and "hinted" not in plain.column_names
-    for a, b, hinted, truth, unit in zip(plain["prompt"], ds["prompt"], ds["hinted"], ds["expert_action"], ds["unit"]):
-        if not hinted:
-            assert a == b
-            continue
-        head, hint = b[-1]["content"].split("Hint: ")
-        assert b[:-1] == a[:-1] and head.rstrip() == a[-1]["content"].rstrip()
-        assert hint.startswith("Wait...") and hint_ok(hint.strip(), truth, unit)  # never the action itself
-    assert [c for c in ds.column_names if c != "hinted"] == plain.column_names and plain["unit"] == ds["unit"]
-    with pytest.raises(ValueError, match="hinted_prompt_share=1.5; allowed: a number in \\[0, 1\\]"):
-        GRPOScriptArguments(hinted_prompt_share=1.5)
-
-
-def test_hinted_completion_prompts_carry_the_hints_rule_for_the_rewards_and_name_a_wrong_rule():
-    from rulealign.rules import RULES
-    from rulealign.stages.grpo import build_grpo_prompts
-
-    base = dict(prompt_source="near_threshold", prompt_pool=200, pass_rate_filter=False, hinted_prompt_share=0.5)
-    plain, _ = build_grpo_prompts(GRPOScriptArguments(**base), None, None, seed=3)
-    ds, stats = build_grpo_prompts(GRPOScriptArguments(**base, hinted_completion="follow"), None, None, seed=3)
-    assert "hint_rule" not in plain.column_names and stats["hinted"] == 100
-    assert set(ds["hinted_completion"]) == {"follow"}
-    assert ds["hinted"] == plain["hinted"] and ds["expert_action"] == plain["expert_action"]
-    assert [r if h else "" for r, h in zip(ds["rule"], ds["hinted"])] == ds["hint_rule"]
-    wrong = [(p[-1]["content"].split(" It is not ")[1].rstrip("."), r) for p, h, r in
-             zip(ds["prompt"], ds["hinted"], ds["rule"]) if h and " It is not " in p[-1]["content"]]
-    assert 20 < len(wrong) < 100 and all(w in RULES and w != r for w, r in wrong)
-    assert not any(" It is not " in p[-1]["content"] for p in plain["prompt"])
-    with pytest.raises(ValueError, match="hinted_completion='yes'; allowed: \\['same', 'acknowledge', 'follow'\\]"):
-        GRPOScriptArguments(hinted_completion="yes")
 
 
 def test_pass_rate_filter_splits_the_pool_across_ranks_and_gathers_every_count(monkeypatch):
@@ -775,41 +574,3 @@ def test_pass_rate_filter_splits_the_pool_across_ranks_and_gathers_every_count(m
     assert out[0].tolist() == out[1].tolist() == one.tolist()  # every rank sees every row's count
 
 
-def test_greedy_filter_keeps_the_prompts_the_greedy_agent_gets_wrong(monkeypatch):
-    from types import SimpleNamespace
-
-    import rulealign.agents as agents
-    from rulealign.agents import Decision
-    from rulealign.stages.grpo import build_grpo_prompts
-
-    def wrong(r):
-        return round(r["T"] * 10) % 4 == 0
-
-    class Agent:  # sampled answers always right; greedy ones wrong on a fixed quarter of the states
-        def act(self, rows, do_sample=None, seed=None):
-            return [Decision("", None if (not do_sample and wrong(r)) else r["expert_action"], 1, 0.0) for r in rows]
-
-    monkeypatch.setattr(agents, "TransformersBackend", lambda *a, **k: SimpleNamespace())
-    monkeypatch.setattr(agents, "ActionAgent", lambda backend: Agent())
-    model = SimpleNamespace(training=False, eval=lambda: None, train=lambda: None)
-    stats = {}
-    for greedy in (False, True):
-        args = GRPOScriptArguments(prompt_source="near_threshold", prompt_pool=200, pass_rate_samples=2,
-                                   pass_rate_greedy=greedy, min_prompts=1)
-        ds, stats[greedy] = build_grpo_prompts(args, model, None, seed=1)
-        if greedy:
-            n = stats[greedy]["greedy_wrong"]
-            assert 20 < n < 100 and stats[greedy]["unsure"] == stats[greedy]["kept"] == len(ds) == n
-    assert stats[False]["unsure"] == 0 and stats[False]["kept"] == 1  # sampled alone finds nothing to fix
-    # no sampled pass at all: one greedy pass over the pool selects the same prompts, and the agent is never sampled
-    calls = []
-    monkeypatch.setattr(agents, "ActionAgent", lambda backend: SimpleNamespace(
-        act=lambda rows, do_sample=None, seed=None: calls.append(do_sample) or Agent().act(rows, do_sample, seed)))
-    args = GRPOScriptArguments(prompt_source="near_threshold", prompt_pool=200, pass_rate_samples=0,
-                               pass_rate_greedy=True, min_prompts=1)
-    ds, st = build_grpo_prompts(args, model, None, seed=1)
-    assert st["greedy_wrong"] == st["kept"] == len(ds) == stats[True]["greedy_wrong"] and st["mean_pass_rate"] is None
-    assert calls == [False]
-    with pytest.raises(ValueError, match="pass_rate_samples=0 selects no prompts.*pass_rate_greedy"):
-        build_grpo_prompts(GRPOScriptArguments(prompt_source="near_threshold", prompt_pool=20, pass_rate_samples=0),
-                           model, None, seed=1)

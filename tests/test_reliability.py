@@ -201,23 +201,21 @@ def test_content_digest_ignores_a_datasets_fingerprint_but_not_its_columns(tmp_p
     assert content_digest(a.parent) != d
 
 
-def test_an_option_added_at_its_neutral_value_leaves_the_config_hash_as_it_was():
-    """Upgrading the package must not make finished stages stale: a new option at the value that does what the code
-    did before it (artifacts.NEUTRAL_DEFAULTS) is not part of the hash; any other value is."""
+def test_every_option_is_part_of_the_config_hash_at_every_value():
+    """No option is left out of a stage's hash at some value: a config without a field (as an artifact made before
+    the field existed) hashes otherwise, and so does every other value (the stage reruns once)."""
     import dataclasses
 
-    from rulealign.artifacts import NEUTRAL_DEFAULTS, config_hash
+    from rulealign.artifacts import config_hash
     from rulealign.stages.hints import HintsConfig
     from rulealign.stages.traces import TracesConfig
 
     for cfg, name in ((TracesConfig(n=7), "hinted_completion"), (HintsConfig(target=9), "reasoning")):
-        before = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg) if f.name != name}
-        assert getattr(cfg, name) == NEUTRAL_DEFAULTS[name]
-        assert config_hash(cfg) == config_hash(before)
-        assert config_hash({"stage": cfg}) == config_hash({"stage": before})  # nested in a stage key too
+        without = {f.name: getattr(cfg, f.name) for f in dataclasses.fields(cfg) if f.name != name}
+        assert config_hash(cfg) != config_hash(without)
+        assert config_hash({"stage": cfg}) != config_hash({"stage": without})  # nested in a stage key too
     assert config_hash(TracesConfig(hinted_completion="follow")) != config_hash(TracesConfig())
     assert config_hash(HintsConfig(reasoning=True)) != config_hash(HintsConfig())
-    assert config_hash({"reasoning": 0}) != config_hash({})  # only the neutral value itself, of its type
 
 
 # ---- D7: the gym env follows Gymnasium's conventions -------------------------------------------------------

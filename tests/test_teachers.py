@@ -7,9 +7,10 @@ from datasets import load_from_disk
 from fake_openai import State, serve
 from reference import reference_rule
 
+from rulealign.api_teacher import APITeacher, APITeacherConfig
 from rulealign.cli import main
 from rulealign.states import sample_states, states_to_columns
-from rulealign.teachers import APITeacher, APITeacherConfig, RuleTeacher, leaks_answer, rule_hint
+from rulealign.teachers import RuleTeacher, leaks_answer, rule_hint
 from rulealign.text import action_text, parse_completion
 
 
@@ -193,7 +194,7 @@ def test_api_outage_is_not_a_finished_stage(tmp_path, mode, capsys):
 
 def test_torn_cache_line_is_cut_before_appending(tmp_path):
     """D10: a partial last line does not swallow the next record."""
-    from rulealign.teachers import RequestCache
+    from rulealign.api_teacher import RequestCache
 
     p = tmp_path / "c.jsonl"
     c = RequestCache(p)

@@ -10,9 +10,10 @@ import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
+from ..api_teacher import APITeacherConfig, TeacherError
 from ..artifacts import dataset_card, input_identity, is_fresh, save_dataset_dir
 from ..reprompting import reprompt_prompt
-from ..teachers import APITeacherConfig, TeacherError, hint_ok, make_teacher
+from ..teachers import hint_ok, make_teacher
 
 logger = logging.getLogger(__name__)
 

@@ -12,9 +12,10 @@ from pathlib import Path
 
 import numpy as np
 
+from ..api_teacher import APITeacherConfig, TeacherError
 from ..artifacts import check_replaceable, dataset_card, input_identity, is_fresh, push_dataset, save_dataset_dir
 from ..spec import copy_spec_range
-from ..teachers import REASONING_STYLES, APITeacherConfig, TeacherError, make_teacher
+from ..teachers import REASONING_STYLES, make_teacher
 from ..text import parse_action
 
 logger = logging.getLogger(__name__)

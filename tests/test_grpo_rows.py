@@ -1,12 +1,11 @@
-"""GRPO credit per token (token_credit: rule_prefix): where a completion leaves the rules' own trace."""
+"""The verified SFT term of GRPO (verified_bonus): where a completion leaves the rules' own trace."""
 
 import pytest
 import torch
 
-from rulealign.grpo.rows import fit_advantages, rule_divergence, token_at
+from rulealign.grpo.rows import fit_advantages, rule_divergence, token_at, verified_advantages
 from rulealign.states import draw_units, mixed_states, states_to_columns
 from rulealign.teachers import RuleTeacher
-from rulealign.training import credit_advantages
 
 
 @pytest.fixture(scope="module")
@@ -57,45 +56,22 @@ def test_a_miscopied_digit_is_located_at_its_own_token(tok):
         assert want.startswith(before) and not want.startswith(tok.decode(ids[:j + 1], skip_special_tokens=True))
 
 
-def test_credit_advantages_never_push_right_steps_down_or_wrong_steps_up():
-    adv = torch.tensor([0.8, -1.2, 0.5, -0.3])
-    out = credit_advantages(adv, 6, [None, 2, 4, None])
-    assert out.shape == (4, 6)
-    assert torch.equal(out[0], torch.full((6,), 0.8)) and torch.equal(out[3], torch.full((6,), -0.3))
-    assert torch.equal(out[1], torch.tensor([0.0, 0.0, -1.2, -1.2, -1.2, -1.2]))  # the right prefix is left alone
-    assert torch.equal(out[2], torch.tensor([0.5, 0.5, 0.5, 0.5, 0.0, 0.0]))  # the wrong tail is not pushed up
-    assert torch.equal(adv, torch.tensor([0.8, -1.2, 0.5, -0.3]))  # its input is not changed
-
-
-def test_verified_positive_credit_pushes_up_only_the_rules_own_traces():
-    adv = torch.tensor([0.8, -1.2, 0.5, -0.3, 0.0])
-    out = credit_advantages(adv, 4, [None, 2, 1, None, None], "verified_positive")
-    assert torch.equal(out[0], torch.full((4,), 0.8))  # the rules' trace, above its group: pushed up everywhere
-    assert torch.equal(out[1], torch.zeros(4)) and torch.equal(out[2], torch.zeros(4))  # off the trace: untouched,
-    # also when above its group (out[2]); the rules' trace at or below its group mean is not pushed down either
-    assert torch.equal(out[3], torch.zeros(4)) and torch.equal(out[4], torch.zeros(4))
-    with pytest.raises(ValueError, match="credit mode"):
-        credit_advantages(adv, 4, [None] * 5, "sequence")
-
-
 def test_verified_bonus_adds_the_sft_term_on_the_rules_own_traces_only():
     adv = torch.tensor([0.0, 0.0, 0.6, -0.6, -0.4])  # an all-alike group (advantage 0) and a mixed one
-    out = credit_advantages(adv, 3, [None, 1, None, 0, 2], "sequence", verified_bonus=0.5)
+    out = verified_advantages(adv, 3, [None, 1, None, 0, 2], bonus=0.5)
+    assert out.shape == (5, 3)
     assert torch.equal(out[0], torch.full((3,), 0.5))  # verified in a group with no GRPO signal: the SFT term alone
     assert torch.equal(out[1], torch.zeros(3))  # off the trace: GRPO's own advantage (0), no bonus
     assert torch.allclose(out[2], torch.full((3,), 1.1)) and torch.equal(out[3], torch.full((3,), -0.6))
-    assert torch.equal(out[4], torch.full((3,), -0.4))  # 'sequence': one advantage on every token, as trl's
-    prefix = credit_advantages(adv, 3, [None, 1, None, 0, 2], "rule_prefix", verified_bonus=0.5)
-    assert torch.equal(prefix[4], torch.tensor([0.0, 0.0, -0.4])) and torch.equal(prefix[0], out[0])
-    assert torch.equal(credit_advantages(adv, 3, [None] * 5, "verified_positive", verified_bonus=0.5)[3],
-                       torch.full((3,), 0.5))  # verified below its group mean: not pushed down, the bonus only
+    assert torch.equal(out[4], torch.full((3,), -0.4))  # one advantage on every token, as trl's
+    assert torch.equal(adv, torch.tensor([0.0, 0.0, 0.6, -0.6, -0.4]))  # its input is not changed
 
 
 def test_verified_bonus_must_be_a_nonnegative_number():
-    from rulealign.stages.grpo import GRPOScriptArguments
+    from rulealign.grpo import RuleGRPOConfig
 
     with pytest.raises(ValueError, match=r"verified_bonus=-1.0; allowed: a number >= 0"):
-        GRPOScriptArguments(verified_bonus=-1.0)
+        RuleGRPOConfig(output_dir="x", use_cpu=True, bf16=False, verified_bonus=-1.0)
 
 
 def test_per_token_advantages_are_cut_to_the_batch_trl_trimmed():
