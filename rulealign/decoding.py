@@ -7,13 +7,8 @@ that have already answered. `greedy_generate` is the same greedy decoding (the s
 and argmax as `generate`; `tests/test_decoding.py` checks the tokens against `generate`), except that it takes
 the finished rows out of the batch and the cache once enough of them have ended.
 
-Measured (AMD EPYC 2-core host, session 19, `python benchmarks/bench.py --only drop_finished`; 2,048 prompts of
-the generalization families at batch 512, 160 new tokens at most): 1.20-1.55x faster than `generate` with the
-same `GrowingCache` over several runs (1.04x at batch 1, 1.16x at 30), every completion identical (the demo's agent
-and the paper-budget warm-up). Dropping rows as
-soon as one ends (`compact_share` 0) was slower than `generate` (0.93x): each drop copies the cache of the rows
-that stay; 0.25-0.5 were alike (1.33-1.34x). Most decisions end between 30 and 55 tokens, so the batch is full
-for most of its steps; the prefill is a fifth of a call and attention over the cache a third of the rest.
+It is 1.2-1.55x faster than `generate` at batch 512 with every completion identical (docs/results.md); dropping
+rows as soon as one ends was slower, since each drop copies the cache of the rows that stay.
 """
 
 from __future__ import annotations

@@ -209,7 +209,7 @@ _HINT_TEMPLATES = {
 
 # a hinted completion's first reasoning line names the hint's rule: `Wait upper_band`. One token in the tiny
 # tokenizer; `hint` was `hin` + `t`, a letter token whose input vector SFT deals out anew each step (unit symbols,
-# `symbol_embeddings: shuffled`), and the agent wrote `hinR`, `hinf`, `hinS` (session 17)
+# `symbol_embeddings: shuffled`), and the agent miswrote it (`hinR`, `hinf`)
 HINT_LINE = "Wait"
 # what a hinted training row's completion is (traces.hinted_completion, grpo.hinted_completion):
 # same: the unhinted completion; acknowledge: `Wait <rule>`, then the rules' lines; follow: `Wait <rule>` alone

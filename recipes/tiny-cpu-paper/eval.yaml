@@ -16,19 +16,18 @@ benchmark_states: 1500
 seed: 7
 n_max: 3
 reprompt: runs/tiny-cpu-paper/reprompt
-# greedy retries: the agent reads hints (traces.hinted_fraction), and sampling only added errors to hinted retries
-# (recipes/tiny-cpu-hinted, README); the reprompt comparison below runs both decodings
+# greedy retries: the agent reads hints (traces.hinted_fraction); sampling adds errors to hinted retries; the
+# reprompt comparison below runs both decodings
 retry_temperature: 0.0
 # protocol (i)'s wrong first answers replayed with each reprompt agent, greedy and sampled retries
 reprompt_compare: [runs/tiny-cpu-paper/reprompt, rule, empty]
 reprompt_compare_temperatures: [0.0, 1.0]
-# replayed for the shipped (refreshed) agent only: the ablation's reprompt rows are its; the SFT and GRPO agents'
-# replays cost ~3 min (session 28: 140 s and 30 s) for a table no bar reads
+# replayed for the shipped (refreshed) agent only: the ablation's reprompt rows are its (add grpo or sft to see theirs)
 reprompt_compare_controllers: [refresh]
 remap_unit: F
 remap_validators: [none, twin]   # protocol (iii) with no validator and with the digital twin
 batch_size: 512
-# protocol (i), the starts and protocol (iii) advance in one lockstep pool (1.44x faster side by side, the same metrics)
+# protocol (i), the starts and protocol (iii) advance in one lockstep pool (faster, the same metrics)
 lockstep_pool: true
 # states per generalization family: the SFT and GRPO stages scored the same 500 (their saved decisions are reused)
 family_n: 500

@@ -12,9 +12,8 @@ stages:
   - {name: grpo_states, kind: states, config: states.yaml, output: runs/tiny-cpu-paper/grpo-states,
      args: [--out, runs/tiny-cpu-paper/grpo-states, --n, "30000", --n_test, "0", --seed, "8"]}
   - {name: grpo,     kind: grpo,     config: grpo.yaml,     output: runs/tiny-cpu-paper/grpo}
-  # the hint refresh: GRPO's prompts carry no hints and the agent stops reading them (session 26: the rule hints made
-  # it right on 0 % of its failures after fifteen rounds); 100 SFT steps on the recipe's own 5,000 teacher rows from
-  # the GRPO agent bring it back (70 %)
+  # the hint refresh: GRPO's prompts carry no hints and the agent stops reading them; 100 SFT steps on the recipe's
+  # own 5,000 teacher rows from the GRPO agent bring hint reading back (no new teacher row)
   - {name: refresh,  kind: sft,      config: sft.yaml,      output: runs/tiny-cpu-paper/refresh,
      args: [--model_name_or_path, runs/tiny-cpu-paper/grpo, --build_tiny_model, "false", --copy_warmup_steps, "0",
             --output_dir, runs/tiny-cpu-paper/refresh, --max_steps, "100", --learning_rate, "2.0e-4",

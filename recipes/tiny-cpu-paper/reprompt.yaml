@@ -16,9 +16,7 @@ per_device_train_batch_size: 32
 learning_rate: 1.0e-3
 lr_scheduler_type: cosine
 warmup_steps: 20
-# ~1,300 STaR-kept hints here (the demo: ~60): session 18, the recipe's protocol (i) wrong first answers of the GRPO
-# agent (2,341) replayed with greedy retries: 140 steps fixed 77.3 %, 280 steps 80.4 %, 140 steps from the GRPO
-# agent instead of the SFT one 76.9 %
+# ~1,300 STaR-kept hints here (the demo: ~60): 280 steps fix more of protocol (i)'s wrong first answers than 140
 max_steps: 280
 logging_steps: 20
 save_strategy: steps

@@ -1,4 +1,4 @@
-# SFT warm-up of a tiny Qwen2 model from scratch on CPU (the embedded default).
+# SFT warm-up of a tiny Qwen2 model from scratch on CPU, on the paper's budget of 5,000 teacher rows.
 # Model
 model_name_or_path: runs/tiny-cpu-paper/tiny-model
 build_tiny_model: true
@@ -15,8 +15,7 @@ eval_family_n: 500
 # unit symbols as opaque symbols: the letter tokens share fixed random vectors dealt anew every step, so an unseen
 # symbol (F) is copied like any other (docs/method.md §8)
 symbol_embeddings: shuffled
-# std of the fixed letter vectors: 0.05 learned the copy fastest (drills alone, 300 steps: 0.02 and 0.01 never
-# learned it, 0.05 94.5 %, 0.1 87.7 %, 0.2 62.7 %, 0.5 never)
+# std of the fixed letter vectors: 0.05 learned the copy fastest (docs/results.md)
 symbol_embedding_std: 0.05
 # 600 steps of unit-copy drills (short synthetic rows) before the traces: copying a symbol is learned first
 copy_warmup_steps: 600
@@ -26,8 +25,7 @@ use_cpu: true
 bf16: false
 activation_checkpointing: false
 max_length: 256
-# 64 rows a step in 4 length-balanced micro-batches (as the demo): the same 5,000 rows and 600 steps gave held-out
-# 80.50 % against 77.05 % with one batch of 64 (AMD host, session 12; docs/method.md §8)
+# 64 rows a step in 4 length-balanced micro-batches (as the demo): more accurate than one batch of 64 (docs/method.md §8)
 per_device_train_batch_size: 16
 gradient_accumulation_steps: 4
 train_sampling_strategy: batch_rebalance
@@ -35,9 +33,8 @@ learning_rate: 2.0e-3
 lr_scheduler_type: cosine
 warmup_steps: 80
 weight_decay: 0.01
-# the warm-up: ~7.7 passes over the 5,000 rows (64 a step); the budget counts teacher rows, not steps. 300 steps:
-# 30.45 % held-out, and GRPO from there drifted to unpenalised wrong answers; 800 steps: 98.00 %, and GRPO had too
-# little left to align (README: the paper's budget)
+# the warm-up: ~7.7 passes over the 5,000 rows (64 a step); the budget counts teacher rows, not steps. Far fewer
+# steps leave GRPO nothing to align from, far more leave it nothing to align (docs/history.md)
 max_steps: 600
 curve_every: 200
 curve_n: 300
@@ -48,6 +45,5 @@ save_total_limit: 1
 report_to: none
 seed: 42
 dataloader_num_workers: 0
-# eager: compiled traces ran 1.3x faster a step but ended 98.65 % held-out against 99.70 % eager, same data
-# (docs/method.md §8)
+# eager: compiled steps were faster but ended less accurate on the same data (docs/method.md §8)
 torch_compile: false

@@ -40,7 +40,7 @@ learning_rate: 1.0e-5
 lr_scheduler_type: constant_with_warmup
 warmup_steps: 10
 beta: 0.0
-# 40 steps (~2.4 passes over the filtered prompts): 80 left held-out accuracy where SFT put it (99.75 -> 99.75 %, session 11)
+# 40 steps (~2.4 passes over the filtered prompts): more steps left the held-out accuracy where SFT put it
 max_steps: 40
 logging_steps: 10
 log_completions: false

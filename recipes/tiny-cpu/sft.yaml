@@ -17,14 +17,10 @@ eval_family_n: 500
 # unit symbols as opaque symbols: the letter tokens share fixed random vectors dealt anew every step, so an unseen
 # symbol (F) is copied like any other (docs/method.md §8)
 symbol_embeddings: shuffled
-# std of the fixed letter vectors: 0.05 learned the copy fastest (drills alone, 300 steps: 0.02 and 0.01 never
-# learned it, 0.05 94.5 %, 0.1 87.7 %, 0.2 62.7 %, 0.5 never)
+# std of the fixed letter vectors: 0.05 learned the copy fastest (docs/results.md)
 symbol_embedding_std: 0.05
-# 600 steps of unit-copy drills (short synthetic rows) before the traces: copying a symbol is learned first.
-# 300 drills were as good on session 20's AVX-512 host (any spec 100 % / 100 % parsable) but not on the AVX2-only
-# EPYC of session 22 (the same recipe, a fresh clone): any spec 99.75 % / 99.80 % parsable, the 4 unparsable answers
-# unit copies with a letter doubled (oBk -> okk, UBC -> UBB); 600 there: any spec 99.90 % / 100 % parsable, all
-# 9,000 99.90 % / 100 % (session 22; sessions 18-19 also 100 % parsable), for ~1.5 min more
+# 600 steps of unit-copy drills (short synthetic rows) before the traces: copying a symbol is learned first; 300
+# were not enough on every host (an unseen unit's letter doubled, docs/history.md)
 copy_warmup_steps: 600
 # half the drill rows copy the unit from the prompt's `unit=` field into the answer after a rule line (`yes
 # safety_low` -> `+2HaW`): the shipped agent's unparsable answers were such copies (HaW -> HaH, rU -> rUU)
@@ -36,7 +32,7 @@ bf16: false
 activation_checkpointing: false
 max_length: 256
 # 64 traces a step, cut by length into 4 micro-batches (transformers' BatchRebalanceSampler): the step one batch
-# of the same rows takes, with less padding (benchmarks/sft_batching.py: 1.18-1.30x a step; docs/method.md §8)
+# of the same rows takes, with less padding (docs/method.md §8)
 per_device_train_batch_size: 16
 gradient_accumulation_steps: 4
 train_sampling_strategy: batch_rebalance
@@ -44,9 +40,7 @@ learning_rate: 2.0e-3
 lr_scheduler_type: cosine
 warmup_steps: 100
 weight_decay: 0.01
-# 1,000 trace steps (1,200 until session 22): on the AVX2-only EPYC (session 23, the same traces and drills) the SFT
-# checkpoint alone scored any spec 99.80 % / 99.95 % parsable, all 9,000 99.88 % / 99.99 %, like training 100 %
-# (1,200 steps: 99.90 % / 100 %, 99.90 % / 100 %), for ~2 min less on that host
+# 1,000 trace steps: as accurate as 1,200 on the held-out families, ~2 min less (docs/history.md)
 max_steps: 1000
 curve_every: 200
 curve_n: 300
@@ -57,8 +51,7 @@ save_total_limit: 1
 report_to: none
 seed: 42
 dataloader_num_workers: 0
-# eager: compiled traces ran 1.3x faster a step but ended 98.65 % held-out against 99.70 % eager, same data
-# (docs/method.md §8)
+# eager: compiled steps were faster but ended less accurate on the same data (docs/method.md §8)
 torch_compile: false
-# tokenize the 66,000 trace rows in two processes (33 s in one)
+# tokenize the 66,000 trace rows in two processes
 dataset_num_proc: 2
