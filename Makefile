@@ -26,7 +26,7 @@ lint: $(STAMP)
 	$(VENV)/bin/ruff check rulealign recipes eval tests benchmarks examples
 
 bench: $(STAMP)
-	$(PY) benchmarks/bench.py
+	$(PY) -m benchmarks.bench
 
 clean:
 	rm -rf runs

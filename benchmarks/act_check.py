@@ -7,7 +7,7 @@
 Both come from the `test` seed stream (training uses `train` only). The states and the decisions are
 written under --out, so every number can be recomputed from them.
 
-    python benchmarks/act_check.py --model runs/tiny-cpu/sft --out runs/act_check
+    python -m benchmarks.act_check --model runs/tiny-cpu/sft --out runs/act_check
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Throughput benchmarks, printed side by side in one run.
 
-    python benchmarks/bench.py [--only states,...]
+    python -m benchmarks.bench [--only states,...]
 
 - states: generating + labelling 1,000,000 states (no prompts); rendering prompts for 100,000.
 - lockstep: the protocol (i) loop with all 30 episodes advanced together vs one episode at a time.

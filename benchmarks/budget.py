@@ -22,8 +22,8 @@ saved to `<out>/budget.json` and `<out>/budget.md`, with a plot of the error aga
 (`<out>/budget.png`). Stages are resumable: a rerun skips what is finished. The table keeps the rows of earlier
 runs in the same `--out` made with the same settings, so budgets can be run a few at a time.
 
-    python benchmarks/budget.py                                  # 1k, 5k, 20k, 60k: ~4 hours on a 2-core CPU
-    python benchmarks/budget.py --budgets 1000 5000 --grpo_steps 80
+    python -m benchmarks.budget                                  # 1k, 5k, 20k, 60k: ~4 hours on a 2-core CPU
+    python -m benchmarks.budget --budgets 1000 5000 --grpo_steps 80
 """
 
 from __future__ import annotations
@@ -32,12 +32,9 @@ import argparse
 import json
 import math
 import os
-import sys
 from pathlib import Path
 
 import yaml
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def stage(argv: list[str]) -> None:

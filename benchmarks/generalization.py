@@ -11,7 +11,7 @@ T uniform around the safety envelope (a fifth exactly on a threshold, a fifth wi
 any a_prev, and a unit of 1-3 random ASCII letters outside the training pool. The states and every
 decision are saved under --out.
 
-    python benchmarks/generalization.py --model runs/tiny-cpu/sft runs/tiny-cpu/grpo
+    python -m benchmarks.generalization --model runs/tiny-cpu/sft runs/tiny-cpu/grpo
 """
 
 from __future__ import annotations

@@ -1,6 +1,6 @@
 """Greedy held-out accuracy of several checkpoints on the same, larger held-out set.
 
-    python benchmarks/heldout_eval.py --models runs/tiny-cpu/sft runs/tiny-cpu/grpo --n 10000
+    python -m benchmarks.heldout_eval --models runs/tiny-cpu/sft runs/tiny-cpu/grpo --n 10000
 
 States come from the `test` seed stream (disjoint from training), as the recipe's test split does;
 per-state decisions are written to --out (JSONL per model) so the numbers can be recomputed.

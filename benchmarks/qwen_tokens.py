@@ -5,7 +5,7 @@ chat template around them) and the rule teacher's traces in each reasoning style
 `words`; `digits`, the tiny recipe's), on states drawn like the recipes' (the paper grid and the supported spec
 range, unit Q and pool symbols), with and without a `Wait...` hint.
 
-    python benchmarks/qwen_tokens.py [--n 2000]
+    python -m benchmarks.qwen_tokens [--n 2000]
 """
 
 from __future__ import annotations

@@ -1,13 +1,13 @@
 """Reprompt success on held-out failures for the distilled Reprompt Agent, the rule teacher and an empty
 hint, in one run (the same comparison the reprompt stage writes to reprompt_eval.json).
 
-    python benchmarks/reprompt_compare.py --recipe_dir runs/tiny-cpu --retry_temperatures 0 1
+    python -m benchmarks.reprompt_compare --recipe_dir runs/tiny-cpu --retry_temperatures 0 1
 
 Does an action agent read hints? `--model DIR` replays the wrong answers of the checkpoint's own saved held-out
 decisions (DIR/heldout_decisions.jsonl, written by the SFT and GRPO stages) with the rule teacher's hints and a
 plain retry (no distilled agent needed):
 
-    python benchmarks/reprompt_compare.py --model runs/tiny-cpu-paper/grpo
+    python -m benchmarks.reprompt_compare --model runs/tiny-cpu-paper/grpo
 """
 
 from __future__ import annotations

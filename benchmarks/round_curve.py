@@ -1,6 +1,6 @@
 """Errors after each lagged GRPO round: every checkpoint of a GRPO run scored as the GRPO stage scores its result.
 
-    python benchmarks/round_curve.py --run runs/tiny-cpu-paper
+    python -m benchmarks.round_curve --run runs/tiny-cpu-paper
 
 With `sampler_refresh_steps` equal to `save_steps` (the paper recipe: 150) each checkpoint is a round's end. Each is
 scored greedily on the recipe's 2,000 held-out states (`<run>/states`, test split) and 500 states of each
@@ -15,12 +15,9 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 from types import SimpleNamespace
-
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def main(argv: list[str] | None = None) -> None:

@@ -10,9 +10,8 @@ from typing import Any
 def sft_trainer(**kwargs: Any) -> Any:
     """trl's SFTTrainer; on CPU, with the plain NLL loss, its subclass `LogitsLossSFTTrainer` (the same loss and
     metrics from the model's logits). trl's fused LM head (chunked log-probs, no full logits) saves GPU memory on a
-    large vocabulary, but off Triton it scores every position, prompt tokens included, in Python-level chunks: on
-    the 2-core CPU a tiny-model step of 64 traces took 0.693 s with it and 0.612 s without (benchmarks/sft_loss.py,
-    docs/method.md §8)."""
+    large vocabulary, but off Triton it scores every position, prompt tokens included, in Python-level chunks: a
+    tiny-model step on the 2-core CPU is faster without it (docs/method.md §8)."""
     from trl import SFTTrainer
 
     args = kwargs["args"]

@@ -1,4 +1,5 @@
-"""The module graph: no import cycle, no library module importing a stage, the report importing no stage."""
+"""The module graph and the homes: no import cycle, no library module importing a stage, the report importing no
+stage, one home per concept, no module over 500 lines."""
 
 import ast
 from pathlib import Path
@@ -81,3 +82,47 @@ def test_stages_import_no_other_stage_internals():
             # a stage's config may extend another's (GRPO's script arguments extend SFT's), nothing else
             assert others in ([], ["rulealign.stages.sft"]), (m, others)
             assert not others or m == "rulealign.stages.grpo", (m, others)
+
+
+def test_no_module_is_over_500_lines():
+    big = {m: n for m, p in ((module_name(p), p) for p in PKG.rglob("*.py"))
+           if (n := len(p.read_text().splitlines())) > 500}
+    assert not big, f"modules over 500 lines (one home per concept): {big}"
+
+
+def test_each_concept_lives_in_its_home():
+    """The plants, the GRPO trainer and the evaluation protocols are subpackages of their own; no module outside
+    them defines what they hold, and they import no stage (the eval stage lists the protocols, not the reverse)."""
+    g = graph()
+    for pkg in ("rulealign.plants", "rulealign.grpo", "rulealign.protocols"):
+        members = [m for m in g if m == pkg or m.startswith(pkg + ".")]
+        assert len(members) >= 3, (pkg, members)
+        for m in members:
+            assert not any(d.startswith("rulealign.stages") for d in g[m]), (m, g[m])
+    defined = {}
+    for p in PKG.rglob("*.py"):
+        for node in ast.parse(p.read_text()).body:
+            if isinstance(node, (ast.ClassDef, ast.FunctionDef)):
+                defined.setdefault(node.name, []).append(module_name(p))
+    homes = {"ThermalZones": "rulealign.plants.thermal", "Plant": "rulealign.plants.base",
+             "TCLabModels": "rulealign.plants.tclab", "GymPlant": "rulealign.plants.gym",
+             "RuleGRPOTrainer": "rulealign.grpo.trainer", "RuleGRPOConfig": "rulealign.grpo.config",
+             "LaggedSampler": "rulealign.grpo.sampler", "merge_identical_rows": "rulealign.grpo.rows",
+             "sft_trainer": "rulealign.sft_trainer", "train_resumable": "rulealign.training",
+             "evaluate_heldout": "rulealign.heldout", "scenario_sets": "rulealign.protocols.closed_loop"}
+    for name, home in homes.items():
+        assert defined.get(name) == [home], (name, defined.get(name))
+    # every protocol the eval stage accepts is one unit of rulealign.protocols
+    from rulealign.protocols import PROTOCOLS, REGISTRY
+
+    assert set(PROTOCOLS) == set(REGISTRY)
+    for name, proto in REGISTRY.items():
+        assert (proto.loop_run is None) != (proto.records is None), name  # a closed loop or fixed states
+        assert proto.runs.__module__ == f"rulealign.protocols.{name}", (name, proto.runs.__module__)
+
+
+def test_no_top_level_pipeline_module_is_installed():
+    import importlib.util
+
+    assert importlib.util.find_spec("pipeline") is None
+    assert importlib.util.find_spec("rulealign").origin.endswith("rulealign/__init__.py")

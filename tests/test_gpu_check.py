@@ -18,15 +18,15 @@ BLOCK = ("import sys\n"
          "    sys.modules[m] = None\n"
          "import runpy\n"
          "sys.argv = ['gpu_check.py'] + sys.argv[1:]\n"
-         "runpy.run_path({script!r}, run_name='__main__')\n")
+         "runpy.run_module('benchmarks.gpu_check', run_name='__main__', alter_sys=True)\n")
 
 
 def test_gpu_check_runs_on_cpu_with_a_tiny_config_and_no_trl_datasets_or_gymnasium(tmp_path):
-    code = BLOCK.format(script=str(ROOT / "benchmarks" / "gpu_check.py"))
+    code = BLOCK
     out = tmp_path / "gpu_check"
     proc = subprocess.run([sys.executable, "-c", code, "--tiny", "--device", "cpu", "--tokens", "7", "--steps", "4",
                            "--batch1_episodes", "2", "--episodes", "3,5", "--out", str(out)],
-                          capture_output=True, text=True, cwd=tmp_path, timeout=600)
+                          capture_output=True, text=True, cwd=ROOT, timeout=600)
     assert proc.returncode == 0, proc.stderr[-3000:]
     summary = json.loads((out / "summary.json").read_text())
     modes = {m["mode"]: m for m in summary["modes"]}
@@ -48,20 +48,15 @@ def test_gpu_check_runs_on_cpu_with_a_tiny_config_and_no_trl_datasets_or_gymnasi
 
 
 def test_gpu_check_rejects_bad_arguments_by_name(tmp_path):
-    script = str(ROOT / "benchmarks" / "gpu_check.py")
     for args, field in ((["--episodes", "0"], "--episodes"), (["--tokens", "0"], "--tokens"),
                         (["--dtype", "int8"], "--dtype")):
-        proc = subprocess.run([sys.executable, script, "--tiny", *args], capture_output=True, text=True,
-                              cwd=tmp_path, timeout=120)
+        proc = subprocess.run([sys.executable, "-m", "benchmarks.gpu_check", "--tiny", *args], capture_output=True,
+                              text=True, cwd=ROOT, timeout=120)
         assert proc.returncode == 2 and field in proc.stderr, proc.stderr
 
 
 def test_the_model_config_is_qwen25_15b():
-    sys.path.insert(0, str(ROOT / "benchmarks"))
-    try:
-        import gpu_check
-    finally:
-        sys.path.pop(0)
+    from benchmarks import gpu_check
     c = gpu_check.QWEN25_15B
     assert (c["hidden_size"], c["num_hidden_layers"], c["num_attention_heads"], c["num_key_value_heads"],
             c["intermediate_size"], c["vocab_size"], c["tie_word_embeddings"]) == (1536, 28, 12, 2, 8960, 151936, True)

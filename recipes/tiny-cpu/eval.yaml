@@ -27,7 +27,6 @@ family_n: 500
 # lab time each, setpoints U[30, 55]), the agent beside HRBC on the same scenarios and sensor noise
 tclab_episodes: 10
 tclab_steps: 360
-# lockstep_pool: protocol (i), the starts, the TCLab twin and protocol (iii) advance in one pool (bigger batches, fewer
-# generate calls). Side by side on one host, the same checkpoint (two eval runs back to back, as
-# benchmarks/lockstep_pool.py makes them): 363 s -> 252 s for the agent's closed-loop runs, every metric identical (latency per step is then the pooled call's)
+# protocol (i), the starts, the TCLab twin and protocol (iii) advance in one pool: bigger batches, fewer generate
+# calls, every metric identical (latency per step is then the pooled call's)
 lockstep_pool: true

@@ -1,13 +1,5 @@
-"""Stage 8 (docs/method.md §7): the three evaluation protocols, never mixed.
-
-- closed_loop (i): 30 randomised experiments x 500 steps from the `eval` seed stream, plus the
-  feasible set (`feasible` stream) in the same lockstep batch; rule validator; expert fallback.
-- benchmark (ii): a fixed set of 1,500 states from the `benchmark` stream, the same for every model.
-- remap (iii): unit renamed (default F); the agent's own actions drive the plant (fallback = agent),
-  once with no validator and once per extra validator (default: the digital twin).
-- tclab: protocol (i) on the Temperature Control Lab's digital twin (`tclab.TCLabModel`, docs/method.md §1.1):
-  cold starts at ambient, setpoints across what the heater reaches, the agent beside HRBC on the same scenarios
-  and sensor noise.
+"""Stage 8 (docs/method.md §7): the evaluation protocols, never mixed, each a unit of `rulealign.protocols`
+(closed_loop (i), benchmark (ii), remap (iii), generalization, tclab).
 
 Each run writes its per-step records as a dataset under `<out>/<controller>/<run>/`, with the HRBC
 reference on the same scenarios, and a summary computed from those records.
@@ -26,18 +18,17 @@ import numpy as np
 
 from ..artifacts import atomic_dir, input_identity, is_fresh, write_json_atomic, write_manifest
 from ..controllers import make_agent as _make_agent
-from ..loop import LoopConfig, LoopRun, run_closed_loops, run_static
+from ..loop import LoopConfig, run_closed_loops
 from ..metrics import in_range_of_rollout, summarize
 from ..plants.base import rollout_hrbc
 from ..plants.thermal import PlantParams
+from ..protocols import PROTOCOLS, REGISTRY, protocol_of
+from ..protocols import tclab as tclab_protocol
 from ..reprompting import arm_name, make_reprompt
-from ..scenarios import Scenarios, rng_for, sample_scenarios
+from ..scenarios import Scenarios
 from ..spec import validate_unit
-from ..states import benchmark_rows
 
 logger = logging.getLogger(__name__)
-PROTOCOLS = ("closed_loop", "benchmark", "remap", "generalization", "tclab")
-STATIC_RUNS = ("benchmark", "benchmark_batch1", "generalization")  # fixed states, no plant; the rest are closed loops
 
 
 @dataclass
@@ -136,14 +127,7 @@ class EvalConfig:
         if self.tclab_episodes < 1 or self.tclab_steps < 1:
             raise ValueError(f"tclab_episodes={self.tclab_episodes}, tclab_steps={self.tclab_steps}; allowed: "
                              "integers >= 1")
-        self.tclab_plant()  # validates the heater map and sample time
-
-    def tclab_plant(self) -> Any:
-        """A fresh TCLab-model plant of the tclab protocol."""
-        from ..plants import PlantConfig, make_plant
-
-        return make_plant(PlantConfig(plant="tclab_model", heater_step=self.tclab_heater_step,
-                                      sample_time=self.tclab_sample_time))
+        tclab_protocol.plant(self)  # validates the heater map and sample time
 
 
 def controller_name(spec: str) -> str:
@@ -160,26 +144,6 @@ def make_agent(spec: str, cfg: EvalConfig) -> Any:
                        prompt_style=cfg.prompt_style, api_prompt_style=cfg.api_prompt_style,
                        api_base_url=cfg.api_base_url, api_key_env=cfg.api_key_env,
                        strict_spec_range=cfg.strict_spec_range, decision_cache=cfg.decision_cache)
-
-
-def scenario_sets(cfg: EvalConfig, episodes: int, steps: int) -> tuple[Scenarios, list[str]]:
-    sets = [sample_scenarios(episodes, steps, cfg.seed, "eval", "paper")]
-    names = ["paper"] * episodes
-    if cfg.feasible:
-        sets.append(sample_scenarios(episodes, steps, cfg.seed, "feasible", "feasible"))
-        names += ["feasible"] * episodes
-    scn = Scenarios(np.concatenate([s.T0 for s in sets]), np.concatenate([s.T_set for s in sets]),
-                    np.concatenate([s.T_out for s in sets]), np.concatenate([s.noise for s in sets]), "mixed")
-    return scn, names
-
-
-def start_scenarios(steps: int = 200, seed: int = 7) -> Scenarios:
-    """Cold (T_out = 22) and hot (T_out = 28) starts from T0 = 12, 17, ..., 42 with T_set = 25 (paper figures)."""
-    T0 = np.tile(np.arange(12.0, 42.1, 5.0), 2)
-    amb = np.repeat([22.0, 28.0], len(T0) // 2)
-    rng = rng_for(seed, "starts")
-    return Scenarios(T0, np.full(len(T0), 25.0), np.repeat(amb[:, None], steps, axis=1),
-                     rng.standard_normal((len(T0), steps)), "starts")
 
 
 def _save_run(folder: Path, records: list[dict[str, Any]], key: Any, extra: dict[str, Any]) -> dict[str, Any]:
@@ -207,44 +171,6 @@ def _hrbc_reference(scn: Scenarios, names: list[str], cfg: EvalConfig, plant: An
     return out
 
 
-def _generalization_records(spec: str, agent: Any, loop_cfg: LoopConfig, reprompt: Any, cfg: EvalConfig,
-                            ) -> tuple[list[dict[str, Any]], str | None]:
-    """Greedy first answers per family, and where they came from (None: generated now). A local checkpoint whose
-    own stage saved its decisions on these very states, scored the same way, is not asked again (with
-    decision_cache): its records are built from those decisions, marked cached."""
-    from ..data import load_eval_set
-    from ..heldout import FAMILY_DECISIONS, saved_family_decisions
-    from ..records import step_record
-
-    saved = None
-    if Path(spec).is_dir() and cfg.decision_cache:
-        saved = saved_family_decisions(spec, list(cfg.families), cfg.family_n, cfg.prompt_style, cfg.max_new_tokens)
-    if saved is None:
-        rows, names = [], []
-        for fam in cfg.families:
-            part = load_eval_set(f"generalization/{fam}")[: cfg.family_n]
-            rows += part
-            names += [fam] * len(part)
-        return run_static(rows, agent, loop_cfg, reprompt, protocol="generalization", seed=cfg.seed,
-                          scenario_sets=names), None
-    logger.info("evaluate: generalization of %s from its stage's saved decisions (%s)", spec, FAMILY_DECISIONS)
-    records, i = [], 0
-    for fam in cfg.families:
-        for r in saved[fam]:
-            a = r["agent_action"]
-            ok = a is not None and a == r["expert_action"]
-            res = {"attempts": [{"completion": r["completion"], "agent_action": a, "hint": None, "valid": ok,
-                                 "tokens": int(r["tokens"])}],
-                   "outcome": "pass" if ok else "failure", "latency_s": float(r.get("latency_s", 0.0)),
-                   "tokens": int(r["tokens"]), "leaked_hints": 0, "cached": True}
-            a_star = r["expert_action"]
-            executed = a if ok else a_star  # expert fallback, as the generated run does
-            records.append(step_record("generalization", fam, 0, i, r, a_star, r["rule"], res, executed,
-                                       batch_size=int(r.get("batch_size", 1))))
-            i += 1
-    return records, str(Path(spec) / FAMILY_DECISIONS)
-
-
 def run_evaluate(cfg: EvalConfig) -> Path:
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -260,30 +186,7 @@ def run_evaluate(cfg: EvalConfig) -> Path:
             raise ValueError(f"controllers entry {entry!r}: protocol {bad[0]!r}; allowed: {list(PROTOCOLS)}")
         name = controller_name(spec)
         agent = None
-        runs: list[tuple[str, dict[str, Any]]] = []
-        if "closed_loop" in protocols:
-            runs.append(("closed_loop", {"validator": "rules", "fallback": "expert", "unit": "Q",
-                                         "reprompt": cfg.reprompt}))
-            if cfg.starts_steps:
-                runs.append(("starts", {"validator": "rules", "fallback": "expert", "unit": "Q",
-                                        "reprompt": cfg.reprompt}))
-        if "benchmark" in protocols:
-            runs.append(("benchmark", {"validator": "rules", "fallback": "expert", "unit": "Q",
-                                       "reprompt": cfg.reprompt}))
-            if cfg.latency_states and spec != "hrbc":
-                runs.append(("benchmark_batch1", {"validator": "rules", "fallback": "expert", "unit": "Q",
-                                                  "reprompt": cfg.reprompt}))
-        if "tclab" in protocols:
-            runs.append(("tclab", {"validator": "rules", "fallback": "expert", "unit": "Q", "reprompt": cfg.reprompt}))
-        if "generalization" in protocols:
-            runs.append(("generalization", {"validator": "rules", "fallback": "expert", "unit": "Q",
-                                            "reprompt": "none", "n_max": 1}))
-        if "remap" in protocols:
-            for v in cfg.remap_validators:
-                # no validator: nobody rejects, so the agent's first answer is executed (invalid: hold a_prev)
-                runs.append((f"remap_{v}", {"validator": v, "fallback": "agent", "unit": cfg.remap_unit,
-                                            "reprompt": cfg.reprompt if v != "none" else "none",
-                                            "n_max": cfg.n_max if v != "none" else 1}))
+        runs = [r for pname, proto in REGISTRY.items() if pname in protocols for r in proto.runs(cfg, spec)]
         todo = []
         for run, opts in runs:
             if spec == "hrbc" and opts["reprompt"] != "none":
@@ -299,9 +202,7 @@ def run_evaluate(cfg: EvalConfig) -> Path:
                                              "retry_temperature",
                                              "prompt_style", "max_new_tokens", "band", "safety_margin",
                                              "decision_cache", "lockstep_pool")}}
-            if run == "tclab":
-                key["cfg"].update({k: getattr(cfg, k) for k in ("tclab_episodes", "tclab_steps", "tclab_sample_time",
-                                                                "tclab_heater_step")})
+            key["cfg"].update({k: getattr(cfg, k) for k in protocol_of(run).key_fields})
             if not cfg.overwrite and is_fresh(folder, key):
                 logger.info("evaluate: %s/%s is up to date, skipping", name, run)
                 continue
@@ -315,30 +216,13 @@ def run_evaluate(cfg: EvalConfig) -> Path:
             if opts["reprompt"] not in reprompts:
                 reprompts[opts["reprompt"]] = make_reprompt(opts["reprompt"], cfg.device, cfg.batch_size)
             reprompt = reprompts[opts["reprompt"]]
-            if run not in STATIC_RUNS:
-                pooled.append((run, opts, folder, key, _loop_run(run, opts, cfg, loop_cfg, reprompt)))
+            proto = protocol_of(run)
+            if proto.loop_run is not None:
+                pooled.append((run, opts, folder, key, proto.loop_run(run, opts, cfg, loop_cfg, reprompt)))
                 continue
             t0 = time.perf_counter()
-            if run in ("benchmark", "benchmark_batch1"):
-                if cfg.benchmark_set == "generate":
-                    rows = benchmark_rows(cfg.benchmark_states, cfg.seed, cfg.band, cfg.safety_margin)
-                else:
-                    from ..data import load_eval_set
-
-                    rows = load_eval_set(cfg.benchmark_set)[: cfg.benchmark_states]
-                if run == "benchmark_batch1":  # one decision per call: the latency a deployed agent sees
-                    cache, agent.cache = getattr(agent, "cache", None), None  # every decision generated
-                    try:
-                        records = run_static(rows[: cfg.latency_states], agent, loop_cfg, reprompt,
-                                             protocol="benchmark", seed=cfg.seed, batch=1)
-                    finally:
-                        agent.cache = cache
-                else:
-                    records = run_static(rows, agent, loop_cfg, reprompt, protocol=run, seed=cfg.seed)
-            else:
-                records, source = _generalization_records(spec, agent, loop_cfg, reprompt, cfg)
-                opts = {**opts, "decisions_from": source}
-            _finish_run(_take_outside(agent), folder, key, records, spec, name, run, opts, None,
+            records, extra_opts = proto.records(run, spec, agent, loop_cfg, reprompt, cfg)
+            _finish_run(_take_outside(agent), folder, key, records, spec, name, run, {**opts, **extra_opts}, None,
                         time.perf_counter() - t0, {})
         # lockstep_pool: protocol (i), the starts and protocol (iii) advance in ONE lockstep pool, one batched call
         # per step and attempt for all of them (never mixed: each keeps its own validator, reprompting and records);
@@ -350,29 +234,13 @@ def run_evaluate(cfg: EvalConfig) -> Path:
             wall = time.perf_counter() - t0
             pool = {"lockstep_pool": [p[0] for p in group]} if len(group) > 1 else {}
             for (run, opts, folder, key, lr), records in zip(group, results):
-                hrbc = _hrbc_reference(lr.scenarios, list(lr.scenario_sets), cfg,
-                                       cfg.tclab_plant() if run == "tclab" else None)
+                plant = protocol_of(run).hrbc_plant
+                hrbc = _hrbc_reference(lr.scenarios, list(lr.scenario_sets), cfg, plant(cfg) if plant else None)
                 _finish_run(outside, folder, key, records, spec, name, run, opts, hrbc, wall, pool)
         if (cfg.reprompt_compare and "closed_loop" in protocols and spec != "hrbc"
                 and (not cfg.reprompt_compare_controllers or name in cfg.reprompt_compare_controllers)):
             agent = _reprompt_compare(cfg, spec, name, out, agent)
     return out
-
-
-def _loop_run(run: str, opts: dict[str, Any], cfg: EvalConfig, loop_cfg: LoopConfig, reprompt: Any) -> LoopRun:
-    """The closed-loop run behind a protocol name: closed_loop (i), starts, remap_<validator> (iii), tclab."""
-    if run == "tclab":
-        scn = sample_scenarios(cfg.tclab_episodes, cfg.tclab_steps, cfg.seed, "eval", "tclab")
-        return LoopRun(scn, loop_cfg, reprompt, cfg.band, cfg.safety_margin, opts["unit"], run,
-                       ["tclab"] * len(scn), cfg.tclab_plant())
-    if run == "starts":
-        scn = start_scenarios(cfg.starts_steps, cfg.seed)
-        names = ["cold" if a == 22.0 else "hot" for a in scn.T_out[:, 0]]
-    else:
-        eps = cfg.episodes if run == "closed_loop" else (cfg.remap_episodes or cfg.episodes)
-        steps = cfg.steps if run == "closed_loop" else (cfg.remap_steps or cfg.steps)
-        scn, names = scenario_sets(cfg, eps, steps)
-    return LoopRun(scn, loop_cfg, reprompt, cfg.band, cfg.safety_margin, opts["unit"], run, names)
 
 
 def _take_outside(agent: Any) -> dict[str, int]:
