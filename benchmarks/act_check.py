@@ -51,7 +51,8 @@ def main() -> None:
         write_states(out / f"{name}.jsonl", arr, n)
         for model in args.model:
             dec = out / f"{name}__{Path(model).name}.jsonl"
-            cli(["act", "--model", model, "--input", str(out / f"{name}.jsonl"), "--output", str(dec)])
+            cli(["act", "--model", model, "--input", str(out / f"{name}.jsonl"), "--output", str(dec),
+                 "--overwrite", "true"])
             recs = [json.loads(x) for x in dec.read_text().splitlines() if x.strip()]
             acc = sum(r["agent_action"] == r["expert_action"] for r in recs) / len(recs)
             rows.append((name, model, len(recs), acc))

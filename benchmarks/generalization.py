@@ -90,7 +90,7 @@ def main() -> None:
         for model in args.model:
             dec = out / f"{name}__{Path(model).name}.jsonl"
             t0 = time.perf_counter()
-            cli(["act", "--model", model, "--input", str(inp), "--output", str(dec),
+            cli(["act", "--model", model, "--input", str(inp), "--output", str(dec), "--overwrite", "true",
                  "--batch_size", str(args.batch_size)])
             recs = [json.loads(x) for x in dec.read_text().splitlines() if x.strip()]
             results.append({"family": name, "model": model, "n": len(recs),

@@ -5,6 +5,7 @@ from __future__ import annotations
 import json
 import logging
 import math
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -30,6 +31,7 @@ class ActConfig:
     device: str | None = field(default=None, metadata={"help": "cpu / cuda (default: cuda when available)."})
     strict: bool = field(default=False, metadata={"help": "Stop with an error when a state lies outside the spec "
                                                           "range the checkpoint was trained on (default: warn)."})
+    overwrite: bool = field(default=False, metadata={"help": "Replace an existing output file (never the input)."})
 
     def __post_init__(self) -> None:
         if self.prompt_style not in PROMPT_STYLES:
@@ -40,6 +42,23 @@ class ActConfig:
         check_device(self.device)
         if self.batch_size < 1:
             raise ValueError(f"batch_size={self.batch_size}; allowed: an integer >= 1")
+        check_output_file(self.output, self.overwrite, protect=(self.input,))
+
+
+def check_output_file(output: str, overwrite: bool, protect: tuple[str, ...] = ()) -> None:
+    """An output file may be written only where nothing is lost: never over an input, never over a folder or a
+    device, and over an existing file only with --overwrite."""
+    out = Path(output)
+    for p in protect:
+        same = out.exists() and Path(p).exists() and os.path.samefile(out, p)
+        if same or os.path.abspath(out) == os.path.abspath(p):
+            raise ValueError(f"output={output!r} is the input {p!r}; allowed: another path (the input is never "
+                             "replaced)")
+    if out.exists() and not out.is_file():
+        raise ValueError(f"output={output!r} exists and is not a regular file (a folder or a device); allowed: the "
+                         "path of a file")
+    if out.exists() and not overwrite:
+        raise ValueError(f"output={output!r} exists; allowed: another path, or --overwrite true to replace it")
 
 
 def _number(rec: dict, key: str, where: str) -> float:

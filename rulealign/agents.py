@@ -238,6 +238,7 @@ class OpenAIBackend:
                 raise RuntimeError(f"OpenAIBackend: set the environment variable {api_key_env} (api_key_env)")
             client = OpenAI(base_url=base_url, api_key=key, timeout=timeout_s, max_retries=max_retries)
         self.client = client
+        self.failures: list[str] = []  # requests that got no answer (outage, auth error), read by the callers
 
     def _one(self, messages: list[dict[str, str]], do_sample: bool) -> Generation:
         t0 = time.perf_counter()
@@ -247,8 +248,9 @@ class OpenAIBackend:
                                                        temperature=self.temperature if not do_sample else 0.7)
             text = resp.choices[0].message.content or ""
             tokens = int(getattr(getattr(resp, "usage", None), "completion_tokens", 0) or 0)
-        except Exception as e:  # noqa: BLE001  (a failed request is an invalid answer, not a crash)
+        except Exception as e:  # noqa: BLE001  (a failed request is an invalid answer here; callers read failures)
             logger.warning("OpenAIBackend: request failed: %s", type(e).__name__)
+            self.failures.append(f"{type(e).__name__}: {str(e)[:200]}")
             text, tokens = "", 0
         return Generation(text, tokens, time.perf_counter() - t0)
 
@@ -280,3 +282,14 @@ class VLLMBackend:
         outs = self.llm.chat(list(prompts), params, use_tqdm=False)
         dt = time.perf_counter() - t0
         return [Generation(o.outputs[0].text, len(o.outputs[0].token_ids), dt) for o in outs]
+
+
+def take_failures(agent: Any) -> list[str]:
+    """The requests an API controller could not get answered since the last call (the list starts anew); [] for
+    agents that make no requests."""
+    failures = getattr(getattr(agent, "backend", None), "failures", None)
+    if not failures:
+        return []
+    out = list(failures)
+    failures.clear()
+    return out

@@ -118,26 +118,58 @@ def content_digest(folder: str | Path) -> str:
 
 
 def input_identity(*paths: Any) -> list[dict[str, Any] | None]:
-    """What an output was made from: each input artifact's config hash and content digest (None: not an artifact).
-    Part of a stage's freshness key, so an input rebuilt with other content makes its outputs stale, and one rebuilt
-    with the same content (a forced or flip-flopped upstream stage that made the same data) does not. An artifact
-    written before manifests carried a digest is known by its finish time, as then."""
-    out = []
+    """What an output was made from, by content: each input's digest (an artifact folder: `content_digest`, also of
+    a folder that is not one of ours, such as a user's model; a file: its bytes; a hub name or a word such as 'rule':
+    itself; None for none). Part of a stage's freshness key, so an input rebuilt or edited with other content makes
+    its outputs stale, and one rebuilt with the same content (a forced or flip-flopped upstream stage that made the
+    same data) does not."""
+    out: list[dict[str, Any] | None] = []
     for p in paths:
-        m = read_manifest(p) if p else None
-        if m is None:
+        if not p:
             out.append(None)
-        elif m.get("content_digest"):
-            out.append({"path": str(p), "config_hash": m.get("config_hash"), "content": m["content_digest"]})
+            continue
+        path = Path(str(p))
+        if path.is_dir():
+            out.append({"content": _cached_digest(path)})
+        elif path.is_file():
+            out.append({"file": file_digest(path)})
         else:
-            out.append({"path": str(p), "config_hash": m.get("config_hash"), "finished_at": m.get("finished_at")})
+            out.append({"name": str(p)})
     return out
 
 
+_DIGESTS: dict[tuple, str] = {}
+
+
+def _cached_digest(folder: Path) -> str:
+    """`content_digest`, computed once per process for a folder whose files (names, sizes, times) are unchanged."""
+    sig = tuple(sorted((str(f), st.st_size, st.st_mtime_ns) for f in folder.rglob("*") if f.is_file()
+                       for st in (f.stat(),)))
+    key = (str(folder.resolve()), hash(sig))
+    if key not in _DIGESTS:
+        _DIGESTS[key] = content_digest(folder)
+    return _DIGESTS[key]
+
+
 def is_fresh(out: str | Path, config: Any, ignore: tuple[str, ...] = ()) -> bool:
-    """True when `out` holds a finished artifact made by the same config."""
+    """True when `out` holds a finished artifact made by the same config and still holds what its manifest says it
+    holds (a file edited, replaced or deleted by hand since makes it stale)."""
     m = read_manifest(out)
-    return m is not None and m.get("config_hash") == config_hash(config, ignore) and m.get("complete", False)
+    if m is None or m.get("config_hash") != config_hash(config, ignore) or not m.get("complete", False):
+        return False
+    if m.get("content_digest") and content_digest(out) != m["content_digest"]:
+        logger.warning("%s: its files are not those its manifest recorded (changed by hand?): made again", out)
+        return False
+    return True
+
+
+def file_digest(path: str | Path) -> str:
+    """SHA-256 of one file's bytes (a data file a stage reads that is not an artifact of its own)."""
+    h = hashlib.sha256()
+    with open(path, "rb") as f:
+        for chunk in iter(lambda: f.read(1 << 20), b""):
+            h.update(chunk)
+    return h.hexdigest()[:16]
 
 
 def write_json_atomic(path: str | Path, obj: Any) -> None:
@@ -195,32 +227,33 @@ def remove_stale_temporaries(out: Path) -> list[Path]:
     return removed
 
 
-def check_replaceable(out: str | Path, stage: str | None, force: bool = False) -> None:
-    """Raise unless `out` is absent, an empty folder, or a previous artifact of `stage` (its manifest says so).
-    `force` (a stage's --overwrite) allows replacing anything but a file."""
-    out = Path(out)
+def check_replaceable(out: str | Path, stage: str | None) -> None:
+    """Raise unless `out` is absent, an empty folder, or a previous artifact of `stage` (its manifest says so). A
+    stage's --overwrite reruns it over its own artifact; nothing replaces what is not one (a user's files, another
+    stage's artifact)."""
+    out = Path(os.path.abspath(out))
     if not out.exists() and not out.is_symlink():
         return
     if not out.is_dir():
         raise ArtifactPathError(f"output path {str(out)!r} is an existing file, not a {stage or 'artifact'} folder; "
                                 "choose another path or remove it")
-    if force or not any(out.iterdir()):
+    if not any(out.iterdir()):
         return
     m = read_manifest(out)
     if stage is None or (m is not None and m.get("stage") == stage):
         return
     what = f"a {m.get('stage')!r} artifact" if m else "files that are not a rulealign artifact"
     raise ArtifactPathError(f"output path {str(out)!r} holds {what}; a {stage!r} stage replaces only its own "
-                            "previous output. Choose another path, or pass --overwrite true to replace it")
+                            "previous output (also with --overwrite). Choose another path, or remove it yourself")
 
 
 @contextmanager
-def atomic_dir(out: str | Path, stage: str | None = None, force: bool = False) -> Iterator[Path]:
-    """Yield a temporary folder beside `out`; on success it replaces `out`, on error it is removed.
-    `out` may only hold a previous artifact of the same `stage` (see check_replaceable); the check runs
+def atomic_dir(out: str | Path, stage: str | None = None) -> Iterator[Path]:
+    """Yield a temporary folder beside `out`; on success it replaces `out`, on error (the swap's included) it is
+    removed. `out` may only hold a previous artifact of the same `stage` (see check_replaceable); the check runs
     before any work and again before the swap."""
-    out = Path(out)
-    check_replaceable(out, stage, force)
+    out = Path(os.path.abspath(out))  # `..` or `.` name a real folder (and its parent), not an empty name
+    check_replaceable(out, stage)
     out.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_temporaries(out)
     tmp = out.with_name(f"{out.name}.tmp-{os.getpid()}")
@@ -232,15 +265,20 @@ def atomic_dir(out: str | Path, stage: str | None = None, force: bool = False) -
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
+    old = out.with_name(f"{out.name}.old-{os.getpid()}")
     try:
-        check_replaceable(out, stage, force)
-    except ArtifactPathError:
+        check_replaceable(out, stage)
+        if out.exists():
+            os.replace(out, old)
+        try:
+            os.replace(tmp, out)
+        except BaseException:
+            if old.exists() and not out.exists():
+                os.replace(old, out)  # the previous artifact stays where it was
+            raise
+    except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    old = out.with_name(f"{out.name}.old-{os.getpid()}")
-    if out.exists():
-        os.replace(out, old)
-    os.replace(tmp, out)
     shutil.rmtree(old, ignore_errors=True)
 
 
@@ -274,9 +312,10 @@ def dataset_card(title: str, description: str, config: Any, stats: dict[str, Any
 
 def save_dataset_dir(
     dataset: Any, out: str | Path, config: Any, stage: str, card: str, extra: dict | None = None,
-    force: bool = False,
+    also: Any = None,
 ) -> Path:
-    """Save a Dataset/DatasetDict atomically with README.md (card) and manifest.json beside it."""
+    """Save a Dataset/DatasetDict atomically with README.md (card) and manifest.json beside it; `also(folder)` writes
+    the artifact's other files first (the manifest's digest covers everything it holds)."""
     out = Path(out)
     # datasets writes no shard for an empty split, and `load_from_disk` then fails with an IndexError: give every
     # empty split one (empty) shard, so that e.g. a hints stage whose STaR filter kept nothing stays loadable and the
@@ -286,9 +325,11 @@ def save_dataset_dir(
         kwargs = {"num_shards": {k: 1 if k in empty else None for k in dataset.keys()}} if empty else {}
     else:
         kwargs = {"num_shards": 1} if len(dataset) == 0 else {}
-    with atomic_dir(out, stage, force) as tmp:
+    with atomic_dir(out, stage) as tmp:
         dataset.save_to_disk(str(tmp), **kwargs)
         (tmp / "README.md").write_text(card)
+        if also is not None:
+            also(tmp)
         write_manifest(tmp, config, stage, extra)
     logger.info("wrote %s", out)
     return out

@@ -28,9 +28,10 @@ def expected_errors() -> tuple[type[BaseException], ...]:
 
     from .api_teacher import TeacherError
     from .artifacts import ArtifactPathError
+    from .control import ControlStopped
 
     return (ValueError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError, yaml.YAMLError,
-            UnicodeDecodeError, ArtifactPathError, TeacherError)
+            UnicodeDecodeError, ArtifactPathError, TeacherError, ControlStopped)
 
 
 def _one_line(e: BaseException) -> str:

@@ -61,12 +61,18 @@ def eval_set_path(name: str) -> Path:
     return DATA_DIR / name / "states.jsonl"
 
 
-def load_eval_set(name_or_path: str) -> list[dict[str, Any]]:
-    """Rows of a published evaluation set, by name (see EVAL_SETS) or by the path of its states.jsonl."""
+def eval_set_file(name_or_path: str) -> Path:
+    """The states.jsonl of a published evaluation set (by name, see EVAL_SETS) or a path given as it is."""
     p = eval_set_path(name_or_path) if name_or_path in EVAL_SETS else Path(name_or_path)
     if not p.is_file():
         raise FileNotFoundError(f"evaluation set {name_or_path!r}: {p} not found; allowed names: {sorted(EVAL_SETS)} "
                                 "or the path of a states.jsonl")
+    return p
+
+
+def load_eval_set(name_or_path: str) -> list[dict[str, Any]]:
+    """Rows of a published evaluation set, by name (see EVAL_SETS) or by the path of its states.jsonl."""
+    p = eval_set_file(name_or_path)
     with open(p) as f:
         return [json.loads(line) for line in f if line.strip()]
 

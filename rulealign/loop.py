@@ -269,15 +269,19 @@ def state_rows(t: int, T: np.ndarray, T_set: np.ndarray, th: dict[str, np.ndarra
 
 def apply_step(plant: Plant, protocol: str, sets: Sequence[str | None], t: int, T: np.ndarray,
                th: dict[str, np.ndarray], a_prev: np.ndarray, rows: Sequence[dict[str, Any]],
-               results: Sequence[dict[str, Any]], fallback: str, batch_size: int = 1
+               results: Sequence[dict[str, Any]], fallback: str, batch_size: int = 1,
+               executed: Sequence[int | None] | None = None,
                ) -> tuple[np.ndarray, np.ndarray, list[dict[str, Any]]]:
     """Carry out one decided step of a batch of episodes on `plant`: the executed actions (Algorithm 1's fallback
     on a failure), the plant's next readings and one record per episode (the expert's action and rule on the shown
-    state beside). Shared by the lockstep evaluator and `rulealign control`. Returns (T_next, a_exec, records)."""
+    state beside). Shared by the lockstep evaluator and `rulealign control`; `executed` overrides the executed
+    action of an episode where it is not None (live control's action when the agent missed its deadline).
+    Returns (T_next, a_exec, records)."""
     Tt = to_tenths(T)
     expert, rule_idx = expert_action_tenths(Tt, th["T_low"], th["T_high"], th["T_safe_low"], th["T_safe_high"],
                                             a_prev)
-    a_exec = np.array([executed_action(r, res, fallback) for r, res in zip(rows, results)])
+    a_exec = np.array([executed_action(r, res, fallback) if executed is None or executed[b] is None
+                       else int(executed[b]) for b, (r, res) in enumerate(zip(rows, results))])
     T_next = np.asarray(plant.step(a_exec), dtype=np.float64)
     u = plant.actuator
     recs = [step_record(protocol, sets[b], b, t, rows[b], int(expert[b]), RULES[int(rule_idx[b])], results[b],

@@ -124,7 +124,7 @@ def build_tiny_model(cfg: TinyModelConfig) -> Path:
     from .artifacts import atomic_dir, check_replaceable, is_fresh, write_manifest
 
     out = Path(cfg.out)
-    check_replaceable(out, "tiny-model", cfg.overwrite)
+    check_replaceable(out, "tiny-model")
     if not cfg.overwrite and is_fresh(out, cfg):
         logger.info("tiny-model: %s is up to date, skipping", out)
         return out
@@ -152,7 +152,7 @@ def build_tiny_model(cfg: TinyModelConfig) -> Path:
     model = AutoModelForCausalLM.from_config(mcfg)
     model.generation_config = GenerationConfig(eos_token_id=tok.eos_token_id, pad_token_id=tok.pad_token_id,
                                                do_sample=False, max_new_tokens=128)
-    with atomic_dir(out, "tiny-model", cfg.overwrite) as tmp:
+    with atomic_dir(out, "tiny-model") as tmp:
         model.save_pretrained(tmp)
         tok.save_pretrained(tmp)
         n_params = sum(p.numel() for p in model.parameters())

@@ -2,11 +2,12 @@
 
 A recipe folder holds `pipeline.yaml` (the stage list) and one YAML per stage. A stage is skipped
 at once when its stamp (the hash of its parsed YAML, its overrides and every upstream stamp) is
-unchanged; otherwise the stage runs and checks its own artifact: it skips when the artifact's key
-(its parsed config and its inputs' content) still matches, and else rebuilds, and so does every
-later stage whose inputs' content changed. Nothing finished is deleted by the runner. A stage that
-was interrupted (no stamp yet) runs again and resumes from what it left (trainers from their last
-checkpoint, API teachers from their request cache).
+unchanged and its artifact is what it finished with (`artifact_state`); otherwise the stage runs
+and checks its own artifact: it skips when the artifact's key (its whole config and its inputs'
+content) still matches and its files are those its manifest recorded, and else rebuilds, and so
+does every later stage whose inputs' content changed. Nothing finished is deleted by the runner.
+A stage that was interrupted (no stamp yet) runs again and resumes from what it left (trainers
+from their last checkpoint, API teachers from their request cache).
 """
 
 from __future__ import annotations
@@ -43,6 +44,33 @@ def _stamp(prev: str, cfg_text: str, overrides: list[str]) -> str:
 
     data = yaml.safe_load(cfg_text)
     return hashlib.sha256(json.dumps([prev, data, overrides], sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def artifact_state(output: str | Path) -> str | None:
+    """What a stage's output holds now, as its manifests say and its files confirm: a hash over every manifest under
+    it (a stage's own, or one per run of the eval stage), each with whether the files still match its recorded
+    digest. None when the output is missing. The runner records it when a stage finishes and skips the stage only
+    while it is unchanged: a stage rebuilt by hand, or a file edited or deleted, is run again."""
+    from .artifacts import MANIFEST, content_digest
+
+    out = Path(output)
+    if not out.exists():
+        return None
+    rows = []
+    for m in sorted(out.rglob(MANIFEST)):
+        folder = m.parent
+        parts = folder.relative_to(out).parts
+        if any(part.startswith(("checkpoint-", "stale-", "incomplete-", ".")) for part in parts):
+            continue
+        try:
+            d = json.loads(m.read_text())
+        except (OSError, ValueError):
+            rows.append([str(folder.relative_to(out)), "unreadable"])
+            continue
+        recorded = d.get("content_digest")
+        rows.append([str(folder.relative_to(out)), d.get("config_hash"), d.get("complete"), recorded,
+                     recorded is None or content_digest(folder) == recorded])
+    return hashlib.sha256(json.dumps(rows).encode()).hexdigest()[:16]
 
 
 def load_pipeline(recipe: Path) -> dict[str, Any]:
@@ -105,6 +133,7 @@ def run_pipeline(cfg: RunConfig) -> dict[str, Any]:
             raise ValueError(f"run: stage {st['name']!r} ({cfg_path}, overrides {overrides.get(st['name'], [])}): "
                              f"{e}") from None
     prev = ""
+    ran_before = False
     t_all = time.perf_counter()
     timings: list[tuple[str, str, float]] = []
     for i, st in enumerate(spec["stages"]):
@@ -119,9 +148,15 @@ def run_pipeline(cfg: RunConfig) -> dict[str, Any]:
             continue
         head = f"[{i + 1}/{len(spec['stages'])}] {name}"
         if old and old.get("stamp") == stamp and Path(st["output"]).exists():
-            print(f"{head}: up to date, skipped", flush=True)
-            timings.append((name, "skipped", 0.0))
-            continue
+            # an upstream stage that ran may have made other data: then the stage checks its inputs' content itself
+            if not ran_before and old.get("artifact") == artifact_state(st["output"]):
+                print(f"{head}: up to date, skipped", flush=True)
+                timings.append((name, "skipped", 0.0))
+                continue
+            # the stamp matches but the artifact is not what the stage left (rebuilt or edited by hand, a file
+            # deleted): the stage checks it against its own key and its files, and makes what is stale again
+            logger.warning("run: %s: %s is not what this stage finished with; the stage checks it", name,
+                           st["output"])
         if old and old.get("stamp") != stamp and Path(st["output"]).exists():
             # its config or something upstream changed. Nothing is removed here: the stage compares its finished
             # artifact's key (its parsed config and its inputs' content) itself, skips what is still up to date
@@ -135,8 +170,10 @@ def run_pipeline(cfg: RunConfig) -> dict[str, Any]:
         fn(*parsed[name])
         dt = time.perf_counter() - t0
         stamp_file.write_text(json.dumps({"stamp": stamp, "seconds": round(dt, 1), "config": str(cfg_path),
-                                          "overrides": ov, "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S")}))
+                                          "overrides": ov, "artifact": artifact_state(st["output"]),
+                                          "finished_at": time.strftime("%Y-%m-%dT%H:%M:%S")}))
         timings.append((name, "ran", dt))
+        ran_before = True
         print(f"{head}: done in {dt:.0f} s (total {time.perf_counter() - t_all:.0f} s)", flush=True)
     total = time.perf_counter() - t_all
     print(f"run: {recipe} finished in {total:.0f} s")

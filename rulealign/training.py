@@ -198,15 +198,30 @@ def ensure_tiny_model(script_args: Any, model_args: Any) -> None:
                                          tokenizer=script_args.tiny_tokenizer))
 
 
+# Training arguments that cannot change a trained result: where it is written and logged, when checkpoints are
+# saved (a resumed run continues the same updates), progress display, reporting, the hub, data-loading processes.
+# Every other field, present or added by a later trl or transformers, is part of a trainer stage's key.
+RESULT_NEUTRAL_FIELDS = frozenset({
+    "output_dir", "run_name", "project", "resume_from_checkpoint", "overwrite_output_dir",
+    "logging_dir", "logging_strategy", "logging_steps", "logging_first_step", "logging_nan_inf_filter",
+    "log_level", "log_level_replica", "log_on_each_node", "log_completions", "log_completions_hub_repo",
+    "log_multimodal", "log_unique_prompts", "num_completions_to_print", "disable_tqdm", "report_to",
+    "trackio_space_id", "trackio_static_space_id", "trackio_bucket_id", "skip_memory_metrics",
+    "include_num_input_tokens_seen", "save_strategy", "save_steps", "save_total_limit", "save_on_each_node",
+    "save_only_model", "push_to_hub", "hub_model_id", "hub_strategy", "hub_token", "hub_private_repo",
+    "hub_always_push", "hub_revision", "dataloader_num_workers", "dataloader_persistent_workers",
+    "dataloader_pin_memory", "dataloader_prefetch_factor", "dataloader_multiprocessing_context",
+    "dataset_num_proc", "local_rank", "ddp_timeout", "vllm_server_host", "vllm_server_port", "vllm_server_timeout",
+    "vllm_server_base_url", "vllm_group_port",
+})
+
+
 def train_key(training_args: Any) -> dict[str, Any]:
-    """The training arguments that change the result (not logging, paths of resumption, or reporting)."""
-    keep = ("learning_rate", "num_train_epochs", "max_steps", "per_device_train_batch_size",
-            "gradient_accumulation_steps", "lr_scheduler_type", "warmup_steps", "warmup_ratio", "weight_decay",
-            "seed", "max_length", "bf16", "beta", "num_generations", "temperature", "max_completion_length",
-            "loss_type", "epsilon", "scale_rewards", "reward_weights", "train_sampling_strategy", "packing",
-            "packing_strategy", "padding_free")
-    own = getattr(type(training_args), "OWN_FIELDS", ())  # rulealign's trainer fields (RuleGRPOConfig)
-    return {k: getattr(training_args, k, None) for k in (*keep, *own)}
+    """The training arguments that make the result: all of them but `RESULT_NEUTRAL_FIELDS`."""
+    from .artifacts import jsonable
+
+    d = jsonable(training_args)
+    return {k: v for k, v in sorted(d.items()) if k not in RESULT_NEUTRAL_FIELDS}
 
 
 def stage_key(script_args: Any, training_args: Any, model_args: Any, inputs: tuple[str, ...] = ()) -> dict[str, Any]:

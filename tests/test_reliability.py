@@ -33,14 +33,16 @@ def test_output_path_that_is_a_file_is_an_error(tmp_path, capsys):
     assert f.read_text() == "a file" and not list(tmp_path.glob("states.old-*"))
 
 
-def test_own_artifact_is_replaced_and_overwrite_forces(tmp_path):
+def test_own_artifact_is_replaced_and_overwrite_reruns_only_its_own(tmp_path):
     out = tmp_path / "s"
     assert main(["states", "--n", "20", "--n_test", "0", "--out", str(out)]) == 0
     assert main(["states", "--n", "30", "--n_test", "0", "--out", str(out)]) == 0  # its own previous output
     traces = tmp_path / "t"
     assert main(["traces", "--states", str(out), "--out", str(traces), "--n", "10"]) == 0
     assert main(["states", "--n", "20", "--n_test", "0", "--out", str(traces)]) == 2  # a traces artifact
-    assert main(["states", "--n", "20", "--n_test", "0", "--out", str(traces), "--overwrite", "true"]) == 0
+    # --overwrite reruns a stage over its own artifact, never over another stage's
+    assert main(["states", "--n", "20", "--n_test", "0", "--out", str(traces), "--overwrite", "true"]) == 2
+    assert main(["states", "--n", "20", "--n_test", "0", "--out", str(out), "--overwrite", "true"]) == 0
 
 
 # ---- D2: a mistyped override never deletes a finished artifact --------------------------------------------
@@ -167,18 +169,23 @@ def test_content_digest_covers_data_not_manifests_cards_or_checkpoints(tmp_path)
     (a / "checkpoint-5" / "optimizer.pt").write_bytes(b"moments")
     write_manifest(a, {"k": 1}, "states")
     assert content_digest(a) == d
-    assert input_identity(a) == [{"path": str(a), "config_hash": json.loads((a / "manifest.json").read_text())
-                                  ["config_hash"], "content": d}]
+    assert input_identity(a) == [{"content": d}]
     (a / "train" / "data.arrow").write_bytes(b"rowz")
     assert content_digest(a) != d
+    assert input_identity(a) == [{"content": content_digest(a)}]  # by content, whatever its manifest says
     (a / "train" / "data.arrow").write_bytes(b"rows")
     (a / "train" / "data.arrow").rename(a / "train" / "data2.arrow")  # a file's name is content too
     assert content_digest(a) != d
-    # an artifact written before manifests carried a digest is known by its finish time
-    m = json.loads((a / "manifest.json").read_text())
-    del m["content_digest"]
-    (a / "manifest.json").write_text(json.dumps(m))
-    assert input_identity(a)[0]["finished_at"] == m["finished_at"] and "content" not in input_identity(a)[0]
+    # a folder that is no artifact of ours (a user's model) and a file are known by their content too; a hub name
+    # by itself
+    (tmp_path / "user").mkdir()
+    (tmp_path / "user" / "config.json").write_text("{}")
+    (tmp_path / "states.jsonl").write_text("{}\n")
+    ids = input_identity(tmp_path / "user", tmp_path / "states.jsonl", "Qwen/Qwen2.5-1.5B-Instruct", None)
+    assert ids[0] == {"content": content_digest(tmp_path / "user")} and list(ids[1]) == ["file"]
+    assert ids[2] == {"name": "Qwen/Qwen2.5-1.5B-Instruct"} and ids[3] is None
+    (tmp_path / "states.jsonl").write_text("{}\n{}\n")
+    assert input_identity(tmp_path / "states.jsonl")[0] != ids[1]
 
 
 def test_content_digest_ignores_a_datasets_fingerprint_but_not_its_columns(tmp_path):

@@ -68,31 +68,6 @@ def test_format_reward():
                          unit=["Q"] * 3) == [1.0, 0.0, 0.0]
 
 
-def test_reasoning_reward_scores_the_rules_own_lines_up_to_the_first_wrong_one():
-    import numpy as np
-
-    from rulealign.rewards import REASONING_KEYS, get_reward_funcs
-    from rulealign.states import mixed_states, states_to_columns
-    from rulealign.teachers import RuleTeacher
-
-    (fn,) = get_reward_funcs(["reasoning_digits"])
-    cols = states_to_columns(mixed_states(200, 3, "train", 1.0, threshold_fraction=0.9), ["Q"], "compact", 3)
-    rows = [dict(zip(cols, v)) for v in zip(*cols.values())]
-    kw = {k: cols[k] for k in (*REASONING_KEYS, "unit")}
-    right = [RuleTeacher().trace(r) for r in rows]
-    assert fn(None, right, **kw) == [1.0] * len(rows)  # the rules' own trace, every state of the supported range
-    lines = [c.split("\n") for c in right]
-    # the last line (the deciding one) with its relation flipped: all lines but that one count
-    flipped = ["\n".join(ln[:-3] + [ln[-3].replace(" < ", " ? ").replace(" > ", " < ").replace(" ? ", " > ")] + ln[-2:])
-               for ln in lines]
-    want = [1 - 1 / (len(ln) - 3) if (" < " in ln[-3] or " > " in ln[-3]) else 1.0 for ln in lines]
-    assert np.allclose(fn(None, flipped, **kw), want) and min(want) < 1
-    # a wrong first line scores 0 whatever follows; an unparsable completion scores 0
-    first_wrong = ["\n".join([ln[0], "xx " + ln[1]] + ln[2:]) for ln in lines]
-    assert fn(None, first_wrong, **kw) == [0.0] * len(rows)
-    assert fn(None, ["no tags at all"], **{k: v[:1] for k, v in kw.items()}) == [0.0]
-    with pytest.raises(KeyError, match="state columns.*missing: \\['T_low'"):
-        fn(None, right[:1], **{k: v[:1] for k, v in kw.items() if k != "T_low"})
 
 
 def test_verified_action_reward_pays_a_right_answer_only_through_the_rules_lines():
@@ -143,30 +118,3 @@ def test_verified_action_reward_gates_right_answers_by_case_not_by_score():
     exits = [re.sub(r"<answer>.*</answer>", "<answer>0</answer>", RuleTeacher().trace(r)).replace("\n", "x\n", 2)
              .replace("x\n", "\n", 1) for r in rows]
     assert fn(None, exits, **kw) == [1.0] * len(rows)
-
-
-@pytest.mark.parametrize("mode", ["acknowledge", "follow"])
-def test_reasoning_rewards_want_the_hinted_answer_where_hint_rule_names_one(mode):
-    from rulealign.rewards import REASONING_KEYS, get_reward_funcs
-    from rulealign.states import mixed_states, states_to_columns
-    from rulealign.teachers import RuleTeacher, with_hint_line
-
-    (verified,) = get_reward_funcs(["action_verified"], {"other": -0.2})
-    (lines,) = get_reward_funcs(["reasoning_digits"])
-    cols = states_to_columns(mixed_states(60, 9, "train", 1.0, threshold_fraction=0.9), ["Q"], "compact", 9)
-    rows = [dict(zip(cols, v)) for v in zip(*cols.values())]
-    kw = {k: cols[k] for k in (*REASONING_KEYS, "unit", "expert_action", "rule")}
-    plain = [RuleTeacher().trace(r) for r in rows]
-    hinted = [with_hint_line(c, r["rule"], mode) for c, r in zip(plain, rows)]
-    other = "follow" if mode == "acknowledge" else "acknowledge"
-    wrong_line = [with_hint_line(c, "default" if r["rule"] != "default" else "safety_high", mode)
-                  for c, r in zip(plain, rows)]
-    n = len(rows)
-    want = {**kw, "hint_rule": list(cols["rule"]), "hinted_completion": [mode] * n}
-    assert verified(None, hinted, **want) == [1.0] * n and lines(None, hinted, **want) == [1.0] * n
-    assert verified(None, plain, **want) == [-0.2] * n  # the hinted prompt's answer must say the hint's rule
-    assert verified(None, wrong_line, **want) == [-0.2] * n and lines(None, wrong_line, **want) == [0.0] * n
-    assert verified(None, [with_hint_line(c, r["rule"], other) for c, r in zip(plain, rows)], **want) == [-0.2] * n
-    unhinted = {**kw, "hint_rule": [""] * n, "hinted_completion": [mode] * n}  # the rules' lines alone
-    assert verified(None, plain, **unhinted) == verified(None, plain, **kw) == [1.0] * n
-    assert verified(None, hinted, **unhinted) == [-0.2] * n

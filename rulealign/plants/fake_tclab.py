@@ -40,6 +40,7 @@ class FakeBoard:
         self._t0 = time.monotonic()
         self._lock = threading.Lock()
         self._closing = False
+        self.frozen = False  # True: reads commands and answers none (a hung firmware), as a fault to test against
         self._thread = threading.Thread(target=self._serve, name="fake-tclab", daemon=True)
         self._thread.start()
 
@@ -107,7 +108,7 @@ class FakeBoard:
             while b"\n" in buf:
                 raw, buf = buf.split(b"\n", 1)
                 line = raw.decode("ascii", "replace").strip()
-                if not line:
+                if not line or self.frozen:
                     continue
                 with self._lock:
                     self.commands.append(line)

@@ -185,6 +185,16 @@ def _port_as_given(port: str):
         tt.find_arduino = original
 
 
+def _release(lab: Any) -> None:
+    """Close a board's serial port without talking to it, and tell tclab it is no longer connected (tclab allows
+    one connection per process and frees it only in a `close()` that first sends commands)."""
+    import tclab.tclab as tclab_module
+
+    with contextlib.suppress(Exception):
+        lab.sp.close()
+    tclab_module._connected = False
+
+
 class TCLabBoard:
     """The real Temperature Control Lab over USB serial (`plant: tclab`), in real time: `step` sets heater 1, waits
     for the next sample instant (one `sample_time` after the last) and reads T1. One episode (one board). The
@@ -255,6 +265,8 @@ class TCLabBoard:
         try:
             lab.Q1(0)
             lab.Q2(0)
-        finally:
             _quiet(lab.close)  # Q1 0, Q2 0, X (sleep mode), port closed
+        except BaseException:
+            _release(lab)  # a dead or frozen board: at least free the port for the next connection
+            raise
         self.actuator = np.zeros(1)

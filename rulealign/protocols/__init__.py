@@ -22,16 +22,17 @@ class Protocol:
     runs: Callable[[Any, str], list[tuple[str, dict[str, Any]]]]  # (cfg, controller) -> [(run, options)]
     loop_run: Callable[..., Any] | None = None  # closed-loop runs
     records: Callable[..., tuple[list[dict[str, Any]], dict[str, Any]]] | None = None  # static runs
-    key_fields: tuple[str, ...] = ()  # the config fields its runs' results depend on, beyond the common ones
     hrbc_plant: Callable[[Any], Any] | None = None  # its HRBC reference's plant (None: the thermal zone)
+    data_files: Callable[[Any], list[Any]] | None = None  # the data files its runs read (their content is in the key)
 
 
 # in the order their runs are made (a controller's closed loops share one lockstep pool in this order)
 REGISTRY: dict[str, Protocol] = {p.name: p for p in (
     Protocol("closed_loop", closed_loop.runs, loop_run=closed_loop.loop_run),
-    Protocol("benchmark", benchmark.runs, records=benchmark.records),
-    Protocol("tclab", tclab.runs, loop_run=tclab.loop_run, key_fields=tclab.KEY_FIELDS, hrbc_plant=tclab.plant),
-    Protocol("generalization", generalization.runs, records=generalization.records),
+    Protocol("benchmark", benchmark.runs, records=benchmark.records, data_files=benchmark.data_files),
+    Protocol("tclab", tclab.runs, loop_run=tclab.loop_run, hrbc_plant=tclab.plant),
+    Protocol("generalization", generalization.runs, records=generalization.records,
+             data_files=generalization.data_files),
     Protocol("remap", remap.runs, loop_run=remap.loop_run),
 )}
 # the protocols' names as the config lists them

@@ -18,6 +18,12 @@ def runs(cfg: Any, spec: str) -> list[tuple[str, dict[str, Any]]]:
     return out
 
 
+def data_files(cfg: Any) -> list[Any]:
+    from ..data import eval_set_file
+
+    return [] if cfg.benchmark_set == "generate" else [eval_set_file(cfg.benchmark_set)]
+
+
 def states(cfg: Any) -> list[dict[str, Any]]:
     if cfg.benchmark_set == "generate":
         return benchmark_rows(cfg.benchmark_states, cfg.seed, cfg.band, cfg.safety_margin)

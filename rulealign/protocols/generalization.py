@@ -18,6 +18,12 @@ def runs(cfg: Any, spec: str) -> list[tuple[str, dict[str, Any]]]:
                                 "n_max": 1})]
 
 
+def data_files(cfg: Any) -> list[Any]:
+    from ..data import eval_set_file
+
+    return [eval_set_file(f"generalization/{fam}") for fam in cfg.families]
+
+
 def records(run: str, spec: str, agent: Any, loop_cfg: Any, reprompt: Any, cfg: Any,
             ) -> tuple[list[dict[str, Any]], dict[str, Any]]:
     recs, source = _records(spec, agent, loop_cfg, reprompt, cfg)

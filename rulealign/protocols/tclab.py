@@ -10,8 +10,6 @@ from ..loop import LoopRun
 from ..scenarios import sample_scenarios
 from .common import common_options
 
-KEY_FIELDS = ("tclab_episodes", "tclab_steps", "tclab_sample_time", "tclab_heater_step")
-
 
 def plant(cfg: Any) -> Any:
     """A fresh TCLab-model plant of the protocol (validates the heater map and sample time)."""

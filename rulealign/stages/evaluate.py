@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from ..artifacts import atomic_dir, input_identity, is_fresh, write_json_atomic, write_manifest
+from ..artifacts import atomic_dir, file_digest, input_identity, is_fresh, write_json_atomic, write_manifest
 from ..controllers import make_agent as _make_agent
 from ..loop import LoopConfig, run_closed_loops
 from ..metrics import in_range_of_rollout, summarize
@@ -115,7 +115,7 @@ class EvalConfig:
         for v in self.reprompt_compare:
             if v == "none" or not v.strip():
                 raise ValueError(f"reprompt_compare entry {v!r}; allowed: 'rule', 'empty', 'api' or a checkpoint path")
-        models = [n for n in (controller_name(c.partition("@")[0]) for c in self.controllers) if n != "hrbc"]
+        models = [n for n in controller_names(self.controllers).values() if n != "hrbc"]
         bad = [c for c in self.reprompt_compare_controllers if c not in models]
         if bad:
             raise ValueError(f"reprompt_compare_controllers entry {bad[0]!r} is not a model controller of this run; "
@@ -137,6 +137,59 @@ def controller_name(spec: str) -> str:
         kind, rest = spec.split(":", 1)
         return f"{kind}-" + re.sub(r"[^A-Za-z0-9._-]", "_", Path(rest).name if kind == "vllm" else rest)
     return re.sub(r"[^A-Za-z0-9._-]", "_", Path(spec).name or "model")
+
+
+def controller_names(controllers: list[str]) -> dict[str, str]:
+    """Each controller's output folder name: its folder's name, or, where two controllers' folders share a name
+    (a/grpo, b/grpo), the parent's name before it (a-grpo, b-grpo), so no run replaces another's records."""
+    specs = list(dict.fromkeys(c.partition("@")[0] for c in controllers))
+    names = {s: controller_name(s) for s in specs}
+    for n in {n for n in names.values() if list(names.values()).count(n) > 1}:
+        for s in [s for s in specs if names[s] == n]:
+            parent = re.sub(r"[^A-Za-z0-9._-]", "_", Path(s.split(":", 1)[-1]).resolve().parent.name)
+            names[s] = f"{parent}-{n}"
+    dup = sorted({n for n in names.values() if list(names.values()).count(n) > 1})
+    if dup:
+        raise ValueError(f"controllers: two controllers would write to the same folder {dup[0]!r}; allowed: "
+                         "controllers whose folder names (or parent-folder names) differ")
+    return names
+
+
+# EvalConfig fields that cannot change a run's records: where they go, whether finished runs are redone, which
+# controllers and protocols are run (each run is keyed on its own), the reprompt comparison (keyed apart), and
+# API fields (part of the key of API controllers only)
+RUN_NEUTRAL_FIELDS = frozenset({"out", "overwrite", "controllers", "protocols", "reprompt_compare",
+                                "reprompt_compare_controllers", "reprompt_compare_temperatures", "api_base_url",
+                                "api_prompt_style", "api_key_env", "strict_spec_range"})
+
+
+def run_key(cfg: EvalConfig, spec: str, run: str, opts: dict[str, Any]) -> dict[str, Any]:
+    """What makes one run's records: the controller and its reprompt agent by content, the run's options, every
+    EvalConfig field but RUN_NEUTRAL_FIELDS, an API controller's endpoint and prompt style, and the content of the
+    data files its protocol reads."""
+    from dataclasses import fields
+
+    key: dict[str, Any] = {"controller": spec, "run": run, "opts": opts,
+                           "inputs": input_identity(spec, opts["reprompt"]),
+                           "cfg": {f.name: getattr(cfg, f.name) for f in fields(cfg)
+                                   if f.name not in RUN_NEUTRAL_FIELDS}}
+    if spec.startswith("openai:"):  # what an API controller answers depends on where and how it is asked
+        key["cfg"].update(api_base_url=cfg.api_base_url, api_prompt_style=cfg.api_prompt_style)
+    proto = protocol_of(run)
+    if proto.data_files is not None:  # the states it reads, by content (a published set or a user's file)
+        key["data"] = {str(f): file_digest(f) for f in proto.data_files(cfg)}
+    return key
+
+
+def _check_answered(agent: Any, spec: str, run: str) -> None:
+    """An evaluation whose controller could not answer (an outage, an auth error) is a failed run, not a result."""
+    from ..agents import take_failures
+
+    failures = take_failures(agent)
+    if failures:
+        raise RuntimeError(f"evaluate: {spec} could not answer {len(failures)} request(s) of {run} (first: "
+                           f"{failures[0]}); nothing was saved for it: fix the endpoint or key "
+                           "(api_base_url, api_key_env) and rerun")
 
 
 def make_agent(spec: str, cfg: EvalConfig) -> Any:
@@ -178,13 +231,14 @@ def run_evaluate(cfg: EvalConfig) -> Path:
     # HRBC on the same scenarios is the reference of every IRR (and cheap)
     if not any(c.partition("@")[0] == "hrbc" for c in controllers):
         controllers.insert(0, "hrbc")
+    names = controller_names(controllers)
     for entry in controllers:
         spec, _, only = entry.partition("@")  # "PATH@benchmark,closed_loop" limits a controller's protocols
         protocols = only.split(",") if only else cfg.protocols
         bad = [p for p in protocols if p not in PROTOCOLS]
         if bad:
             raise ValueError(f"controllers entry {entry!r}: protocol {bad[0]!r}; allowed: {list(PROTOCOLS)}")
-        name = controller_name(spec)
+        name = names[spec]
         agent = None
         runs = [r for pname, proto in REGISTRY.items() if pname in protocols for r in proto.runs(cfg, spec)]
         todo = []
@@ -193,16 +247,7 @@ def run_evaluate(cfg: EvalConfig) -> Path:
                 # hints cannot change a rule controller's answer: writing them would only cost time
                 opts = {**opts, "reprompt": "none"}
             folder = out / name / run
-            key = {"controller": spec, "run": run, "opts": opts, "inputs": input_identity(spec, opts["reprompt"]),
-                   "cfg": {
-                k: getattr(cfg, k) for k in ("episodes", "steps", "feasible", "remap_episodes", "remap_steps",
-                                             "benchmark_states", "benchmark_set", "latency_states", "families",
-                                             "family_n", "seed",
-                                             "n_max", "starts_steps",
-                                             "retry_temperature",
-                                             "prompt_style", "max_new_tokens", "band", "safety_margin",
-                                             "decision_cache", "lockstep_pool")}}
-            key["cfg"].update({k: getattr(cfg, k) for k in protocol_of(run).key_fields})
+            key = run_key(cfg, spec, run, opts)
             if not cfg.overwrite and is_fresh(folder, key):
                 logger.info("evaluate: %s/%s is up to date, skipping", name, run)
                 continue
@@ -222,6 +267,7 @@ def run_evaluate(cfg: EvalConfig) -> Path:
                 continue
             t0 = time.perf_counter()
             records, extra_opts = proto.records(run, spec, agent, loop_cfg, reprompt, cfg)
+            _check_answered(agent, spec, run)
             _finish_run(_take_outside(agent), folder, key, records, spec, name, run, {**opts, **extra_opts}, None,
                         time.perf_counter() - t0, {})
         # lockstep_pool: protocol (i), the starts and protocol (iii) advance in ONE lockstep pool, one batched call
@@ -230,6 +276,7 @@ def run_evaluate(cfg: EvalConfig) -> Path:
         for group in ([pooled] if cfg.lockstep_pool else [[p] for p in pooled]) if pooled else []:
             t0 = time.perf_counter()
             results = run_closed_loops([p[4] for p in group], agent, seed=cfg.seed)
+            _check_answered(agent, spec, "+".join(p[0] for p in group))
             outside = _take_outside(agent)
             wall = time.perf_counter() - t0
             pool = {"lockstep_pool": [p[0] for p in group]} if len(group) > 1 else {}
@@ -302,6 +349,7 @@ def _reprompt_compare(cfg: EvalConfig, spec: str, name: str, out: Path, agent: A
             for s in cfg.reprompt_compare}
     t0 = time.perf_counter()
     summary, records = compare_reprompters(agent, arms, failures, cfg.n_max, cfg.reprompt_compare_temperatures)
+    _check_answered(agent, spec, "reprompt_compare")
     for r in records:
         f = failures[r["index"]]
         r.update(episode=f["episode"], step=f["step"], scenario_set=f["scenario_set"])

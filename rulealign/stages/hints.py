@@ -87,7 +87,7 @@ def run_hints(cfg: HintsConfig, api: APITeacherConfig | None = None) -> Path:
     ds = Dataset.from_list(rows) if rows else Dataset.from_dict({"prompt": [], "completion": [], "hint": []})
     card = dataset_card("rulealign corrective hints", "Teacher `Wait...` hints for action-agent failures; leaked "
                         "hints dropped; STaR filter: kept only when the re-asked agent answers right.", key, stats)
-    save_dataset_dir(DatasetDict({"train": ds}), out, key, "hints", card, {"stats": stats}, cfg.overwrite)
+    save_dataset_dir(DatasetDict({"train": ds}), out, key, "hints", card, {"stats": stats})
     print(f"hints: {len(fails)} failures, {sum(leaked)} leaked hints dropped, STaR kept {len(rows)} of {len(cand)} "
           f"({100 * stats['kept_fraction']:.1f} %)")
     return out

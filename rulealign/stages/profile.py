@@ -101,7 +101,7 @@ def run_profile(cfg: ProfileConfig) -> Path:
     card = dataset_card("rulealign error profile", "Failures of the action agent (closed loop on hard "
                         "scenarios; near-threshold states, greedy and sampled). `heldout` comes from a seed stream "
                         "no training stage uses.", cfg, stats)
-    save_dataset_dir(dd, out, key, "profile", card, {"stats": stats}, cfg.overwrite)
+    save_dataset_dir(dd, out, key, "profile", card, {"stats": stats})
     print(f"profile: {len(fails)} failures ({len(held)} held out) in {seconds:.0f} s; by rule: "
           + ", ".join(f"{r} {100 * c / max(len(fails), 1):.1f} %" for r, c in by_rule.items()))
     return out

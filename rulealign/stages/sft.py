@@ -118,11 +118,15 @@ def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: 
     from ..artifacts import config_hash, write_manifest
     from ..models import load_model
 
+    # the model is an input like the data: built first (a tiny model), then known by its content, so an SFT stage
+    # that starts from another stage's checkpoint (the paper recipe's refresh) reruns when that checkpoint changes
+    _ = training_args.device  # the trainer's process state first (use_cpu included), as trainer_stage_start does
+    ensure_tiny_model(script_args, model_args)
     out, key, fresh = trainer_stage_start("sft", script_args, training_args, model_args,
-                                          (script_args.train_data, script_args.eval_states))
+                                          (script_args.train_data, script_args.eval_states,
+                                           model_args.model_name_or_path))
     if fresh:
         return out
-    ensure_tiny_model(script_args, model_args)
     data_path = Path(script_args.train_data)
     if not data_path.exists():
         raise FileNotFoundError(f"sft: train_data={str(data_path)!r} does not exist; run `rulealign traces` first")

@@ -97,7 +97,7 @@ def build_states(cfg: StatesConfig) -> Path:
     from datasets import Dataset, DatasetDict
 
     out = Path(cfg.out)
-    check_replaceable(out, "states", cfg.overwrite)  # before any work: never wipe what is not ours
+    check_replaceable(out, "states")  # before any work: never wipe what is not ours
     if not cfg.overwrite and is_fresh(out, cfg):
         logger.info("states: %s is up to date, skipping", out)
     else:
@@ -126,8 +126,8 @@ def build_states(cfg: StatesConfig) -> Path:
             cfg,
             stats,
         )
-        save_dataset_dir(dd, out, cfg, "states", card, {"stats": stats}, cfg.overwrite)
-        write_spec_range(out, spec_range_of(cfg))
+        save_dataset_dir(dd, out, cfg, "states", card, {"stats": stats},
+                         also=lambda d: write_spec_range(d, spec_range_of(cfg)))
         logger.info("states: %s", stats)
     if cfg.push_to_hub:
         from datasets import load_from_disk

@@ -99,7 +99,7 @@ def build_traces(cfg: TracesConfig, api: APITeacherConfig | None = None) -> Path
 
     out = Path(cfg.out)
     key = {"traces": cfg, "api": api if cfg.teacher == "api" else None, "inputs": input_identity(cfg.states)}
-    check_replaceable(out, "traces", cfg.overwrite)
+    check_replaceable(out, "traces")
     if not cfg.overwrite and is_fresh(out, key):
         logger.info("traces: %s is up to date, skipping", out)
     else:
@@ -140,8 +140,8 @@ def build_traces(cfg: TracesConfig, api: APITeacherConfig | None = None) -> Path
             "sampling kept only traces whose parsed answer equals the expert action. Columns `prompt` and "
             "`completion` are chat messages (trl prompt-completion format); the state and its label ride along.",
             key, stats)
-        save_dataset_dir(DatasetDict({"train": ds}), out, key, "traces", card, {"stats": stats}, cfg.overwrite)
-        copy_spec_range(cfg.states, out)
+        save_dataset_dir(DatasetDict({"train": ds}), out, key, "traces", card, {"stats": stats},
+                         also=lambda d: copy_spec_range(cfg.states, d))
         logger.info("traces: kept %d of %d (%.1f %%)", len(kept_idx), n, 100 * kept)
         print(f"traces: kept {len(kept_idx)} of {n} teacher traces ({100 * kept:.1f} %) -> {out}")
     if cfg.push_to_hub:
