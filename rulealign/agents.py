@@ -284,6 +284,10 @@ class VLLMBackend:
         return [Generation(o.outputs[0].text, len(o.outputs[0].token_ids), dt) for o in outs]
 
 
+class ControllerError(RuntimeError):
+    """A controller that could not answer (an outage, an auth error): its run is a failure, not a result."""
+
+
 def take_failures(agent: Any) -> list[str]:
     """The requests an API controller could not get answered since the last call (the list starts anew); [] for
     agents that make no requests."""

@@ -90,19 +90,25 @@ def _datasets_state(path: Path) -> bytes | None:
     return json.dumps(d, sort_keys=True).encode()
 
 
+def _is_datasets_cache(name: str) -> bool:
+    """`datasets` writes `cache-<fingerprint>.arrow` beside a split that a reader maps or filters: derived data, not
+    the artifact's (reading an artifact must not make it stale)."""
+    return name.startswith("cache-") and name.endswith(".arrow")
+
+
 def content_digest(folder: str | Path) -> str:
     """SHA-256 of what an artifact holds: every file's path and bytes, except the manifests (they carry a finish
-    time), the cards (README.md: descriptions, not data) and trainer checkpoints (folders holding
-    trainer_state.json: resumption points that no later stage reads), and without a `datasets` split's
-    fingerprint (a hash of the code that made it). Two makings of the same data (a redrawn states set, retraced
-    traces) give the same digest."""
+    time), the cards (README.md: descriptions, not data), trainer checkpoints (folders holding
+    trainer_state.json: resumption points that no later stage reads) and the caches `datasets` writes for its
+    readers, and without a `datasets` split's fingerprint (a hash of the code that made it). Two makings of the
+    same data (a redrawn states set, retraced traces) give the same digest."""
     root = Path(folder)
     h = hashlib.sha256()
     for dirpath, dirnames, filenames in os.walk(root):
         d = Path(dirpath)
         dirnames[:] = sorted(n for n in dirnames if not n.startswith(".") and not _is_checkpoint(d / n))
         for name in sorted(filenames):
-            if name in (MANIFEST, "README.md") or name.startswith("."):
+            if name in (MANIFEST, "README.md") or name.startswith(".") or _is_datasets_cache(name):
                 continue
             rel = (d / name).relative_to(root).as_posix()
             f = hashlib.sha256()

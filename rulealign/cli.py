@@ -26,12 +26,13 @@ def expected_errors() -> tuple[type[BaseException], ...]:
     Anything else is a bug and keeps its traceback."""
     import yaml
 
+    from .agents import ControllerError
     from .api_teacher import TeacherError
     from .artifacts import ArtifactPathError
     from .control import ControlStopped
 
     return (ValueError, FileNotFoundError, NotADirectoryError, IsADirectoryError, PermissionError, yaml.YAMLError,
-            UnicodeDecodeError, ArtifactPathError, TeacherError, ControlStopped)
+            UnicodeDecodeError, ArtifactPathError, TeacherError, ControlStopped, ControllerError)
 
 
 def _one_line(e: BaseException) -> str:

@@ -161,12 +161,18 @@ def test_an_api_outage_is_a_failed_evaluation_not_a_result(tmp_path, mode, monke
 
     st = State(tmp_path / "served.log", wrong_every=0, fail=mode)
     srv, url = serve(st)
+    endpoint_url = url
     monkeypatch.setenv("FAKE_KEY", "k")
     cfg = dict(controllers=["openai:fake@benchmark"], protocols=["benchmark"], benchmark_states=3,
                latency_states=0, api_base_url=url, api_key_env="FAKE_KEY", reprompt="none", n_max=1)
     try:
         with pytest.raises(RuntimeError, match="openai:fake could not answer 3 request"):
             run_evaluate(eval_cfg(tmp_path, **cfg))
+        # from the command line: one line, exit 2
+        args = ["eval", "--out", str(tmp_path / "eval"), "--controllers", "openai:fake@benchmark", "--protocols",
+                "benchmark", "--benchmark_states", "3", "--latency_states", "0", "--api_base_url", endpoint_url,
+                "--api_key_env", "FAKE_KEY", "--reprompt", "none", "--n_max", "1"]
+        assert main(args) == 2
         assert not (tmp_path / "eval" / "openai-fake" / "benchmark").exists()
         st.fail = None  # the endpoint is back: the same config runs and saves a result
         run_evaluate(eval_cfg(tmp_path, **cfg))

@@ -167,6 +167,7 @@ def test_content_digest_covers_data_not_manifests_cards_or_checkpoints(tmp_path)
     d = content_digest(a)
     (a / "README.md").write_text("a new card")
     (a / "checkpoint-5" / "optimizer.pt").write_bytes(b"moments")
+    (a / "train" / "cache-0123abcd.arrow").write_bytes(b"a reader's filter")  # datasets' cache: not the artifact's
     write_manifest(a, {"k": 1}, "states")
     assert content_digest(a) == d
     assert input_identity(a) == [{"content": d}]

@@ -183,11 +183,11 @@ def run_key(cfg: EvalConfig, spec: str, run: str, opts: dict[str, Any]) -> dict[
 
 def _check_answered(agent: Any, spec: str, run: str) -> None:
     """An evaluation whose controller could not answer (an outage, an auth error) is a failed run, not a result."""
-    from ..agents import take_failures
+    from ..agents import ControllerError, take_failures
 
     failures = take_failures(agent)
     if failures:
-        raise RuntimeError(f"evaluate: {spec} could not answer {len(failures)} request(s) of {run} (first: "
+        raise ControllerError(f"evaluate: {spec} could not answer {len(failures)} request(s) of {run} (first: "
                            f"{failures[0]}); nothing was saved for it: fix the endpoint or key "
                            "(api_base_url, api_key_env) and rerun")
 
