@@ -233,3 +233,22 @@ def test_a_finished_run_of_every_stage_still_skips_after_a_rerun_check(tmp_path,
     os.utime(tmp_path / "runs" / "states")  # a touched folder is not a changed one
     assert main(["run", str(rec), "--only", "states", "traces", "sft"]) == 0
     assert capsys.readouterr().out.count("up to date, skipped") == 3
+
+
+def test_the_sft_stage_keys_on_its_model_as_an_input(tmp_path, monkeypatch):
+    """run_sft hands its model to the key with the data, so the refresh stage sees a retrained GRPO checkpoint."""
+    import rulealign.stages.sft as sft
+
+    seen = {}
+
+    def capture(stage, script, training, model, inputs):
+        seen["inputs"] = inputs
+        raise RuntimeError("captured")
+
+    monkeypatch.setattr(sft, "trainer_stage_start", capture)
+    ckpt = tmp_path / "grpo"
+    ckpt.mkdir()
+    with pytest.raises(RuntimeError, match="captured"):
+        sft.run_sft(ActionScriptArguments(train_data="t", eval_states="s"), sft_args(),
+                    ModelConfig(model_name_or_path=str(ckpt)))
+    assert str(ckpt) in seen["inputs"] and "t" in seen["inputs"]
