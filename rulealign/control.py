@@ -311,9 +311,8 @@ def run_control(cfg: ControlConfig, plant_cfg: PlantConfig | None = None) -> dic
                         is not None else "")
                 print(f"control: resuming {out} at step {len(done)}{kept}")
             else:
-                start = {"ambient": float(pl.ambient()[0]),
-                         "feedforward": float(np.asarray(pl._base)[0]) if getattr(pl, "_base", None) is not None
-                         else None}
+                ff = getattr(pl, "feedforward", None)  # TCLab plants: heater 1's steady-state power
+                start = {"ambient": float(pl.ambient()[0]), "feedforward": None if ff is None else float(ff[0])}
                 write_json_atomic(meta_path, {**ident, "start": start})
                 if start["feedforward"] is not None:
                     print(f"control: ambient {start['ambient']:.1f} degC, heater feed-forward "

@@ -147,6 +147,11 @@ class TCLabModels:
             raise RuntimeError("TCLabModels.ambient() before reset(): call reset(scenarios) first")
         return self._scn.T_out[:, min(self.t, self._scn.steps - 1)]
 
+    @property
+    def feedforward(self) -> np.ndarray | None:
+        """Heater 1's steady-state power (%) per episode, the actions' base (None before reset)."""
+        return getattr(self, "_base", None)
+
     def step(self, actions: np.ndarray) -> np.ndarray:
         if self._scn is None:
             raise RuntimeError("TCLabModels.step() before reset(): call reset(scenarios) first")
@@ -240,6 +245,11 @@ class TCLabBoard:
 
     def ambient(self) -> np.ndarray:
         return np.array([self._ambient])
+
+    @property
+    def feedforward(self) -> np.ndarray | None:
+        """Heater 1's steady-state power (%) the actions are added to, from the ambient at the start (None before)."""
+        return getattr(self, "_base", None)
 
     def step(self, actions: np.ndarray) -> np.ndarray:
         if self.lab is None:
