@@ -111,14 +111,8 @@ def content_digest(folder: str | Path) -> str:
             if name in (MANIFEST, "README.md") or name.startswith(".") or _is_datasets_cache(name):
                 continue
             rel = (d / name).relative_to(root).as_posix()
-            f = hashlib.sha256()
             state = _datasets_state(d / name) if name == "state.json" else None
-            if state is not None:
-                f.update(state)
-            else:
-                with open(d / name, "rb") as fh:
-                    for chunk in iter(lambda: fh.read(1 << 20), b""):
-                        f.update(chunk)
+            f = hashlib.sha256(state) if state is not None else _file_sha256(d / name)
             h.update(rel.encode() + b"\0" + f.digest())
     return h.hexdigest()[:16]
 
@@ -148,10 +142,13 @@ _DIGESTS: dict[tuple, str] = {}
 
 
 def _cached_digest(folder: Path) -> str:
-    """`content_digest`, computed once per process for a folder whose files (names, sizes, times) are unchanged."""
-    sig = tuple(sorted((str(f), st.st_size, st.st_mtime_ns) for f in folder.rglob("*") if f.is_file()
-                       for st in (f.stat(),)))
-    key = (str(folder.resolve()), hash(sig))
+    """`content_digest`, computed once per process for a folder whose files (names, sizes, times) are unchanged. A
+    folder written to in the last seconds is digested anew: a file rewritten within one timestamp tick with the
+    same size would show the same signature."""
+    stats = [(str(f), f.stat()) for f in folder.rglob("*") if f.is_file()]
+    if not stats or time.time() - max(st.st_mtime for _, st in stats) < 2.0:
+        return content_digest(folder)
+    key = (str(folder.resolve()), hash(tuple(sorted((n, st.st_size, st.st_mtime_ns) for n, st in stats))))
     if key not in _DIGESTS:
         _DIGESTS[key] = content_digest(folder)
     return _DIGESTS[key]
@@ -169,13 +166,17 @@ def is_fresh(out: str | Path, config: Any, ignore: tuple[str, ...] = ()) -> bool
     return True
 
 
-def file_digest(path: str | Path) -> str:
-    """SHA-256 of one file's bytes (a data file a stage reads that is not an artifact of its own)."""
+def _file_sha256(path: str | Path) -> Any:
     h = hashlib.sha256()
     with open(path, "rb") as f:
         for chunk in iter(lambda: f.read(1 << 20), b""):
             h.update(chunk)
-    return h.hexdigest()[:16]
+    return h
+
+
+def file_digest(path: str | Path) -> str:
+    """SHA-256 of one file's bytes (a data file a stage reads that is not an artifact of its own)."""
+    return _file_sha256(path).hexdigest()[:16]
 
 
 def write_json_atomic(path: str | Path, obj: Any) -> None:

@@ -8,22 +8,10 @@ import time
 
 import pytest
 from fake_openai import State, serve
+from test_plants import _log
 
 from rulealign.cli import main
 from rulealign.loop import RuleActionAgent as R
-
-
-def _log(path):
-    return [json.loads(line) for line in path.read_text().splitlines()]
-
-
-@pytest.fixture
-def board():
-    from rulealign.plants.fake_tclab import FakeBoard
-
-    fb = FakeBoard(speedup=50.0)
-    yield fb
-    fb.close()
 
 
 @pytest.fixture

@@ -242,15 +242,6 @@ def test_control_logs_resumes_by_replay_and_refuses_another_run(tmp_path, monkey
     assert signal.getsignal(signal.SIGTERM) == before  # the handler is only installed for the run
 
 
-@pytest.fixture
-def board():
-    from rulealign.plants.fake_tclab import FakeBoard
-
-    fb = FakeBoard(speedup=50.0)
-    yield fb
-    fb.close()
-
-
 def test_control_drives_the_tclab_board_and_leaves_the_heater_off(tmp_path, board, monkeypatch):
     """`rulealign control --plant tclab --port PTY` through tclab.TCLab and pyserial against the fake board: the
     heater is on during the run and off afterwards, also when the run dies mid-way."""
