@@ -17,6 +17,7 @@ def _usage() -> str:
     lines = ["usage: rulealign <command> [--config FILE] [--field VALUE ...]", "", "commands:"]
     lines += [f"  {name:<12} {c.help}" for name, c in COMMANDS.items()]
     lines += [f"  {'run':<12} every stage of a recipe folder in order: rulealign run recipes/tiny-cpu"]
+    lines += [f"  {'rules':<12} check a rule table and show its prompts and traces: rulealign rules check FILE"]
     lines += ["", "`rulealign <command> --help` lists a command's fields."]
     return "\n".join(lines)
 
@@ -79,6 +80,10 @@ def main(argv: list[str] | None = None) -> Any:
         print(_usage())
         return 0
     name, rest = argv[0], argv[1:]
+    if name == "rules":
+        from .ruletable.check import main as rules_main
+
+        return rules_main(rest)
     if name != "run" and name not in COMMANDS:
         print(f"rulealign: unknown command {name!r}; allowed: {sorted(COMMANDS)}\n\n{_usage()}", file=sys.stderr)
         return 2

@@ -1,0 +1,154 @@
+"""Rule tables: the thermal table reproduces the built-in controller exactly (labels, thresholds, prompts, traces,
+reward cases), `rulealign rules check` names what is wrong in a table, and the sampler covers every rule."""
+
+import numpy as np
+import pytest
+
+from rulealign import rewards as thermal_rewards
+from rulealign import rules as thermal_rules
+from rulealign import teachers, text
+from rulealign.ruletable import RuleTableError, load_table
+from rulealign.ruletable import engine, sample
+from rulealign.ruletable import rewards as table_rewards
+from rulealign.ruletable import text as ttext
+from rulealign.ruletable.check import main as check_main
+from rulealign.ruletable.check import run_check
+from rulealign.ruletable.schema import SHIPPED, table_from_dict
+from rulealign.states import sample_spec_states
+
+THERMAL = load_table("thermal")
+
+
+@pytest.fixture(scope="module")
+def spec_states():
+    arr = sample_spec_states(50_000, np.random.default_rng(3))
+    arr["T"][:500] = np.random.default_rng(4).integers(-1000, 2501, 500)  # the declared range's ends too
+    from rulealign.rules import expert_action_tenths
+
+    arr["expert_action"], arr["rule"] = expert_action_tenths(
+        arr["T"], arr["T_low"], arr["T_high"], arr["T_safe_low"], arr["T_safe_high"], arr["a_prev"])
+    return arr
+
+
+def _state(arr, i):
+    return {k: int(arr[k][i]) for k in ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev")}
+
+
+def test_thermal_table_labels_and_thresholds_match_the_builtin_rules(spec_states):
+    a = spec_states
+    act, idx = engine.label(THERMAL, a)
+    assert (act == a["expert_action"]).all() and (idx == a["rule"]).all()
+    assert THERMAL.rule_names == thermal_rules.RULES
+    params = {"T_set": a["T_set"], "band": a["T_high"] - a["T_set"], "safety_margin": a["T_safe_high"] - a["T_set"]}
+    th = engine.thresholds(THERMAL, params)
+    for k in ("T_low", "T_high", "T_safe_low", "T_safe_high"):
+        assert (th[k] == a[k]).all(), k
+
+
+def test_thermal_table_writes_the_builtin_prompts_and_traces(spec_states):
+    for i in range(0, 3000, 3):
+        st = _state(spec_states, i)
+        u = ("Q", "F", "kWh")[i % 3]
+        args = [st[k] for k in ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev")]
+        for style in ("compact", "full"):
+            assert ttext.render_prompt(THERMAL, st, u, style) == text.render_prompt(*args, u, style)
+        row = {**{k: v / 10 for k, v in st.items() if k != "a_prev"}, "a_prev": st["a_prev"], "unit": u}
+        for style in ("digits", "brief"):
+            assert ttext.teacher_trace(THERMAL, st, u, style) == teachers.RuleTeacher(style).trace(row)
+        assert ttext.unit_of_prompt(THERMAL, ttext.render_prompt(THERMAL, st, u, "full")) == u
+
+
+def test_thermal_table_parses_and_scores_like_the_builtin_reward_table(spec_states):
+    rng = np.random.default_rng(0)
+    for c in ["<answer>+2Q</answer>", "<think>x</think><answer> -Q </answer>", "<answer>+2F</answer>",
+              "<answer>0</answer>\n", "<answer>+1Q</answer>", "no tags", None, 7, "<answer>-2Q</answer>x"]:
+        assert ttext.parse_completion(THERMAL, c, "Q") == text.parse_completion(c, "Q")
+    n = len(spec_states["T"])
+    pred = rng.integers(-2, 3, n)
+    pred[rng.random(n) < 0.1] = -99
+    names = np.array(thermal_rules.RULES, dtype=object)[spec_states["rule"]]
+    assert THERMAL.rewards.cases == thermal_rewards.CASES
+    assert (table_rewards.classify(THERMAL, pred, spec_states["expert_action"], names)
+            == thermal_rewards.classify(pred, spec_states["expert_action"], names)).all()
+    assert (table_rewards.scores(THERMAL) == thermal_rewards.RewardTable().scores()).all()
+    with pytest.raises(ValueError, match="latch_early_exit"):
+        table_rewards.scores(THERMAL, {"latch_exit": 1.0})
+
+
+def test_thermal_hints_are_the_builtin_hints():
+    for r in THERMAL.rule_names:
+        for v in (0, 1):
+            assert ttext.rule_hint(THERMAL, r, "safety_low", v) == teachers.rule_hint(r, "safety_low", v)
+    for a in thermal_rules.ACTIONS:
+        assert ttext.rule_of_action(THERMAL, a) == thermal_rules.rule_of_action(a)
+
+
+def test_sampler_covers_every_rule_previous_action_and_threshold():
+    s = sample.sample_states(THERMAL, 20_000, np.random.default_rng(1))
+    counts = np.bincount(s["rule"], minlength=7) / 20_000
+    assert counts.min() > 0.03, counts
+    assert set(np.unique(s["a_prev"])) == {-2, -1, 0, 1, 2}
+    assert (s["safety_margin"] > s["band"]).all()
+    assert sample.on_threshold(THERMAL, s).mean() > 0.05
+    assert s["T"].min() >= -1000 and s["T"].max() <= 2500 and s["T"].max() > 2000  # the range's far end is drawn
+    hot = sample.sample_states(THERMAL, 2000, np.random.default_rng(2), readings={"T": (150, 250)})
+    assert hot["T"].min() >= 1500
+    with pytest.raises(ValueError, match="readings range 'X'"):
+        sample.sample_states(THERMAL, 10, np.random.default_rng(0), readings={"X": (0, 1)})
+
+
+def _thermal_dict():
+    import yaml
+
+    return yaml.safe_load((SHIPPED / "thermal.yaml").read_text())
+
+
+@pytest.mark.parametrize("edit, where, problem", [
+    (lambda d: d["rules"][2].update(when="T > T_hi"), "rule upper_band.when", "unknown name 'T_hi'"),
+    (lambda d: d["rules"][0].update(then="cool3"), "rule safety_high.then", "unknown action 'cool3'"),
+    (lambda d: d["rules"][6].update(when="prev == idle"), "rule default.when", "the last rule has a condition"),
+    (lambda d: d["rules"][0].update(when="T >= = T_safe_high"), "rule safety_high.when", "cannot read"),
+    (lambda d: d["rules"][0].update(when="T >= 30"), "rule safety_high.when", "name the number as a threshold"),
+    (lambda d: d["thresholds"].update(T_low="T_set - bandwidth"), "thresholds.T_low.value", "unknown name"),
+    (lambda d: d["actions"].update({False: {"text": "x"}}), "actions", "boolean False"),
+    (lambda d: d["actions"]["cool"].update(value=-2), "actions.cool.value", "-2"),
+    (lambda d: d["actions"]["cool"].update(text="-2{unit}"), "actions.cool.text", "another action's text"),
+    (lambda d: d["readings"]["T"].update(range=[5, 1]), "readings.T.range", "is empty"),
+    (lambda d: d["rewards"]["worse"][0].update(rule=["latch"]), "rewards.worse.latch_early_exit.rule",
+     "unknown rule 'latch'"),
+    (lambda d: d.update(rule=[]), "<top level>.rule", "unknown field"),
+])
+def test_table_errors_name_the_entry_and_field(edit, where, problem):
+    d = _thermal_dict()
+    edit(d)
+    with pytest.raises(RuleTableError) as e:
+        table_from_dict(d, "t.yaml")
+    assert e.value.where == where and problem in str(e.value), str(e.value)
+
+
+def test_check_finds_unreachable_rules_and_crossing_thresholds(tmp_path, capsys):
+    import yaml
+
+    d = _thermal_dict()
+    d["rules"].insert(0, d["rules"].pop(2))  # upper_band first: T >= T_safe_high implies T > T_high
+    p = tmp_path / "order.yaml"
+    p.write_text(yaml.safe_dump(d))
+    with pytest.raises(RuleTableError, match="rule safety_high: no state within the declared ranges reaches it"):
+        run_check(str(p), n_states=5000, show=False)
+    d = _thermal_dict()
+    del d["constraints"]
+    p.write_text(yaml.safe_dump(d))
+    with pytest.raises(RuleTableError, match="can cross within the declared params"):
+        run_check(str(p), n_states=5000, show=False)
+    assert check_main(["check", str(p)]) == 2
+    assert "can cross" in capsys.readouterr().err
+    assert check_main(["check", "thermal"]) == 0
+    out = capsys.readouterr().out
+    for r in THERMAL.rule_names:
+        assert f"yes {r}" in out or f"prev 0 {r}" in out or f"prev +" in out
+    assert "prompt:     T=" in out and "ACTION one of: -2Q, -Q, 0, +Q, +2Q" in out
+
+
+def test_a_missing_table_lists_the_shipped_ones():
+    with pytest.raises(FileNotFoundError, match="shipped tables: .*thermal"):
+        load_table("no-such-table")
