@@ -35,6 +35,54 @@ class RunConfig:
     recipe: str = field(default="recipes/tiny-cpu", metadata={"help": "Recipe folder with pipeline.yaml."})
     only: list[str] | None = field(default=None, metadata={"help": "Run only these stages (names)."})
     set: list[str] | None = field(default=None, metadata={"help": "Overrides 'stage.field=value' (repeatable)."})
+    seed: int = field(default=0, metadata={
+        "help": "Recipe seed. 0 runs the recipe as written; N > 0 adds 1000*N to every seed field of every stage "
+                "(`seed`, `*_seed`) and writes every output under `<out>-seed<N>` instead of `<out>`."})
+
+    def __post_init__(self) -> None:
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ValueError(f"run: seed={self.seed!r}; allowed: an integer >= 0")
+
+
+SEED_STEP = 1000
+
+
+def seed_fields(obj: Any) -> list[str]:
+    """The seed fields of a stage config: `seed` and every `*_seed` holding an integer."""
+    import dataclasses
+
+    return [f.name for f in dataclasses.fields(obj)
+            if (f.name == "seed" or f.name.endswith("_seed")) and type(getattr(obj, f.name)) is int]
+
+
+def shift_seeds(configs: tuple[Any, ...], recipe_seed: int) -> None:
+    for obj in configs:
+        for name in seed_fields(obj):
+            setattr(obj, name, getattr(obj, name) + SEED_STEP * recipe_seed)
+
+
+def seeded_recipe(recipe: Path, spec: dict[str, Any], seed: int) -> tuple[dict[str, Any], Path]:
+    """The pipeline with every `<out>/` path moved to `<out>-seed<N>/`, and the folder of its rewritten stage
+    configs (kept beside the runs, so what ran is on disk)."""
+    root = str(spec.get("out", f"runs/{recipe.name}")).rstrip("/")
+    new_root = f"{root}-seed{seed}"
+
+    def move(text: str) -> str:
+        return text.replace(f"{root}/", f"{new_root}/")
+
+    out = dict(spec, out=new_root, stages=[dict(st, output=move(str(st["output"]))) for st in spec["stages"]])
+    if spec.get("report"):
+        out["report"] = move(str(spec["report"]))
+    folder = Path(new_root) / ".recipe"
+    folder.mkdir(parents=True, exist_ok=True)
+    for st in spec["stages"]:
+        src = recipe / st["config"]
+        if src.is_file():
+            text = move(src.read_text())
+            dst = folder / st["config"]
+            if not dst.is_file() or dst.read_text() != text:
+                dst.write_text(text)
+    return out, folder
 
 
 def _stamp(prev: str, cfg_text: str, overrides: list[str]) -> str:
@@ -99,6 +147,8 @@ def run_pipeline(cfg: RunConfig) -> dict[str, Any]:
 
     recipe = Path(cfg.recipe)
     spec = load_pipeline(recipe)
+    if cfg.seed:
+        spec, recipe = seeded_recipe(recipe, spec, cfg.seed)
     table = _stage_table()
     root = Path(spec.get("out", f"runs/{recipe.name}"))
     stamps_dir = root / ".stamps"
@@ -129,6 +179,7 @@ def run_pipeline(cfg: RunConfig) -> dict[str, Any]:
         args = ["--config", str(cfg_path), *st.get("args", []), *overrides.get(st["name"], [])]
         try:
             parsed[st["name"]] = tuple(make_parser(types).parse_args_and_config(args=args))
+            shift_seeds(parsed[st["name"]], cfg.seed)
         except (ValueError, SystemExit) as e:
             raise ValueError(f"run: stage {st['name']!r} ({cfg_path}, overrides {overrides.get(st['name'], [])}): "
                              f"{e}") from None
@@ -139,7 +190,7 @@ def run_pipeline(cfg: RunConfig) -> dict[str, Any]:
     for i, st in enumerate(spec["stages"]):
         name, kind = st["name"], st["kind"]
         cfg_path = recipe / st["config"]
-        ov = list(st.get("args", [])) + overrides.get(name, [])
+        ov = list(st.get("args", [])) + overrides.get(name, []) + ([f"recipe seed {cfg.seed}"] if cfg.seed else [])
         stamp = _stamp(prev, cfg_path.read_text(), ov)
         prev = stamp
         stamp_file = stamps_dir / f"{name}.json"

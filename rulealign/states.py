@@ -193,13 +193,17 @@ NEVER_IN_POOL = "F"  # protocol (iii)'s symbol: no unit the training data draws 
 def sample_spec_states(n: int, rng: np.random.Generator, spec_range: Any = None,
                        T_set: tuple[float, float] | None = None, band: tuple[float, float] | None = None,
                        margin: tuple[float, float] | None = None, near_fraction: float = 0.35,
-                       rule_fraction: float = 0.4, far_fraction: float = 0.05) -> dict[str, np.ndarray]:
+                       rule_fraction: float = 0.4, far_fraction: float = 0.05,
+                       T_range: tuple[float, float] | None = None,
+                       past_limits: float | None = None) -> dict[str, np.ndarray]:
     """Labelled states with a spec drawn per row (integer tenths), by default over the whole supported range.
 
     `T_set`, `band` and `margin` narrow the draw (margin is clipped to (band, margin_max]). Temperatures:
     near_fraction on or within 1.0 degC of one of the four thresholds, rule_fraction inside one rule's
     region (rules drawn uniformly, so latch and default are covered), far_fraction anywhere in the
-    range's T, the rest uniform over the safety envelope widened by 30 degC; a_prev uniform in -2..2."""
+    range's T, the rest uniform over the safety envelope widened by 30 degC; a_prev uniform in -2..2.
+    `T_range` instead draws every temperature uniformly in that range; `past_limits` (degC) every temperature
+    uniformly from that far past a safety limit to the end of the range's T, on either side."""
     from .spec import SUPPORTED_RANGE
 
     R = spec_range or SUPPORTED_RANGE
@@ -234,6 +238,13 @@ def sample_spec_states(n: int, rng: np.random.Generator, spec_range: Any = None,
         if len(take):
             T[take], prev[take] = _place_for_rule(RULES[r_idx], {kk: v[take] for kk, v in th.items()}, rng)
     T = np.clip(T, T_lo, T_hi)
+    if T_range is not None:
+        lo_t, hi_t = (int(x) for x in to_tenths(T_range))
+        T = rng.integers(lo_t, hi_t + 1, n)
+    elif past_limits is not None:
+        d = int(to_tenths(past_limits))
+        up = rng.random(n) < 0.5
+        T = np.where(up, rng.integers(th["T_safe_high"] + d, T_hi + 1), rng.integers(T_lo, th["T_safe_low"] - d + 1))
     action, rule = expert_action_tenths(T, th["T_low"], th["T_high"], th["T_safe_low"], th["T_safe_high"], prev)
     on_threshold = np.zeros(n, dtype=bool)
     for name in THRESHOLD_KEYS:
@@ -294,6 +305,12 @@ FAMILIES: dict[str, tuple[str, dict[str, Any], str]] = {
                "F"),
     "unseen_units": ("the whole supported range, unit symbols of 1-3 letters never in the training pool",
                      {}, "unseen"),
+    "hot_readings": ("T 150-250 degC, the declared range's hot end (past every safety limit), specs over the "
+                     "supported range", {"T_range": (150.0, 250.0)}, "Q"),
+    "cold_readings": ("T -100 to -50 degC, the declared range's cold end (past every safety limit), specs over the "
+                      "supported range", {"T_range": (-100.0, -50.0)}, "Q"),
+    "past_limits": ("T 10 degC or more past a safety limit, up to the declared range's ends, specs over the "
+                    "supported range", {"past_limits": 10.0}, "Q"),
 }
 
 
@@ -315,16 +332,18 @@ def family_states(name: str, n: int, seed: int = 7) -> dict[str, Any]:
     return cols
 
 
-def mixed_states(n: int, seed: int, stream: str, spec_fraction: float = 0.0, **grid: Any) -> dict[str, np.ndarray]:
-    """n labelled states: a share spec_fraction drawn over the whole supported range (`sample_spec_states`), the
-    rest from the paper's grid (`sample_states` with the `grid` keyword arguments), shuffled together."""
+def mixed_states(n: int, seed: int, stream: str, spec_fraction: float = 0.0, far_fraction: float = 0.05,
+                 **grid: Any) -> dict[str, np.ndarray]:
+    """n labelled states: a share spec_fraction drawn over the whole supported range (`sample_spec_states`, with
+    far_fraction of those anywhere in the range's T), the rest from the paper's grid (`sample_states` with the
+    `grid` keyword arguments), shuffled together."""
     n_spec = int(round(n * spec_fraction))
     parts = []
     if n - n_spec:
         parts.append(sample_states(n - n_spec, seed, stream, **grid))
     rng = np.random.default_rng([int(rng_for(seed, stream).integers(2**31)), 77])
     if n_spec:
-        parts.append(sample_spec_states(n_spec, rng))
+        parts.append(sample_spec_states(n_spec, rng, far_fraction=far_fraction))
     keys = [k for k in parts[0] if all(k in p for p in parts)]
     order = rng.permutation(n) if len(parts) > 1 else np.arange(n)
     return {k: np.concatenate([p[k] for p in parts])[order] for k in keys}

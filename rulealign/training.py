@@ -195,7 +195,8 @@ def ensure_tiny_model(script_args: Any, model_args: Any) -> None:
         build_tiny_model(TinyModelConfig(out=model_args.model_name_or_path, hidden_size=script_args.tiny_hidden_size,
                                          num_hidden_layers=script_args.tiny_layers,
                                          intermediate_size=script_args.tiny_intermediate_size,
-                                         tokenizer=script_args.tiny_tokenizer))
+                                         tokenizer=script_args.tiny_tokenizer,
+                                         seed=getattr(script_args, "tiny_seed", 0)))
 
 
 # Training arguments that cannot change a trained result: where it is written and logged, when checkpoints are

@@ -64,3 +64,32 @@ def test_the_paper_budget_recipe_uses_at_most_5000_teacher_rows():
     assert source["kind"] == "states"
     states = yaml.safe_load((folder / source["config"]).read_text())
     assert float(stage_value(source, states, "spec_fraction")) > 0
+
+
+def test_a_recipe_seed_moves_every_output_and_shifts_every_seed(tmp_path, monkeypatch):
+    """`rulealign run RECIPE --seed N`: outputs under `<out>-seedN`, every seed field of every stage shifted (the
+    tiny model's init seed included), and what ran is kept beside the runs; seed 0 is the recipe as written."""
+    from rulealign.commands import make_parser
+    from rulealign.runner import SEED_STEP, _stage_table, seed_fields, seeded_recipe, shift_seeds
+
+    monkeypatch.chdir(tmp_path)
+    recipe = REPO / "recipes" / "tiny-cpu"
+    pipe = yaml.safe_load((recipe / "pipeline.yaml").read_text())
+    spec, folder = seeded_recipe(recipe, pipe, 2)
+    assert spec["out"] == "runs/tiny-cpu-seed2" and spec["report"] == "runs/tiny-cpu-seed2/report"
+    table = _stage_table()
+    shifted = {}
+    for st, st0 in zip(spec["stages"], pipe["stages"]):
+        assert st["output"] == st0["output"].replace("runs/tiny-cpu/", "runs/tiny-cpu-seed2/")
+        text = (folder / st["config"]).read_text()
+        assert "runs/tiny-cpu/" not in text
+        types, _ = table[st["kind"]]
+        base = make_parser(types).parse_args_and_config(args=["--config", str(recipe / st["config"])])
+        moved = make_parser(types).parse_args_and_config(args=["--config", str(folder / st["config"])])
+        shift_seeds(tuple(moved), 2)
+        for b, m in zip(base, moved):
+            for name in seed_fields(b):
+                assert getattr(m, name) == getattr(b, name) + 2 * SEED_STEP, (st["name"], name)
+                shifted.setdefault(st["name"], []).append(name)
+    assert {"states", "traces", "sft", "grpo", "profile", "hints", "reprompt", "eval"} <= set(shifted)
+    assert "tiny_seed" in shifted["sft"] and "seed" in shifted["grpo"]

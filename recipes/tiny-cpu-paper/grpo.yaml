@@ -12,7 +12,8 @@ prompt_pool: 2000
 sampler_fresh_pool: true
 eval_states: runs/tiny-cpu-paper/states
 eval_n: 2000
-eval_families: [like_training, hot_setpoints, negative_setpoints, narrow_bands, wide_bands, unit_F, unseen_units]
+eval_families: [like_training, hot_setpoints, negative_setpoints, narrow_bands, wide_bands, unit_F, unseen_units,
+                hot_readings, cold_readings, past_limits]
 eval_family_n: 500
 pass_rate_filter: false
 # Rewards (names from rulealign.rewards.REWARD_REGISTRY; scores are data). action_verified: a right answer counts

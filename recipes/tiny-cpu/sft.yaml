@@ -12,7 +12,8 @@ train_data: runs/tiny-cpu/traces
 eval_states: runs/tiny-cpu/states
 eval_n: 2000
 # held-out accuracy per generalization family (data/generalization)
-eval_families: [like_training, hot_setpoints, negative_setpoints, narrow_bands, wide_bands, unit_F, unseen_units]
+eval_families: [like_training, hot_setpoints, negative_setpoints, narrow_bands, wide_bands, unit_F, unseen_units,
+                hot_readings, cold_readings, past_limits]
 eval_family_n: 500
 # unit symbols as opaque symbols: the letter tokens share fixed random vectors dealt anew every step, so an unseen
 # symbol (F) is copied like any other (docs/method.md §8)

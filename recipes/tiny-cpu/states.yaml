@@ -9,3 +9,5 @@ scenario_kinds: [paper, feasible, hard]
 spec_fraction: 0.75
 # 70 % of rows carry a unit symbol from the training pool (1-3 letters, never F), the rest Q
 pool_unit_share: 0.7
+# of those, 20 % draw the temperature anywhere in the declared T range (-100-250 degC), so both ends are trained
+far_fraction: 0.2

@@ -31,6 +31,12 @@ from ..spec import validate_unit
 logger = logging.getLogger(__name__)
 
 
+def _families() -> list[str]:
+    from ..states import FAMILIES
+
+    return list(FAMILIES)
+
+
 @dataclass
 class EvalConfig:
     out: str = field(default="runs/eval", metadata={"help": "Output folder."})
@@ -65,8 +71,7 @@ class EvalConfig:
     reprompt_compare_temperatures: list[float] = field(default_factory=lambda: [0.0, 1.0], metadata={
         "help": "Retry decodings of the reprompt comparison (0: greedy), each run for every reprompt agent."})
     remap_unit: str = field(default="F", metadata={"help": "Unit symbol of protocol (iii)."})
-    families: list[str] = field(default_factory=lambda: ["like_training", "hot_setpoints", "negative_setpoints",
-                                                         "narrow_bands", "wide_bands", "unit_F", "unseen_units"],
+    families: list[str] = field(default_factory=lambda: list(_families()),
                                 metadata={"help": "Generalization families (data/generalization) of the "
                                                   "'generalization' protocol: greedy first answers, per family."})
     family_n: int = field(default=1000, metadata={"help": "States per generalization family (the first N)."})

@@ -40,6 +40,7 @@ class ActionScriptArguments:
     build_tiny_model: bool = field(default=False, metadata={
         "help": "Create a tiny model at model_name_or_path when it does not exist, and rebuild one built with other "
                 "tiny_* sizes (CPU recipe); a folder that is not a tiny-model artifact is used as it is."})
+    tiny_seed: int = field(default=0, metadata={"help": "Init and tokenizer-corpus seed of the tiny model."})
     tiny_hidden_size: int = field(default=128, metadata={"help": "Tiny model width (build_tiny_model)."})
     tiny_layers: int = field(default=4, metadata={"help": "Tiny model depth (build_tiny_model)."})
     tiny_intermediate_size: int = field(default=512, metadata={"help": "Tiny model MLP width (build_tiny_model)."})

@@ -45,6 +45,9 @@ class StatesConfig:
     spec_fraction: float = field(default=0.0, metadata={
         "help": "Share of rows drawn over the whole supported spec range (docs/method.md §2): setpoints, bands, "
                 "margins, temperatures, a_prev; the rest come from the paper's grid (band/safety_margin above)."})
+    far_fraction: float = field(default=0.05, metadata={
+        "help": "Of the rows drawn over the supported spec range, the share whose temperature is drawn anywhere in "
+                "the declared T range (-100-250 degC), so its far ends are trained, not only the safety envelope."})
     pool_unit_share: float = field(default=0.0, metadata={
         "help": "Share of rows whose unit symbol comes from the training pool (1-3 letters, never F) instead of "
                 "`units`."})
@@ -65,7 +68,8 @@ class StatesConfig:
             raise ValueError(f"n={self.n}, n_test={self.n_test}; allowed: n >= 1, n_test >= 0")
         if not 0.0 <= self.min_rule_share <= 1.0 / len(RULES):
             raise ValueError(f"min_rule_share={self.min_rule_share!r}; allowed: a number in [0, 1/7]")
-        for name in ("threshold_fraction", "on_threshold_share", "perturb_prev", "spec_fraction", "pool_unit_share"):
+        for name in ("threshold_fraction", "on_threshold_share", "perturb_prev", "spec_fraction", "far_fraction",
+                     "pool_unit_share"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"{name}={v!r}; allowed: a number in [0, 1]")
@@ -105,7 +109,8 @@ def build_states(cfg: StatesConfig) -> Path:
         for split, n in (("train", cfg.n), ("test", cfg.n_test)):
             if n == 0:
                 continue
-            arr = mixed_states(n, cfg.seed, split, cfg.spec_fraction, threshold_fraction=cfg.threshold_fraction,
+            arr = mixed_states(n, cfg.seed, split, cfg.spec_fraction, cfg.far_fraction,
+                               threshold_fraction=cfg.threshold_fraction,
                                on_threshold_share=cfg.on_threshold_share, perturb_prev=cfg.perturb_prev,
                                band=cfg.band, safety_margin=cfg.safety_margin, episode_steps=cfg.episode_steps,
                                min_rule_share=cfg.min_rule_share, kinds=tuple(cfg.scenario_kinds))
