@@ -64,8 +64,10 @@ def task_corpus(n_states: int = 4000, seed: int = 0) -> list[str]:
     """Text the pipeline writes: prompts in both styles and units, digit and word reasoning, hints."""
     from .api_teacher import AUDITOR_SYSTEM
     from .states import sample_states, states_to_columns
-    from .teachers import _HINT_TEMPLATES, RuleTeacher
-    from .text import FULL_SYSTEM, action_texts
+    from .ruletable import text as _t
+    from .ruletable.text import full_system
+    from .teachers import _HINT_TEMPLATES, TABLE, RuleTeacher
+    from .text import action_texts
 
     arr = sample_states(n_states, seed, "train")
     out: list[str] = []
@@ -77,7 +79,9 @@ def task_corpus(n_states: int = 4000, seed: int = 0) -> list[str]:
         out += RuleTeacher(teacher_style).traces(rows, seed)
     for templates in _HINT_TEMPLATES.values():
         out += list(templates)
-    out += [FULL_SYSTEM, AUDITOR_SYSTEM, " ".join(action_texts("Q")), "user assistant system"]
+    # the full-style system prompt as one template for every unit: its unit and its answer list as placeholders
+    template = full_system(TABLE, "{u}").replace(", ".join(_t.action_texts(TABLE, "{u}")) + ".", "{choices}.")
+    out += [template, AUDITOR_SYSTEM, " ".join(action_texts("Q")), "user assistant system"]
     return out
 
 

@@ -1,74 +1,73 @@
-"""The reward table (docs/method.md §4) as data, and trl reward functions built from it.
+"""The reward table as data (the rule table's `rewards:` section, docs/method.md §4), and trl reward functions.
 
 Reward functions have trl's signature `fn(prompts, completions, **kwargs) -> list[float]`; the
-ground truth arrives as dataset columns: `action` (int, -2..2), `rule` (rule id) and `unit`.
+ground truth arrives as dataset columns: `expert_action` (the action's value), `rule` (rule name) and `unit`.
+A recipe's `reward_table:` replaces the scores of some cases by name.
 """
 
 from __future__ import annotations
 
 from collections.abc import Callable, Sequence
-from dataclasses import asdict, dataclass, field
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
 
-from .rules import LATCH_RULES, RULES
+from .ruletable import RuleTable, default_table
+from .ruletable import rewards as table_rewards
 from .spec import THRESHOLD_KEYS
 from .text import INVALID_ACTION as INVALID  # "no parsable action" in integer arrays
 from .text import parse_completion, unit_of_prompt
 
-CASES: tuple[str, ...] = ("correct", "latch_early_exit", "polarity_inversion", "invalid", "other")
+CASES: tuple[str, ...] = default_table().rewards.cases  # the default table's cases, in classification order
 
 
 @dataclass(frozen=True)
 class RewardTable:
-    correct: float = field(default=1.0, metadata={"help": "a_hat == a*"})
-    latch_early_exit: float = field(default=-0.5, metadata={"help": "a* from a latch rule, a_hat == 0"})
-    polarity_inversion: float = field(default=-0.75, metadata={"help": "sign(a_hat) == -sign(a*) != 0"})
-    invalid: float = field(default=-1.0, metadata={"help": "no well-formed answer for the prompt's unit"})
-    other: float = field(default=0.0, metadata={"help": "any other wrong action"})
+    """The score of each reward case of a rule table: its own scores, with some replaced by name."""
+
+    table: RuleTable
+    values: tuple[float, ...]
 
     @classmethod
-    def from_dict(cls, d: dict[str, float] | None) -> RewardTable:
-        d = dict(d or {})
-        unknown = sorted(set(d) - set(CASES))
-        if unknown:
-            raise ValueError(f"reward table key {unknown[0]!r}; allowed: {list(CASES)}")
+    def from_dict(cls, d: dict[str, float] | None = None, table: RuleTable | None = None) -> RewardTable:
         import math
 
-        for k, v in d.items():
-            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
+        table = table or default_table()
+        for k, v in (d or {}).items():
+            if k in table.rewards.cases and (isinstance(v, bool) or not isinstance(v, (int, float))
+                                             or not math.isfinite(v)):
                 raise ValueError(f"reward table {k}={v!r}; allowed: a finite number")
-        return cls(**{k: float(v) for k, v in d.items()})
+        return cls(table, tuple(table_rewards.scores(table, d).tolist()))
+
+    @property
+    def cases(self) -> tuple[str, ...]:
+        return self.table.rewards.cases
 
     def scores(self) -> np.ndarray:
-        return np.array([getattr(self, c) for c in CASES], dtype=np.float64)
+        return np.array(self.values, dtype=np.float64)
+
+    def score_of(self, case: str) -> float:
+        return self.values[self.cases.index(case)]
 
     def to_dict(self) -> dict[str, float]:
-        return asdict(self)
+        return dict(zip(self.cases, self.values))
 
 
-def classify(pred: Any, truth: Any, rule: Any) -> np.ndarray:
-    """Index into CASES per completion. `pred` uses INVALID (or None) for unparsable answers."""
-    pred = np.asarray([INVALID if p is None else p for p in np.atleast_1d(pred).tolist()], dtype=np.int64)
-    truth = np.atleast_1d(np.asarray(truth, dtype=np.int64))
-    rule = np.atleast_1d(np.asarray(rule, dtype=object))
-    is_latch = np.isin(rule, list(LATCH_RULES))
-    invalid = pred == INVALID
-    correct = ~invalid & (pred == truth)
-    latch_exit = ~invalid & ~correct & is_latch & (pred == 0)
-    polarity = ~invalid & ~correct & (np.sign(pred) == -np.sign(truth)) & (np.sign(truth) != 0)
-    return np.select([correct, invalid, latch_exit, polarity], [0, 3, 1, 2], default=4).astype(np.int64)
+def classify(pred: Any, truth: Any, rule: Any, table: RuleTable | None = None) -> np.ndarray:
+    """Index into the table's cases per completion. `pred` uses INVALID (or None) for unparsable answers."""
+    return table_rewards.classify(table or default_table(), pred, truth, rule)
 
 
 def score(pred: Any, truth: Any, rule: Any, table: RewardTable | None = None) -> np.ndarray:
-    return (table or RewardTable()).scores()[classify(pred, truth, rule)]
+    table = table or RewardTable.from_dict()
+    return table.scores()[classify(pred, truth, rule, table.table)]
 
 
-def case_shares(cases: np.ndarray) -> dict[str, float]:
+def case_shares(cases: np.ndarray, names: Sequence[str] = CASES) -> dict[str, float]:
     n = max(len(cases), 1)
-    counts = np.bincount(np.asarray(cases, dtype=np.int64), minlength=len(CASES))
-    return {c: float(counts[i]) / n for i, c in enumerate(CASES)}
+    counts = np.bincount(np.asarray(cases, dtype=np.int64), minlength=len(names))
+    return {c: float(counts[i]) / n for i, c in enumerate(names)}
 
 
 def _units(prompts: Sequence[Any] | None, n: int, kwargs: dict[str, Any]) -> list[str]:
@@ -79,24 +78,25 @@ def _units(prompts: Sequence[Any] | None, n: int, kwargs: dict[str, Any]) -> lis
     return ["Q"] * n
 
 
-def _parse_and_classify(prompts: Any, completions: list[Any], kwargs: dict[str, Any]) -> tuple[list[Any], np.ndarray]:
+def _parse_and_classify(prompts: Any, completions: list[Any], kwargs: dict[str, Any],
+                        table: RuleTable | None = None) -> tuple[list[Any], np.ndarray]:
     """Each completion parsed in its prompt's unit, and its CASES index against the ground-truth columns."""
     if "expert_action" not in kwargs or "rule" not in kwargs:
         raise KeyError("action rewards need dataset columns 'expert_action' (ground truth) and 'rule' (rule id)")
     units = _units(prompts, len(completions), kwargs)
     parsed = [parse_completion(c, u) for c, u in zip(completions, units)]
-    return parsed, classify([p.action for p in parsed], kwargs["expert_action"], kwargs["rule"])
+    return parsed, classify([p.action for p in parsed], kwargs["expert_action"], kwargs["rule"], table)
 
 
-def _log_cases(cases: np.ndarray, kwargs: dict[str, Any]) -> None:
+def _log_cases(cases: np.ndarray, kwargs: dict[str, Any], table: RewardTable) -> None:
     """The share of each case and accuracy per rule id, when trl offers log_metric."""
     log_metric = kwargs.get("log_metric")
     if not callable(log_metric):
         return
-    for name, share in case_shares(cases).items():
+    for name, share in case_shares(cases, table.cases).items():
         log_metric(f"cases/{name}", share)
     rules = np.asarray(kwargs["rule"], dtype=object)
-    for r in RULES:
+    for r in table.table.rule_names:
         m = rules == r
         if m.any():
             log_metric(f"rule_acc/{r}", float((cases[m] == 0).mean()))
@@ -104,11 +104,11 @@ def _log_cases(cases: np.ndarray, kwargs: dict[str, Any]) -> None:
 
 def make_action_reward(table: RewardTable | None = None) -> Callable[..., list[float]]:
     """The docs/method.md §4 reward; logs the share of each case and accuracy per rule id when trl offers log_metric."""
-    table = table or RewardTable()
+    table = table or RewardTable.from_dict()
 
     def action_reward(prompts=None, completions=None, **kwargs) -> list[float]:
-        _, cases = _parse_and_classify(prompts, list(completions or []), kwargs)
-        _log_cases(cases, kwargs)
+        _, cases = _parse_and_classify(prompts, list(completions or []), kwargs, table.table)
+        _log_cases(cases, kwargs, table)
         return table.scores()[cases].tolist()
 
     action_reward.__name__ = "action_reward"
@@ -135,7 +135,7 @@ def _reasoning_shares(parsed: Sequence[Any], units: Sequence[str], kwargs: dict[
     from the first line to the first that differs, over max(lines wanted, lines written) (1.0: exactly the rules'
     lines)."""
     from .states import state_of
-    from .teachers import _digits_reasoning
+    from .teachers import digits_reasoning
 
     missing = [k for k in REASONING_KEYS if kwargs.get(k) is None]
     if missing:
@@ -143,7 +143,7 @@ def _reasoning_shares(parsed: Sequence[Any], units: Sequence[str], kwargs: dict[
                        f"missing: {missing}")
     out = []
     for i, (p, u) in enumerate(zip(parsed, units)):
-        want = _digits_reasoning(state_of({k: kwargs[k][i] for k in REASONING_KEYS}), u)[0]
+        want = digits_reasoning(state_of({k: kwargs[k][i] for k in REASONING_KEYS}), u)[0]
         want = want.split("\n")
         got = [ln.strip() for ln in p.reasoning.strip().split("\n")] if p.reasoning else []
         n = 0
@@ -161,19 +161,19 @@ def make_verified_action_reward(table: RewardTable | None = None) -> Callable[..
     their table score. An action-only reward pays such lucky answers in full, so GRPO reinforces the miscopies that
     make the greedy agent's errors elsewhere; this one pays only the rules' path. Needs the state columns
     (REASONING_KEYS) beside the prompt; logs `verified/lucky` (share of right answers with wrong lines)."""
-    table = table or RewardTable()
+    table = table or RewardTable.from_dict()
 
     def verified_action_reward(prompts=None, completions=None, **kwargs) -> list[float]:
         completions = list(completions or [])
-        parsed, cases = _parse_and_classify(prompts, completions, kwargs)
-        _log_cases(cases, kwargs)
+        parsed, cases = _parse_and_classify(prompts, completions, kwargs, table.table)
+        _log_cases(cases, kwargs, table)
         shares = _reasoning_shares(parsed, _units(prompts, len(completions), kwargs), kwargs)
         right = cases == 0  # by case, not by score: a table may give a wrong case the score of `correct`
         lucky = right & (np.asarray(shares) < 1.0)
         log_metric = kwargs.get("log_metric")
         if callable(log_metric) and right.any():
             log_metric("verified/lucky", float(lucky.sum() / right.sum()))
-        return np.where(lucky, table.other, table.scores()[cases]).tolist()
+        return np.where(lucky, table.score_of("other"), table.scores()[cases]).tolist()
 
     verified_action_reward.__name__ = "verified_action_reward"
     return verified_action_reward

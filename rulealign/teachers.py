@@ -29,67 +29,27 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from .rules import RULES
+from .rules import RULES, TABLE
+from .ruletable import text as _t
+from .ruletable.engine import condition_holds
 from .states import draw_units, expert_of, state_of
 from .text import HINT_PREFIX, action_text, fmt_plain
 
 logger = logging.getLogger(__name__)
 REASONING_STYLES = ("digits", "words", "brief")
-# (threshold key, short name, comparison, rule it decides)
-CHECKS = (
-    ("T_safe_high", "shi", ">=", "safety_high"),
-    ("T_safe_low", "slo", "<=", "safety_low"),
-    ("T_high", "hi", ">", "upper_band"),
-    ("T_low", "lo", "<", "lower_band"),
-)
-
-
-def _relation(a: int, b: int) -> str:
-    return ">" if a > b else ("<" if a < b else "=")
-
-
-def _holds(rel: str, op: str) -> bool:
-    return {">=": rel in (">", "="), "<=": rel in ("<", "="), ">": rel == ">", "<": rel == "<"}[op]
 
 
 def digit_pairs(a: int, b: int) -> tuple[str, str]:
-    """(pairs, relation) of two tenths values, compared as a person does it, left to right.
-
-    The sign pair comes first, then aligned digit pairs (a's digit, b's digit) up to the first pair
-    that differs; that pair alone decides, so the relation is a local comparison of two adjacent
-    digits, reversed when both numbers are negative (the sign pair starts the line):
+    """(pairs, relation) of two tenths values, compared as a person does it, left to right (ruletable.text):
     (253, 300) -> ('++ 23', '<'), (253, 230) -> ('++ 22 53', '>'), (300, 300) -> ('++ 33 00 00', '='),
-    (-63, -50) -> ('-- 00 65', '<').
-    """
-    sa, sb = ("-" if a < 0 else "+"), ("-" if b < 0 else "+")
-    if sa != sb:
-        return sa + sb, (">" if sa == "+" else "<")
-    da, db = f"{abs(a):03d}", f"{abs(b):03d}"
-    w = max(len(da), len(db))
-    da, db = da.zfill(w), db.zfill(w)
-    pairs = [sa + sb]
-    for x, y in zip(da, db):
-        pairs.append(x + y)
-        if x != y:
-            bigger = x > y if sa == "+" else x < y
-            return " ".join(pairs), (">" if bigger else "<")
-    return " ".join(pairs), "="
+    (-63, -50) -> ('-- 00 65', '<')."""
+    return _t.digit_pairs(a, b)
 
 
-def _digits_reasoning(s: dict[str, int], unit: str) -> tuple[str, int]:
-    lines = []
-    for key, short, op, rule in CHECKS:
-        pairs, rel = digit_pairs(s["T"], s[key])
-        assert rel == _relation(s["T"], s[key])
-        fires = _holds(rel, op)
-        lines.append(f"{short} {pairs} {rel} {'yes ' + rule if fires else 'no'}")
-        if fires:
-            a = expert_of(s)[0]
-            return "\n".join(lines), a
-    prev = s["a_prev"]
-    rule = "latch_heat" if prev > 0 else ("latch_cool" if prev < 0 else "default")
-    lines.append(f"band prev {action_text(prev, unit)} {rule}")
-    return "\n".join(lines), expert_of(s)[0]
+def digits_reasoning(s: dict[str, int], unit: str) -> tuple[str, int]:
+    """The rule table's `digits` lines for an integer state, and the expert action they end in."""
+    lines, a, _ = _t.reasoning_lines(TABLE, s, unit, "digits")
+    return "\n".join(lines), a
 
 
 _WORD_TEMPLATES = (
@@ -105,39 +65,38 @@ _WORD_TEMPLATES = (
 def _words_reasoning(s: dict[str, int], unit: str, variant: int) -> tuple[str, int]:
     check_t, latch_t = _WORD_TEMPLATES[variant % len(_WORD_TEMPLATES)]
     lines = []
-    for key, _, op, rule in CHECKS:
-        fires = _holds(_relation(s["T"], s[key]), op)
-        lines.append(check_t.format(rule=rule, T=fmt_plain(s["T"]), op=op, name=key,
-                                    thr=fmt_plain(s[key]), ans="Yes" if fires else "No",
-                                    ans_l="true" if fires else "false"))
+    tail = _t.prev_tail(TABLE)
+    action, rule = expert_of(s)
+    for r in TABLE.rules[:tail]:
+        c = r.when
+        fires = bool(condition_holds(TABLE, c, s))
+        if c[0] == "cmp" and c[2][0] == "name" and c[3][0] == "name":
+            reading, thr = c[2][1], c[3][1]
+            lines.append(check_t.format(rule=r.name, T=fmt_plain(s[reading]), op=c[1], name=thr,
+                                        thr=fmt_plain(s[thr]), ans="Yes" if fires else "No",
+                                        ans_l="true" if fires else "false"))
+        else:
+            lines.append(f"Check {r.name}: {r.when_text}? {'Yes' if fires else 'No'}.")
         if fires:
-            lines.append(f"So {rule} decides.")
-            return " ".join(lines), expert_of(s)[0]
+            lines.append(f"So {r.name} decides.")
+            return " ".join(lines), action
     prev = s["a_prev"]
-    rule = "latch_heat" if prev > 0 else ("latch_cool" if prev < 0 else "default")
     sign = "positive" if prev > 0 else ("negative" if prev < 0 else "zero")
     lines.append(latch_t.format(prev=action_text(prev, unit), sign=sign, rule=rule))
-    return " ".join(lines), expert_of(s)[0]
+    return " ".join(lines), action
 
 
 def _brief_reasoning(s: dict[str, int], unit: str) -> tuple[str, int]:
-    parts = []
-    for key, _, op, rule in CHECKS:
-        fires = _holds(_relation(s["T"], s[key]), op)
-        parts.append(f"{op}{fmt_plain(s[key])} {'yes' if fires else 'no'}")
-        if fires:
-            return f"T={fmt_plain(s['T'])}: {', '.join(parts)} -> {rule}", expert_of(s)[0]
-    prev = s["a_prev"]
-    rule = "latch_heat" if prev > 0 else ("latch_cool" if prev < 0 else "default")
-    return (f"T={fmt_plain(s['T'])}: {', '.join(parts)} -> in band, previous {action_text(prev, unit)} -> {rule}",
-            expert_of(s)[0])
+    lines, a, _ = _t.reasoning_lines(TABLE, s, unit, "brief")
+    return lines[0], a
 
 
 def format_completion(reasoning: str, action: int, unit: str) -> str:
     return f"<think>\n{reasoning}\n</think>\n<answer>{action_text(action, unit)}</answer>"
 
 
-DRILL_RULES = {"safety_high": -2, "safety_low": 2, "upper_band": -1, "lower_band": 1}
+# the rules a unit-copy drill names: those before the closing rules over the previous action, with their actions
+DRILL_RULES = {r.name: TABLE.value_of_action(r.then) for r in TABLE.rules[:_t.prev_tail(TABLE)] if r.then != "keep"}
 
 
 def unit_copy_drills(n: int, seed: int = 0, pool_share: float = 0.7, rule_share: float = 0.0) -> list[dict[str, Any]]:
@@ -189,22 +148,8 @@ def leaks_answer(hint: str, truth: int, unit: str) -> bool:
     return re.search(pat, hint) is not None
 
 
-_HINT_TEMPLATES = {
-    "safety_high": ("Wait... compare T with the upper safety limit shi again, digit by digit.",
-                    "Wait... is T at or above T_safe_high? Check that limit before any band rule."),
-    "safety_low": ("Wait... compare T with the lower safety limit slo again, digit by digit.",
-                   "Wait... is T at or below T_safe_low? The safety rules come first."),
-    "upper_band": ("Wait... T is below shi but look again at T against hi.",
-                   "Wait... re-check T against the upper band edge T_high."),
-    "lower_band": ("Wait... T is above slo but look again at T against lo.",
-                   "Wait... re-check T against the lower band edge T_low."),
-    "latch_heat": ("Wait... T is inside the band; the previous action was heating, and the latch keeps it.",
-                   "Wait... no band edge is crossed, so look at the sign of the previous action."),
-    "latch_cool": ("Wait... T is inside the band; the previous action was cooling, and the latch keeps it.",
-                   "Wait... no band edge is crossed, so look at the sign of the previous action."),
-    "default": ("Wait... T is inside the band and nothing was running before; which rule is left?",
-                "Wait... no edge is crossed and the previous action did not heat or cool."),
-}
+# each rule's hints, from the table (rules[].hints)
+_HINT_TEMPLATES = {r.name: r.hints for r in TABLE.rules}
 
 
 # a hinted completion's first reasoning line names the hint's rule: `Wait upper_band`. One token in the tiny
@@ -257,12 +202,8 @@ def with_wrong_rules(rows: Sequence[dict[str, Any]], seed: int) -> list[dict[str
 
 
 def rule_hint(rule: str, wrong_rule: str | None, variant: int = 0) -> str:
-    """A hint that names the overlooked boundary or rule; never the action."""
-    t = _HINT_TEMPLATES[rule]
-    h = t[variant % len(t)]
-    if wrong_rule and wrong_rule != rule and wrong_rule in RULES:
-        h += f" It is not {wrong_rule}."
-    return h
+    """A hint that names the overlooked boundary or rule; never the action (the table's hints for the rule)."""
+    return _t.rule_hint(TABLE, rule, wrong_rule, variant)
 
 
 # --------------------------------------------------------------------------------------------
@@ -290,7 +231,7 @@ class RuleTeacher:
     def trace(self, row: dict[str, Any], variant: int = 0) -> str:
         s, unit = state_of(row), row.get("unit", "Q")
         if self.style == "digits":
-            reasoning, a = _digits_reasoning(s, unit)
+            reasoning, a = digits_reasoning(s, unit)
         elif self.style == "brief":
             reasoning, a = _brief_reasoning(s, unit)
         else:

@@ -3,10 +3,10 @@ reward cases), `rulealign rules check` names what is wrong in a table, and the s
 
 import numpy as np
 import pytest
+import thermal_reference as ref
+from reference import reference_rule
 
-from rulealign import rewards as thermal_rewards
 from rulealign import rules as thermal_rules
-from rulealign import teachers, text
 from rulealign.ruletable import RuleTableError, load_table
 from rulealign.ruletable import engine, sample
 from rulealign.ruletable import rewards as table_rewards
@@ -23,10 +23,10 @@ THERMAL = load_table("thermal")
 def spec_states():
     arr = sample_spec_states(50_000, np.random.default_rng(3))
     arr["T"][:500] = np.random.default_rng(4).integers(-1000, 2501, 500)  # the declared range's ends too
-    from rulealign.rules import expert_action_tenths
-
-    arr["expert_action"], arr["rule"] = expert_action_tenths(
-        arr["T"], arr["T_low"], arr["T_high"], arr["T_safe_low"], arr["T_safe_high"], arr["a_prev"])
+    labels = [reference_rule(*(arr[k][i] / 10 for k in ("T", "T_low", "T_high", "T_safe_low", "T_safe_high")),
+                             int(arr["a_prev"][i])) for i in range(len(arr["T"]))]
+    arr["expert_action"] = np.array([a for a, _ in labels])
+    arr["rule"] = np.array([thermal_rules.RULES.index(r) for _, r in labels])
     return arr
 
 
@@ -51,26 +51,28 @@ def test_thermal_table_writes_the_builtin_prompts_and_traces(spec_states):
         u = ("Q", "F", "kWh")[i % 3]
         args = [st[k] for k in ("T", "T_low", "T_high", "T_safe_low", "T_safe_high", "a_prev")]
         for style in ("compact", "full"):
-            assert ttext.render_prompt(THERMAL, st, u, style) == text.render_prompt(*args, u, style)
-        row = {**{k: v / 10 for k, v in st.items() if k != "a_prev"}, "a_prev": st["a_prev"], "unit": u}
+            assert ttext.render_prompt(THERMAL, st, u, style) == ref.render_prompt(*args, u, style)
         for style in ("digits", "brief"):
-            assert ttext.teacher_trace(THERMAL, st, u, style) == teachers.RuleTeacher(style).trace(row)
+            assert ttext.teacher_trace(THERMAL, st, u, style) == ref.trace(st, u, style)
         assert ttext.unit_of_prompt(THERMAL, ttext.render_prompt(THERMAL, st, u, "full")) == u
 
 
 def test_thermal_table_parses_and_scores_like_the_builtin_reward_table(spec_states):
     rng = np.random.default_rng(0)
-    for c in ["<answer>+2Q</answer>", "<think>x</think><answer> -Q </answer>", "<answer>+2F</answer>",
-              "<answer>0</answer>\n", "<answer>+1Q</answer>", "no tags", None, 7, "<answer>-2Q</answer>x"]:
-        assert ttext.parse_completion(THERMAL, c, "Q") == text.parse_completion(c, "Q")
+    for c, want in [("<answer>+2Q</answer>", 2), ("<think>x</think><answer> -Q </answer>", -1),
+                    ("<answer>+2F</answer>", None), ("<answer>0</answer>\n", 0), ("<answer>+1Q</answer>", None),
+                    ("no tags", None), (None, None), (7, None), ("<answer>-2Q</answer>x", None),
+                    ([{"role": "assistant", "content": "<answer>-2Q</answer>"}], -2)]:
+        assert ttext.parse_completion(THERMAL, c, "Q").action == want, c
+    assert ttext.parse_completion(THERMAL, "<think>a</think><answer>+Q</answer>", "Q").reasoning == "a"
     n = len(spec_states["T"])
     pred = rng.integers(-2, 3, n)
     pred[rng.random(n) < 0.1] = -99
     names = np.array(thermal_rules.RULES, dtype=object)[spec_states["rule"]]
-    assert THERMAL.rewards.cases == thermal_rewards.CASES
+    assert THERMAL.rewards.cases == ref.CASES
     assert (table_rewards.classify(THERMAL, pred, spec_states["expert_action"], names)
-            == thermal_rewards.classify(pred, spec_states["expert_action"], names)).all()
-    assert (table_rewards.scores(THERMAL) == thermal_rewards.RewardTable().scores()).all()
+            == ref.classify(pred, spec_states["expert_action"], names)).all()
+    assert table_rewards.scores(THERMAL).tolist() == [1.0, -0.5, -0.75, -1.0, 0.0]
     with pytest.raises(ValueError, match="latch_early_exit"):
         table_rewards.scores(THERMAL, {"latch_exit": 1.0})
 
@@ -78,9 +80,9 @@ def test_thermal_table_parses_and_scores_like_the_builtin_reward_table(spec_stat
 def test_thermal_hints_are_the_builtin_hints():
     for r in THERMAL.rule_names:
         for v in (0, 1):
-            assert ttext.rule_hint(THERMAL, r, "safety_low", v) == teachers.rule_hint(r, "safety_low", v)
-    for a in thermal_rules.ACTIONS:
-        assert ttext.rule_of_action(THERMAL, a) == thermal_rules.rule_of_action(a)
+            assert ttext.rule_hint(THERMAL, r, "safety_low", v) == ref.rule_hint(r, "safety_low", v)
+    assert [ttext.rule_of_action(THERMAL, a) for a in (-2, -1, 0, 1, 2)] == [
+        "safety_high", None, "default", None, "safety_low"]
 
 
 def test_sampler_covers_every_rule_previous_action_and_threshold():

@@ -3,6 +3,22 @@
 labels states, sample.py draws states over the declared ranges, text.py writes prompts, traces and hints and
 parses answers, rewards.py classifies answers, check.py is `rulealign rules check`."""
 
+from functools import lru_cache
+
 from .schema import RuleTable, RuleTableError, load_table, resolve_table_path
 
-__all__ = ["RuleTable", "RuleTableError", "load_table", "resolve_table_path"]
+DEFAULT_TABLE = "thermal"  # the paper's controller: what a stage uses when its recipe names no table
+
+
+@lru_cache(maxsize=16)
+def table_named(name: str = DEFAULT_TABLE) -> RuleTable:
+    """A rule table by shipped name or path, read once per process."""
+    return load_table(name)
+
+
+def default_table() -> RuleTable:
+    return table_named(DEFAULT_TABLE)
+
+
+__all__ = ["DEFAULT_TABLE", "RuleTable", "RuleTableError", "default_table", "load_table", "resolve_table_path",
+           "table_named"]

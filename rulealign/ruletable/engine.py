@@ -141,3 +141,64 @@ def label_one(table: RuleTable, state: dict[str, Any]) -> tuple[int, str]:
     """(action value, rule name) of one integer state."""
     a, idx = label(table, {k: np.asarray([v]) for k, v in state.items()})
     return int(a[0]), table.rules[int(idx[0])].name
+
+
+# ------------------------------------------------------------------------------------------------
+# one state at a time, without numpy (the control loop's per-step decision)
+# ------------------------------------------------------------------------------------------------
+_PY_CMP = {"<": lambda x, y: x < y, "<=": lambda x, y: x <= y, ">": lambda x, y: x > y, ">=": lambda x, y: x >= y,
+           "==": lambda x, y: x == y, "!=": lambda x, y: x != y}
+
+
+def _compile(table: RuleTable, node: Any):
+    kind = node[0]
+    if kind == "in":
+        vals = frozenset(table.value_of_action(x) for x in node[2])
+        return lambda s: s["a_prev"] in vals
+    if kind == "cmp":
+        _, op, a, b = node
+        prev_side = _is_prev(a) or _is_prev(b)
+        fa, fb, f = _compile_operand(table, a, prev_side), _compile_operand(table, b, prev_side), _PY_CMP[op]
+        return lambda s: f(fa(s), fb(s))
+    if kind == "not":
+        g = _compile(table, node[1])
+        return lambda s: not g(s)
+    ga, gb = _compile(table, node[1]), _compile(table, node[2])
+    return (lambda s: ga(s) and gb(s)) if kind == "and" else (lambda s: ga(s) or gb(s))
+
+
+def _compile_operand(table: RuleTable, node: Any, prev_side: bool):
+    kind = node[0]
+    if kind == "name":
+        if node[1] == PREV:
+            return lambda s: s["a_prev"]
+        if prev_side and node[1] in {a.name for a in table.actions}:
+            v = table.value_of_action(node[1])
+            return lambda s: v
+        key = node[1]
+        return lambda s: s[key]
+    if kind == "num":
+        v = round(node[1]) if prev_side else node[1]
+        return lambda s: v
+    g = _compile_operand(table, node[1], prev_side)
+    return lambda s: -g(s)
+
+
+_COMPILED: dict[int, Any] = {}
+
+
+def label_scalar(table: RuleTable, state: dict[str, int]) -> tuple[int, int]:
+    """(action value, rule index) of one state of Python ints, as `label` computes it."""
+    c = _COMPILED.get(id(table))
+    if c is None or c[0] is not table:
+        conds = [_compile(table, r.when) for r in table.rules[:-1]]
+        acts = [None if r.then == KEEP else table.value_of_action(r.then) for r in table.rules]
+        c = _COMPILED[id(table)] = (table, conds, acts)
+    _, conds, acts = c
+    for i, f in enumerate(conds):
+        if f(state):
+            break
+    else:
+        i = len(conds)
+    a = acts[i]
+    return (int(state["a_prev"]) if a is None else a), i

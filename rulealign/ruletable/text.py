@@ -19,8 +19,7 @@ from typing import Any
 
 import numpy as np
 
-from ..text import HINT_PREFIX, WHITESPACE, ParsedCompletion, completion_text, hint_suffix
-from ..text import _COMPLETION_RE as COMPLETION_RE
+from .grammar import COMPLETION_RE, HINT_PREFIX, WHITESPACE, ParsedCompletion, completion_text, hint_suffix
 from .engine import comparison_holds, label_one, thresholds
 from .expr import comparisons
 from .schema import KEEP, PREV, RuleTable
@@ -104,13 +103,21 @@ def threshold_extremes(table: RuleTable) -> dict[str, tuple[int, int]]:
     return {t.name: (min(int(v[t.name]) for v in vals), max(int(v[t.name]) for v in vals)) for t in table.thresholds}
 
 
+_WIDTHS: dict[int, tuple[RuleTable, int]] = {}
+
+
 def compact_width(table: RuleTable) -> int:
     """Integer digits of every number in a compact prompt: enough for every declared reading and threshold."""
+    hit = _WIDTHS.get(id(table))
+    if hit is not None and hit[0] is table:
+        return hit[1]
     biggest = [max(abs(q.range[0]), abs(q.range[1])) for q in table.readings]
     for t in table.thresholds:
         lo, hi = threshold_extremes(table)[t.name]
         biggest.append(max(abs(lo), abs(hi)) / t.scale)
-    return max(1, max(len(str(int(b))) for b in biggest))
+    w = max(1, max(len(str(int(b))) for b in biggest))
+    _WIDTHS[id(table)] = (table, w)
+    return w
 
 
 # ------------------------------------------------------------------------------------------------
@@ -182,15 +189,17 @@ def unit_of_prompt(table: RuleTable, messages: Any) -> str | None:
     if m:
         return m.group(1)
     m = re.search(r"one of: (.*)\.", text)
-    if m:
+    items = m.group(1).split(", ") if m else []
+    m = re.search(r"previous action = ([^\s;.]+)", text)
+    items += [m.group(1)] if m else []
+    for item in items:
         for a in table.actions:
             if "{unit}" in a.text:
                 pat = re.escape(a.text).replace(re.escape("{unit}"), "([A-Za-z_]+)")
-                for item in m.group(1).split(", "):
-                    mm = re.fullmatch(pat, item)
-                    if mm:
-                        return mm.group(1)
-    return table.unit
+                mm = re.fullmatch(pat, item)
+                if mm:
+                    return mm.group(1)
+    return None
 
 
 # ------------------------------------------------------------------------------------------------

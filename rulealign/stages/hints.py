@@ -44,9 +44,9 @@ def reasoned_hint(failure: dict, hint: str) -> str:
     """A Reprompt Agent completion that works the rules out before the hint: the rules' `digits` lines of the
     failure's state in <think>, then the hint."""
     from ..states import state_of
-    from ..teachers import _digits_reasoning
+    from ..teachers import digits_reasoning
 
-    return f"<think>\n{_digits_reasoning(state_of(failure), failure['unit'])[0]}\n</think>\n{hint}"
+    return f"<think>\n{digits_reasoning(state_of(failure), failure['unit'])[0]}\n</think>\n{hint}"
 
 
 def run_hints(cfg: HintsConfig, api: APITeacherConfig | None = None) -> Path:
