@@ -16,8 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from .states import state_of
-from .text import INVALID_ACTION, parse_completion, render_prompt
+from .text import INVALID_ACTION
 
 logger = logging.getLogger(__name__)
 
@@ -120,7 +119,7 @@ class ActionAgent:
     """LM(state prompt [+ hint]) -> completion -> action."""
 
     def __init__(self, backend: Any, prompt_style: str = "compact", spec_range: Any = None,
-                 strict: bool = False, decision_cache: bool = False) -> None:
+                 strict: bool = False, decision_cache: bool = False, table: Any = None) -> None:
         """`spec_range`: the range the model was trained on (default: the checkpoint's spec_range.json, if any).
         States outside it are counted and warned about once; `strict` makes them an error.
 
@@ -128,7 +127,10 @@ class ActionAgent:
         it has answered before from a cache instead of generating again (closed loops revisit the same states
         thousands of times). The cached Decision keeps the latency of the call that computed it and says
         `cached=True`. Sampled calls and calls with hints always generate."""
+        from .ruletable import default_table
+
         self.backend, self.prompt_style, self.strict = backend, prompt_style, strict
+        self.table = table or default_table()  # the rule table whose prompts it reads and whose answers it writes
         self.cache: dict[str, Decision] | None = {} if decision_cache else None
         if spec_range is None and getattr(backend, "path", None):
             from .spec import read_spec_range
@@ -159,13 +161,10 @@ class ActionAgent:
         return v
 
     def prompts(self, rows: Sequence[dict[str, Any]], hints: Sequence[str | None] | None = None):
+        from .ruletable.rows import prompt_of
+
         hints = hints if hints is not None else [None] * len(rows)
-        out = []
-        for r, h in zip(rows, hints):
-            s = state_of(r)
-            out.append(render_prompt(s["T"], s["T_low"], s["T_high"], s["T_safe_low"], s["T_safe_high"],
-                                     s["a_prev"], r.get("unit", "Q"), self.prompt_style, h))
-        return out
+        return [prompt_of(self.table, r, self.prompt_style, h) for r, h in zip(rows, hints)]
 
     def act(self, rows: Sequence[dict[str, Any]], hints: Sequence[str | None] | None = None,
             do_sample: bool | None = None, seed: int | None = None) -> list[Decision]:
@@ -194,20 +193,24 @@ class ActionAgent:
         return out
 
     def _generate(self, rows, prompts, do_sample, seed) -> list[Decision]:
+        from .ruletable.rows import unit_of
+        from .ruletable.text import parse_completion
+
         gens = self.backend.generate(prompts, do_sample=do_sample, seed=seed)
-        return [Decision(g.text, parse_completion(g.text, r.get("unit", "Q")).action, g.tokens, g.latency_s)
-                for g, r in zip(gens, rows)]
+        return [Decision(g.text, parse_completion(self.table, g.text, unit_of(self.table, r)).action, g.tokens,
+                         g.latency_s) for g, r in zip(gens, rows)]
 
 
 def greedy_accuracy(agent: ActionAgent, rows: Sequence[dict[str, Any]]) -> dict[str, Any]:
     """Accuracy (overall, per rule id), format rate, and the decisions."""
-    return score_decisions(rows, agent.act(rows, do_sample=False))
+    return score_decisions(rows, agent.act(rows, do_sample=False), getattr(agent, "table", None))
 
 
-def score_decisions(rows: Sequence[dict[str, Any]], dec: Sequence[Decision]) -> dict[str, Any]:
+def score_decisions(rows: Sequence[dict[str, Any]], dec: Sequence[Decision], table: Any = None) -> dict[str, Any]:
     """Accuracy (overall, per rule id), format rate and mean tokens of decisions on labelled rows."""
-    from .rules import RULES
+    from .ruletable import default_table
 
+    RULES = (table or default_table()).rule_names
     pred = np.array([INVALID_ACTION if d.action is None else d.action for d in dec])
     truth = np.array([r["expert_action"] for r in rows])
     rules = np.array([r["rule"] for r in rows])

@@ -45,9 +45,15 @@ def jsonable(obj: Any) -> Any:
 
 
 def config_hash(config: Any, ignore: tuple[str, ...] = ()) -> str:
+    """A config's key. A `rules` field (a rule table's name or path) counts by the table file's content, so editing
+    the table makes what was made from it stale."""
     d = jsonable(config)
     if isinstance(d, dict):
         d = {k: v for k, v in d.items() if k not in ignore and k not in NON_SEMANTIC}
+        if isinstance(d.get("rules"), str):
+            from .ruletable import resolve_table_path
+
+            d["rules"] = {"table": d["rules"], "digest": file_digest(resolve_table_path(d["rules"]))}
     return hashlib.sha256(json.dumps(d, sort_keys=True, default=str).encode()).hexdigest()[:16]
 
 

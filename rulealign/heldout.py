@@ -9,27 +9,43 @@ import time
 from pathlib import Path
 from typing import Any
 
+from .ruletable import default_table
 from .states import PROMPT_KEYS
 
 logger = logging.getLogger(__name__)
 HELDOUT_COLUMNS = (*PROMPT_KEYS, "expert_action", "rule")
 
 
-def heldout_rows(path: str, n: int) -> list[dict[str, Any]]:
+def heldout_columns(table: Any = None) -> tuple[str, ...]:
+    """The columns a held-out row carries: what the prompt shows and the label (the default table's layout)."""
+    if table is None or table is default_table():
+        return HELDOUT_COLUMNS
+    from .ruletable.rows import prompt_keys
+
+    return (*prompt_keys(table), "expert_action", "rule")
+
+
+def table_of(script_args: Any) -> Any:
+    from .ruletable import table_named
+
+    return table_named(getattr(script_args, "rules", "thermal"))
+
+
+def heldout_rows(path: str, n: int, table: Any = None) -> list[dict[str, Any]]:
     from datasets import load_from_disk
 
     test = load_from_disk(path, keep_in_memory=True)["test"]
-    return test.select(range(min(n, len(test)))).select_columns(list(HELDOUT_COLUMNS)).to_list()
+    return test.select(range(min(n, len(test)))).select_columns(list(heldout_columns(table))).to_list()
 
 
 def evaluate_heldout(model: Any, tok: Any, rows: list[dict[str, Any]], batch_size: int = 256,
-                     max_new_tokens: int = 160, prompt_style: str = "compact") -> dict[str, Any]:
+                     max_new_tokens: int = 160, prompt_style: str = "compact", table: Any = None) -> dict[str, Any]:
     from .agents import ActionAgent, TransformersBackend, greedy_accuracy
 
     was_training = model.training
     model.eval()
     agent = ActionAgent(TransformersBackend(model, tok, max_new_tokens=max_new_tokens, batch_size=batch_size),
-                        prompt_style)
+                        prompt_style, table=table)
     res = greedy_accuracy(agent, rows)
     if was_training:
         model.train()
@@ -50,7 +66,7 @@ def write_heldout(out_dir: str | Path, res: dict[str, Any], rows: list[dict[str,
 
 
 def learning_curve_callback(tok: Any, rows: list[dict[str, Any]], every: int, out_file: Path, batch_size: int,
-                            max_new_tokens: int, prompt_style: str = "compact"):
+                            max_new_tokens: int, prompt_style: str = "compact", table: Any = None):
     from transformers import TrainerCallback
 
     class LearningCurve(TrainerCallback):
@@ -68,7 +84,7 @@ def learning_curve_callback(tok: Any, rows: list[dict[str, Any]], every: int, ou
                 return
             t = time.perf_counter()
             train_seconds = t - self.t0 - self.eval_time
-            res = evaluate_heldout(model, tok, rows, batch_size, max_new_tokens, prompt_style)
+            res = evaluate_heldout(model, tok, rows, batch_size, max_new_tokens, prompt_style, table)
             self.eval_time += time.perf_counter() - t
             rec = {"step": state.global_step, "train_seconds": round(train_seconds, 2),
                    "accuracy": res["accuracy"], "format_rate": res["format_rate"]}
@@ -79,10 +95,22 @@ def learning_curve_callback(tok: Any, rows: list[dict[str, Any]], every: int, ou
     return LearningCurve()
 
 
-def family_rows(name: str, n: int, seed: int = 7) -> list[dict[str, Any]]:
-    """Held-out rows of a generalization family (published in data/generalization when it is there)."""
+def family_rows(name: str, n: int, seed: int = 7, table: Any = None) -> list[dict[str, Any]]:
+    """Held-out rows of a generalization family (published in data/generalization when it is there; a rule table's
+    own families are drawn from the `generalization` seed stream, rulealign.table_states)."""
     from .data import FAMILY_SEED, eval_set_path, load_eval_set
     from .states import family_states, rows_from_columns
+
+    if table is not None and table is not default_table():
+        import numpy as np
+
+        from .table_states import columns, family_units
+        from .table_states import family_states as table_family
+
+        s = table_family(table, name, n, seed)
+        cols = columns(table, s, family_units(table, name, n, np.random.default_rng([seed, 99])), "compact")
+        keys = [k for k in cols if k not in ("prompt", "source", "on_threshold")]
+        return [{k: cols[k][i] for k in keys} for i in range(n)]
 
     p = eval_set_path(f"generalization/{name}")
     if p.is_file() and seed == FAMILY_SEED:
@@ -93,9 +121,10 @@ def family_rows(name: str, n: int, seed: int = 7) -> list[dict[str, Any]]:
 FAMILY_DECISIONS = "family_decisions.jsonl"
 
 
-def same_states(saved: list[dict[str, Any]], rows: list[dict[str, Any]]) -> bool:
+def same_states(saved: list[dict[str, Any]], rows: list[dict[str, Any]], table: Any = None) -> bool:
     """Saved decision records are of exactly these labelled states, in this order (what a reuse requires)."""
-    return len(saved) == len(rows) and all(all(r[k] == s[k] for k in HELDOUT_COLUMNS) for r, s in zip(saved, rows))
+    cols = heldout_columns(table)
+    return len(saved) == len(rows) and all(all(r[k] == s[k] for k in cols) for r, s in zip(saved, rows))
 
 
 def evaluate_families(model: Any, tok: Any, script_args: Any, out_dir: str | Path | None = None,
@@ -103,10 +132,11 @@ def evaluate_families(model: Any, tok: Any, script_args: Any, out_dir: str | Pat
     """Greedy accuracy and format rate per generalization family (script_args.eval_families). With `out_dir`, the
     per-state decisions go to its family_decisions.jsonl (the eval stage's generalization protocol reuses them)."""
     out, saved = {}, []
+    table = table_of(script_args)
     for name in getattr(script_args, "eval_families", []) or []:
-        rows = family_rows(name, script_args.eval_family_n)
+        rows = family_rows(name, script_args.eval_family_n, table=table)
         res = evaluate_heldout(model, tok, rows, script_args.eval_batch_size, script_args.max_new_tokens,
-                               getattr(script_args, "prompt_style", "compact"))
+                               getattr(script_args, "prompt_style", "compact"), table)
         out[name] = {"n": res["n"], "accuracy": res["accuracy"], "format_rate": res["format_rate"],
                      "errors": res["errors"], "mean_tokens": res["mean_tokens"]}
         saved += [{**r, "family": name, "completion": d.completion, "agent_action": d.action, "tokens": d.tokens,
@@ -120,7 +150,7 @@ def evaluate_families(model: Any, tok: Any, script_args: Any, out_dir: str | Pat
 
 
 def saved_family_decisions(model_dir: str, families: list[str], n: int, prompt_style: str, max_new_tokens: int,
-                           ) -> dict[str, list[dict[str, Any]]] | None:
+                           table: Any = None) -> dict[str, list[dict[str, Any]]] | None:
     """The greedy decisions a checkpoint's own stage saved on the first n states of each family, when it scored
     them the same way (prompt style, completion budget) and the states are today's published ones; else None."""
     from .artifacts import read_manifest
@@ -140,8 +170,8 @@ def saved_family_decisions(model_dir: str, families: list[str], n: int, prompt_s
             by.setdefault(r["family"], []).append(r)
     out = {}
     for name in families:
-        recs, rows = by.get(name, [])[:n], family_rows(name, n)
-        if not same_states(recs, rows):
+        recs, rows = by.get(name, [])[:n], family_rows(name, n, table=table)
+        if not same_states(recs, rows, table):
             return None
         out[name] = recs
     return out
@@ -163,11 +193,12 @@ def reuse_heldout(model_dir: str, script_args: Any, rows: list[dict[str, Any]],
     if m is None or not f.is_file() or not ev.is_file():
         return None
     old = (m.get("config") or {}).get("script") or {}
-    same = ("eval_states", "eval_n", "prompt_style", "max_new_tokens", "eval_families", "eval_family_n")
+    same = ("rules", "eval_states", "eval_n", "prompt_style", "max_new_tokens", "eval_families", "eval_family_n")
     if any(old.get(k) != getattr(script_args, k, None) for k in same):
         return None
+    table = table_of(script_args)
     recs = [json.loads(x) for x in f.read_text().splitlines() if x.strip()]
-    if not same_states(recs, rows):
+    if not same_states(recs, rows, table):
         return None
     dec = [Decision(r["completion"], r["agent_action"], int(r["tokens"]), 0.0) for r in recs]
-    return score_decisions(recs, dec), json.loads(ev.read_text()).get("per_family") or {}
+    return score_decisions(recs, dec, table), json.loads(ev.read_text()).get("per_family") or {}

@@ -30,6 +30,7 @@ UNIT_LETTER_RE = r"(?<=[=+\-0-9])[A-Za-z]|(?<=[=+\-0-9][A-Za-z])[A-Za-z]|(?<=[=+
 @dataclass
 class TinyModelConfig:
     out: str = field(default="runs/tiny-model", metadata={"help": "Folder for the model + tokenizer."})
+    rules: str = field(default="thermal", metadata={"help": "The rule table whose text trains the tokenizer."})
     hidden_size: int = field(default=128, metadata={"help": "Model width."})
     num_hidden_layers: int = field(default=4, metadata={"help": "Transformer blocks."})
     num_attention_heads: int = field(default=4, metadata={"help": "Attention heads."})
@@ -60,12 +61,16 @@ class TinyModelConfig:
                              "and KV heads divide heads")
 
 
-def task_corpus(n_states: int = 4000, seed: int = 0) -> list[str]:
+def task_corpus(n_states: int = 4000, seed: int = 0, rules: str = "thermal") -> list[str]:
     """Text the pipeline writes: prompts in both styles and units, digit and word reasoning, hints."""
+    from .ruletable import default_table, table_named
+
+    if table_named(rules) is not default_table():
+        return table_corpus(table_named(rules), n_states, seed)
     from .api_teacher import AUDITOR_SYSTEM
-    from .states import sample_states, states_to_columns
     from .ruletable import text as _t
     from .ruletable.text import full_system
+    from .states import sample_states, states_to_columns
     from .teachers import _HINT_TEMPLATES, TABLE, RuleTeacher
     from .text import action_texts
 
@@ -82,6 +87,27 @@ def task_corpus(n_states: int = 4000, seed: int = 0) -> list[str]:
     # the full-style system prompt as one template for every unit: its unit and its answer list as placeholders
     template = full_system(TABLE, "{u}").replace(", ".join(_t.action_texts(TABLE, "{u}")) + ".", "{choices}.")
     out += [template, AUDITOR_SYSTEM, " ".join(action_texts("Q")), "user assistant system"]
+    return out
+
+
+def table_corpus(table: Any, n_states: int, seed: int) -> list[str]:
+    """The text a rule table's pipeline writes: compact and full prompts, digits and words traces, its hints, the
+    full-style system prompt and the answers."""
+    from .ruletable import text as _t
+    from .table_states import columns, split_states
+    from .teachers import RuleTeacher
+
+    s = split_states(table, n_states, seed, "train")
+    out: list[str] = []
+    for style, teacher_style in (("compact", "digits"), ("full", "words")):
+        cols = columns(table, s, None, style)
+        keys = [k for k in cols if k not in ("prompt", "source", "on_threshold")]
+        rows = [{k: cols[k][i] for k in keys} for i in range(n_states)]
+        out += ["\n".join(m["content"] for m in p) for p in cols["prompt"]]
+        out += RuleTeacher(teacher_style, table=table).traces(rows, seed)
+    for r in table.rules:
+        out += [_t.rule_hint(table, r.name, None, v) for v in range(max(1, len(r.hints)))]
+    out += [_t.full_system(table), " ".join(_t.action_texts(table)), "user assistant system"]
     return out
 
 
@@ -138,7 +164,7 @@ def build_tiny_model(cfg: TinyModelConfig) -> Path:
 
         tok, rows = build_qwen25_tokenizer(), VOCAB_ROWS
     else:
-        tok = build_tokenizer(task_corpus(cfg.corpus_states, cfg.seed), cfg.vocab_size)
+        tok = build_tokenizer(task_corpus(cfg.corpus_states, cfg.seed, cfg.rules), cfg.vocab_size)
         rows = len(tok)
     mcfg = Qwen2Config(
         vocab_size=rows,

@@ -15,9 +15,7 @@ import numpy as np
 
 from .ruletable import RuleTable, default_table
 from .ruletable import rewards as table_rewards
-from .spec import THRESHOLD_KEYS
-from .text import INVALID_ACTION as INVALID  # "no parsable action" in integer arrays
-from .text import parse_completion, unit_of_prompt
+from .ruletable import text as table_text
 
 CASES: tuple[str, ...] = default_table().rewards.cases  # the default table's cases, in classification order
 
@@ -70,12 +68,16 @@ def case_shares(cases: np.ndarray, names: Sequence[str] = CASES) -> dict[str, fl
     return {c: float(counts[i]) / n for i, c in enumerate(names)}
 
 
-def _units(prompts: Sequence[Any] | None, n: int, kwargs: dict[str, Any]) -> list[str]:
+def _units(prompts: Sequence[Any] | None, n: int, kwargs: dict[str, Any], rt: RuleTable | None = None,
+           ) -> list[str | None]:
+    rt = rt or default_table()
+    if rt.unit is None:
+        return [None] * n
     if kwargs.get("unit") is not None:
         return list(kwargs["unit"])
     if prompts is not None:
-        return [unit_of_prompt(p) for p in prompts]
-    return ["Q"] * n
+        return [table_text.unit_of_prompt(rt, p) or rt.unit for p in prompts]
+    return [rt.unit] * n
 
 
 def _parse_and_classify(prompts: Any, completions: list[Any], kwargs: dict[str, Any],
@@ -83,9 +85,10 @@ def _parse_and_classify(prompts: Any, completions: list[Any], kwargs: dict[str, 
     """Each completion parsed in its prompt's unit, and its CASES index against the ground-truth columns."""
     if "expert_action" not in kwargs or "rule" not in kwargs:
         raise KeyError("action rewards need dataset columns 'expert_action' (ground truth) and 'rule' (rule id)")
-    units = _units(prompts, len(completions), kwargs)
-    parsed = [parse_completion(c, u) for c, u in zip(completions, units)]
-    return parsed, classify([p.action for p in parsed], kwargs["expert_action"], kwargs["rule"], table)
+    rt = table or default_table()
+    units = _units(prompts, len(completions), kwargs, rt)
+    parsed = [table_text.parse_completion(rt, c, u) for c, u in zip(completions, units)]
+    return parsed, classify([p.action for p in parsed], kwargs["expert_action"], kwargs["rule"], rt)
 
 
 def _log_cases(cases: np.ndarray, kwargs: dict[str, Any], table: RewardTable) -> None:
@@ -115,35 +118,50 @@ def make_action_reward(table: RewardTable | None = None) -> Callable[..., list[f
     return action_reward
 
 
-def format_reward(prompts=None, completions=None, **kwargs) -> list[float]:
-    """1.0 for `<think>...</think><answer>ACTION</answer>` with a valid action in the prompt's unit, else 0.0."""
-    completions = list(completions or [])
-    units = _units(prompts, len(completions), kwargs)
-    out = []
-    for c, u in zip(completions, units):
-        p = parse_completion(c, u)
-        out.append(1.0 if (p.valid and p.has_think) else 0.0)
-    return out
+def make_format_reward(table: RewardTable | None = None) -> Callable[..., list[float]]:
+    rt = (table or RewardTable.from_dict()).table
+
+    def format_reward(prompts=None, completions=None, **kwargs) -> list[float]:
+        """1.0 for `<think>...</think><answer>ACTION</answer>` with a valid action in the prompt's unit, else 0.0."""
+        completions = list(completions or [])
+        units = _units(prompts, len(completions), kwargs, rt)
+        out = []
+        for c, u in zip(completions, units):
+            p = table_text.parse_completion(rt, c, u)
+            out.append(1.0 if (p.valid and p.has_think) else 0.0)
+        return out
+
+    return format_reward
 
 
-# the integer state `states.state_of` reads: what the rules' reasoning lines are computed from
-REASONING_KEYS: tuple[str, ...] = ("T", *THRESHOLD_KEYS, "a_prev")
+format_reward = make_format_reward()  # the default table's
 
 
-def _reasoning_shares(parsed: Sequence[Any], units: Sequence[str], kwargs: dict[str, Any]) -> list[float]:
+def reasoning_keys(rt: RuleTable | None = None) -> tuple[str, ...]:
+    """The integer state the rules' reasoning lines are computed from: what the prompt shows and a_prev."""
+    return (*(rt or default_table()).shown, "a_prev")
+
+
+REASONING_KEYS: tuple[str, ...] = reasoning_keys()
+
+
+def _reasoning_shares(parsed: Sequence[Any], units: Sequence[str | None], kwargs: dict[str, Any],
+                      rt: RuleTable | None = None) -> list[float]:
     """Per parsed completion (`text.parse_completion`): the share of the rules' `digits` reasoning lines it writes,
     from the first line to the first that differs, over max(lines wanted, lines written) (1.0: exactly the rules'
     lines)."""
-    from .states import state_of
+    from .ruletable.rows import state_of
     from .teachers import digits_reasoning
 
-    missing = [k for k in REASONING_KEYS if kwargs.get(k) is None]
+    rt = rt or default_table()
+    keys = reasoning_keys(rt)
+    missing = [k for k in keys if kwargs.get(k) is None]
     if missing:
-        raise KeyError(f"reasoning rewards need the state columns {list(REASONING_KEYS)} in the GRPO dataset; "
+        raise KeyError(f"reasoning rewards need the state columns {list(keys)} in the GRPO dataset; "
                        f"missing: {missing}")
     out = []
     for i, (p, u) in enumerate(zip(parsed, units)):
-        want = digits_reasoning(state_of({k: kwargs[k][i] for k in REASONING_KEYS}), u)[0]
+        want = digits_reasoning(state_of(rt, {k: kwargs[k][i] for k in keys}), u, rt)[0]
         want = want.split("\n")
         got = [ln.strip() for ln in p.reasoning.strip().split("\n")] if p.reasoning else []
         n = 0
@@ -167,7 +185,8 @@ def make_verified_action_reward(table: RewardTable | None = None) -> Callable[..
         completions = list(completions or [])
         parsed, cases = _parse_and_classify(prompts, completions, kwargs, table.table)
         _log_cases(cases, kwargs, table)
-        shares = _reasoning_shares(parsed, _units(prompts, len(completions), kwargs), kwargs)
+        shares = _reasoning_shares(parsed, _units(prompts, len(completions), kwargs, table.table), kwargs,
+                                   table.table)
         right = cases == 0  # by case, not by score: a table may give a wrong case the score of `correct`
         lucky = right & (np.asarray(shares) < 1.0)
         log_metric = kwargs.get("log_metric")
@@ -181,14 +200,17 @@ def make_verified_action_reward(table: RewardTable | None = None) -> Callable[..
 
 REWARD_REGISTRY: dict[str, Callable[[RewardTable], Callable[..., list[float]]]] = {
     "action": make_action_reward,
-    "format": lambda table: format_reward,
+    "format": make_format_reward,
     "action_verified": make_verified_action_reward,  # the table, right answers only via the rules' lines (digits)
 }
 
 
-def get_reward_funcs(names: Sequence[str], table: RewardTable | dict | None = None) -> list[Callable[..., list[float]]]:
+def get_reward_funcs(names: Sequence[str], table: RewardTable | dict | None = None,
+                     rules: RuleTable | None = None) -> list[Callable[..., list[float]]]:
+    """The reward functions by registry name, scoring the cases of the rule table `rules` (the default table when
+    None), with a recipe's scores (`table`, a dict) in place of some."""
     if isinstance(table, dict) or table is None:
-        table = RewardTable.from_dict(table)
+        table = RewardTable.from_dict(table, rules)
     funcs = []
     for n in names:
         if n not in REWARD_REGISTRY:

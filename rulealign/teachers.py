@@ -29,11 +29,11 @@ from typing import Any, Protocol
 
 import numpy as np
 
-from .rules import RULES, TABLE
+from .rules import TABLE
 from .ruletable import text as _t
 from .ruletable.engine import condition_holds
-from .states import draw_units, expert_of, state_of
-from .text import HINT_PREFIX, action_text, fmt_plain
+from .states import draw_units
+from .text import HINT_PREFIX, action_text
 
 logger = logging.getLogger(__name__)
 REASONING_STYLES = ("digits", "words", "brief")
@@ -46,9 +46,9 @@ def digit_pairs(a: int, b: int) -> tuple[str, str]:
     return _t.digit_pairs(a, b)
 
 
-def digits_reasoning(s: dict[str, int], unit: str) -> tuple[str, int]:
+def digits_reasoning(s: dict[str, int], unit: str | None, table: Any = None) -> tuple[str, int]:
     """The rule table's `digits` lines for an integer state, and the expert action they end in."""
-    lines, a, _ = _t.reasoning_lines(TABLE, s, unit, "digits")
+    lines, a, _ = _t.reasoning_lines(table or TABLE, s, unit, "digits")
     return "\n".join(lines), a
 
 
@@ -62,18 +62,23 @@ _WORD_TEMPLATES = (
 )
 
 
-def _words_reasoning(s: dict[str, int], unit: str, variant: int) -> tuple[str, int]:
+def _words_reasoning(s: dict[str, int], unit: str | None, variant: int, table: Any = None) -> tuple[str, int]:
+    from .ruletable.engine import label_scalar
+
+    table = table or TABLE
     check_t, latch_t = _WORD_TEMPLATES[variant % len(_WORD_TEMPLATES)]
     lines = []
-    tail = _t.prev_tail(TABLE)
-    action, rule = expert_of(s)
-    for r in TABLE.rules[:tail]:
+    tail = _t.prev_tail(table)
+    action, i = label_scalar(table, s)
+    rule = table.rules[i].name
+    for r in table.rules[:tail]:
         c = r.when
-        fires = bool(condition_holds(TABLE, c, s))
+        fires = bool(condition_holds(table, c, s))
         if c[0] == "cmp" and c[2][0] == "name" and c[3][0] == "name":
             reading, thr = c[2][1], c[3][1]
-            lines.append(check_t.format(rule=r.name, T=fmt_plain(s[reading]), op=c[1], name=thr,
-                                        thr=fmt_plain(s[thr]), ans="Yes" if fires else "No",
+            lines.append(check_t.format(rule=r.name, T=_t.fmt_plain(s[reading], table.decimals_of(reading)), op=c[1],
+                                        name=thr, thr=_t.fmt_plain(s[thr], table.decimals_of(thr)),
+                                        ans="Yes" if fires else "No",
                                         ans_l="true" if fires else "false"))
         else:
             lines.append(f"Check {r.name}: {r.when_text}? {'Yes' if fires else 'No'}.")
@@ -82,17 +87,17 @@ def _words_reasoning(s: dict[str, int], unit: str, variant: int) -> tuple[str, i
             return " ".join(lines), action
     prev = s["a_prev"]
     sign = "positive" if prev > 0 else ("negative" if prev < 0 else "zero")
-    lines.append(latch_t.format(prev=action_text(prev, unit), sign=sign, rule=rule))
+    lines.append(latch_t.format(prev=_t.action_text(table, prev, unit), sign=sign, rule=rule))
     return " ".join(lines), action
 
 
-def _brief_reasoning(s: dict[str, int], unit: str) -> tuple[str, int]:
-    lines, a, _ = _t.reasoning_lines(TABLE, s, unit, "brief")
+def _brief_reasoning(s: dict[str, int], unit: str | None, table: Any = None) -> tuple[str, int]:
+    lines, a, _ = _t.reasoning_lines(table or TABLE, s, unit, "brief")
     return lines[0], a
 
 
-def format_completion(reasoning: str, action: int, unit: str) -> str:
-    return f"<think>\n{reasoning}\n</think>\n<answer>{action_text(action, unit)}</answer>"
+def format_completion(reasoning: str, action: int, unit: str | None, table: Any = None) -> str:
+    return _t.format_completion(table or TABLE, reasoning, action, unit)
 
 
 # the rules a unit-copy drill names: those before the closing rules over the previous action, with their actions
@@ -136,8 +141,10 @@ def unit_copy_drills(n: int, seed: int = 0, pool_share: float = 0.7, rule_share:
 # --------------------------------------------------------------------------------------------
 # Hints
 # --------------------------------------------------------------------------------------------
-def leaks_answer(hint: str, truth: int, unit: str) -> bool:
+def leaks_answer(hint: str, truth: int, unit: str | None, table: Any = None) -> bool:
     """A hint leaks when it contains the ground-truth action as a token, or says what the answer is."""
+    if table is not None and table is not TABLE:
+        return _t.leaks_answer(table, hint, truth, unit)
     if re.search(r"answer\s+is|correct\s+(action|answer)\s+is|you\s+should\s+(answer|output)", hint, re.I):
         return True
     text = action_text(truth, unit)
@@ -168,16 +175,17 @@ def check_hinted_completion(mode: str) -> str:
     return mode
 
 
-def hinted_reasoning(reasoning: str, rule: str, mode: str) -> str:
+def hinted_reasoning(reasoning: str, rule: str, mode: str, table: Any = None) -> str:
     """The reasoning a hinted prompt's answer writes under `mode` (HINTED_COMPLETIONS), from the unhinted one."""
     if check_hinted_completion(mode) == "same":
         return reasoning
-    if rule not in RULES:
-        raise ValueError(f"hint line rule={rule!r}; allowed: {list(RULES)}")
+    names = (table or TABLE).rule_names
+    if rule not in names:
+        raise ValueError(f"hint line rule={rule!r}; allowed: {list(names)}")
     return f"{HINT_LINE} {rule}" + (f"\n{reasoning.strip()}" if mode == "acknowledge" else "")
 
 
-def with_hint_line(completion: str, rule: str, mode: str = "acknowledge") -> str:
+def with_hint_line(completion: str, rule: str, mode: str = "acknowledge", table: Any = None) -> str:
     """The completion with `Wait <rule>` (HINT_LINE) as the first line of its reasoning (under `follow`, its only
     line): the agent says which rule the hint points at, so what a hint says reaches the answer (docs/method.md
     §5)."""
@@ -185,25 +193,25 @@ def with_hint_line(completion: str, rule: str, mode: str = "acknowledge") -> str
     body, sep2, tail = rest.partition("</think>")
     if not sep or not sep2:
         raise ValueError("hint line: the completion has no <think> block to open with the hint's rule")
-    return f"{head}<think>\n{hinted_reasoning(body.strip(), rule, mode)}\n</think>{tail}"
+    return f"{head}<think>\n{hinted_reasoning(body.strip(), rule, mode, table)}\n</think>{tail}"
 
 
-def with_wrong_rules(rows: Sequence[dict[str, Any]], seed: int) -> list[dict[str, Any]]:
-    """The rows, each with the `wrong_rule` a uniformly drawn wrong action points at (`rules.rule_of_action`; None
-    for +-1), as a failure's hint gets it ("It is not X.")."""
-    from .rules import ACTIONS, rule_of_action
-
+def with_wrong_rules(rows: Sequence[dict[str, Any]], seed: int, table: Any = None) -> list[dict[str, Any]]:
+    """The rows, each with the `wrong_rule` a uniformly drawn wrong action points at (`rule_of_action`; None when
+    several rules take it), as a failure's hint gets it ("It is not X.")."""
+    table = table or TABLE
+    actions = sorted(table.action_values)
     rng = np.random.default_rng(seed)
     out = []
     for r in rows:
-        wrong = [a for a in ACTIONS if a != int(r["expert_action"])]
-        out.append({**r, "wrong_rule": rule_of_action(int(wrong[int(rng.integers(len(wrong)))]))})
+        wrong = [a for a in actions if a != int(r["expert_action"])]
+        out.append({**r, "wrong_rule": _t.rule_of_action(table, int(wrong[int(rng.integers(len(wrong)))]))})
     return out
 
 
-def rule_hint(rule: str, wrong_rule: str | None, variant: int = 0) -> str:
+def rule_hint(rule: str, wrong_rule: str | None, variant: int = 0, table: Any = None) -> str:
     """A hint that names the overlooked boundary or rule; never the action (the table's hints for the rule)."""
-    return _t.rule_hint(TABLE, rule, wrong_rule, variant)
+    return _t.rule_hint(table or TABLE, rule, wrong_rule, variant)
 
 
 # --------------------------------------------------------------------------------------------
@@ -223,39 +231,48 @@ class RuleTeacher:
 
     style: str = "digits"
     name: str = "rule"
+    table: Any = None  # the rule table (None: the default, rules/thermal.yaml)
 
     def __post_init__(self) -> None:
         if self.style not in REASONING_STYLES:
             raise ValueError(f"teacher reasoning style={self.style!r}; allowed: {list(REASONING_STYLES)}")
+        self.table = self.table or TABLE
 
     def trace(self, row: dict[str, Any], variant: int = 0) -> str:
-        s, unit = state_of(row), row.get("unit", "Q")
+        from .ruletable.rows import state_of as table_state
+        from .ruletable.rows import unit_of
+
+        s, unit = table_state(self.table, row), unit_of(self.table, row)
         if self.style == "digits":
-            reasoning, a = digits_reasoning(s, unit)
+            reasoning, a = digits_reasoning(s, unit, self.table)
         elif self.style == "brief":
-            reasoning, a = _brief_reasoning(s, unit)
+            reasoning, a = _brief_reasoning(s, unit, self.table)
         else:
-            reasoning, a = _words_reasoning(s, unit, variant)
-        return format_completion(reasoning, a, unit)
+            reasoning, a = _words_reasoning(s, unit, variant, self.table)
+        return format_completion(reasoning, a, unit, self.table)
 
     def traces(self, rows: Sequence[dict[str, Any]], seed: int = 0) -> list[str | None]:
         variants = np.random.default_rng(seed).integers(0, len(_WORD_TEMPLATES), len(rows))
         return [self.trace(r, int(v)) for r, v in zip(rows, variants)]
 
     def hint(self, failure: dict[str, Any], variant: int = 0) -> str:
-        s = state_of(failure)
-        _, rule = expert_of(s)
-        return rule_hint(rule, failure.get("wrong_rule"), variant)
+        from .ruletable.rows import expert_of as table_expert
+
+        _, rule = table_expert(self.table, failure)
+        return rule_hint(rule, failure.get("wrong_rule"), variant, self.table)
 
     def hints(self, failures: Sequence[dict[str, Any]], seed: int = 0) -> list[str | None]:
         variants = np.random.default_rng(seed).integers(0, 2, len(failures))
         return [self.hint(f, int(v)) for f, v in zip(failures, variants)]
 
 
-def make_teacher(kind: str, style: str = "digits", api: Any = None) -> Teacher:
-    """`api`: an `api_teacher.APITeacherConfig` (kind 'api'; its defaults when None)."""
+def make_teacher(kind: str, style: str = "digits", api: Any = None, table: Any = None) -> Teacher:
+    """`api`: an `api_teacher.APITeacherConfig` (kind 'api'; its defaults when None). `table`: the rule table."""
     if kind == "rule":
-        return RuleTeacher(style=style)
+        return RuleTeacher(style=style, table=table)
+    if table is not None and table is not TABLE:
+        raise ValueError(f"teacher=api asks in the words of the default rule table; for rule table {table.name} "
+                         "allowed: teacher=rule")
     if kind == "api":
         from .api_teacher import APITeacher, APITeacherConfig
 
@@ -263,5 +280,5 @@ def make_teacher(kind: str, style: str = "digits", api: Any = None) -> Teacher:
     raise ValueError(f"teacher={kind!r}; allowed: ['rule', 'api']")
 
 
-def hint_ok(hint: str | None, truth: int, unit: str) -> bool:
-    return bool(hint) and hint.startswith(HINT_PREFIX) and not leaks_answer(hint, truth, unit)
+def hint_ok(hint: str | None, truth: int, unit: str | None, table: Any = None) -> bool:
+    return bool(hint) and hint.startswith(HINT_PREFIX) and not leaks_answer(hint, truth, unit, table)

@@ -196,7 +196,8 @@ def ensure_tiny_model(script_args: Any, model_args: Any) -> None:
                                          num_hidden_layers=script_args.tiny_layers,
                                          intermediate_size=script_args.tiny_intermediate_size,
                                          tokenizer=script_args.tiny_tokenizer,
-                                         seed=getattr(script_args, "tiny_seed", 0)))
+                                         seed=getattr(script_args, "tiny_seed", 0),
+                                         rules=getattr(script_args, "rules", "thermal")))
 
 
 # Training arguments that cannot change a trained result: where it is written and logged, when checkpoints are

@@ -7,8 +7,7 @@ import thermal_reference as ref
 from reference import reference_rule
 
 from rulealign import rules as thermal_rules
-from rulealign.ruletable import RuleTableError, load_table
-from rulealign.ruletable import engine, sample
+from rulealign.ruletable import RuleTableError, engine, load_table, sample
 from rulealign.ruletable import rewards as table_rewards
 from rulealign.ruletable import text as ttext
 from rulealign.ruletable.check import main as check_main
@@ -147,7 +146,7 @@ def test_check_finds_unreachable_rules_and_crossing_thresholds(tmp_path, capsys)
     assert check_main(["check", "thermal"]) == 0
     out = capsys.readouterr().out
     for r in THERMAL.rule_names:
-        assert f"yes {r}" in out or f"prev 0 {r}" in out or f"prev +" in out
+        assert f"yes {r}" in out or f"prev 0 {r}" in out or "prev +" in out
     assert "prompt:     T=" in out and "ACTION one of: -2Q, -Q, 0, +Q, +2Q" in out
 
 

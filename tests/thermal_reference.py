@@ -7,7 +7,6 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
-
 from reference import reference_rule
 
 
@@ -148,12 +147,12 @@ def _digits_reasoning(s: dict[str, int], unit: str) -> tuple[str, int]:
         fires = _holds(rel, op)
         lines.append(f"{short} {pairs} {rel} {'yes ' + rule if fires else 'no'}")
         if fires:
-            a = reference_rule(s["T"] / 10, s["T_low"] / 10, s["T_high"] / 10, s["T_safe_low"] / 10, s["T_safe_high"] / 10, s["a_prev"])[0]
+            a = _expert(s)
             return "\n".join(lines), a
     prev = s["a_prev"]
     rule = "latch_heat" if prev > 0 else ("latch_cool" if prev < 0 else "default")
     lines.append(f"band prev {action_text(prev, unit)} {rule}")
-    return "\n".join(lines), reference_rule(s["T"] / 10, s["T_low"] / 10, s["T_high"] / 10, s["T_safe_low"] / 10, s["T_safe_high"] / 10, s["a_prev"])[0]
+    return "\n".join(lines), _expert(s)
 
 
 
@@ -163,11 +162,11 @@ def _brief_reasoning(s: dict[str, int], unit: str) -> tuple[str, int]:
         fires = _holds(_relation(s["T"], s[key]), op)
         parts.append(f"{op}{fmt_plain(s[key])} {'yes' if fires else 'no'}")
         if fires:
-            return f"T={fmt_plain(s['T'])}: {', '.join(parts)} -> {rule}", reference_rule(s["T"] / 10, s["T_low"] / 10, s["T_high"] / 10, s["T_safe_low"] / 10, s["T_safe_high"] / 10, s["a_prev"])[0]
+            return f"T={fmt_plain(s['T'])}: {', '.join(parts)} -> {rule}", _expert(s)
     prev = s["a_prev"]
     rule = "latch_heat" if prev > 0 else ("latch_cool" if prev < 0 else "default")
     return (f"T={fmt_plain(s['T'])}: {', '.join(parts)} -> in band, previous {action_text(prev, unit)} -> {rule}",
-            reference_rule(s["T"] / 10, s["T_low"] / 10, s["T_high"] / 10, s["T_safe_low"] / 10, s["T_safe_high"] / 10, s["a_prev"])[0])
+            _expert(s))
 
 
 
@@ -221,3 +220,7 @@ def rule_hint(rule: str, wrong_rule: str | None, variant: int = 0) -> str:
     if wrong_rule and wrong_rule != rule and wrong_rule in _HINT_TEMPLATES:
         h += f" It is not {wrong_rule}."
     return h
+
+
+def _expert(s: dict[str, int]) -> int:
+    return reference_rule(*(s[k] / 10 for k in ("T", "T_low", "T_high", "T_safe_low", "T_safe_high")), s["a_prev"])[0]

@@ -45,6 +45,7 @@ __all__ = ["ReportConfig", "build_report", "headline", "load_comparisons", "repr
 @dataclass
 class ReportConfig:
     eval_dir: str = field(default="runs/eval", metadata={"help": "Folder written by `rulealign eval`."})
+    rules: str = field(default="thermal", metadata={"help": "The rule table the evaluation followed."})
     out: str = field(default="runs/report", metadata={"help": "Report folder (report.md, report.html, PNGs)."})
     main: str | None = field(default=None, metadata={"help": "Controller the figures focus on (default: the first "
                                                               "non-HRBC one)."})
@@ -73,6 +74,12 @@ def reprompt_table(records: list[dict[str, Any]], empty: list[str] = ()) -> tupl
 
 def build_report(cfg: ReportConfig) -> Path:
     from ..artifacts import atomic_dir, write_json_atomic, write_manifest
+    from ..ruletable import default_table, table_named
+
+    if table_named(cfg.rules) is not default_table():
+        from .table import build_table_report
+
+        return build_table_report(cfg.eval_dir, cfg.out, cfg.rules)
 
     runs = load_runs(cfg.eval_dir)
     if not runs:

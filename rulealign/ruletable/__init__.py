@@ -20,5 +20,17 @@ def default_table() -> RuleTable:
     return table_named(DEFAULT_TABLE)
 
 
-__all__ = ["DEFAULT_TABLE", "RuleTable", "RuleTableError", "default_table", "load_table", "resolve_table_path",
-           "table_named"]
+TABLE_FILE = "rule_table.yaml"  # the table an artifact was made with, beside it
+
+
+def copy_table(folder, rules: str) -> None:
+    """Put the rule table an artifact was made with beside it (what its labels mean travels with the data)."""
+    import shutil
+    from pathlib import Path
+
+    Path(folder).mkdir(parents=True, exist_ok=True)
+    shutil.copyfile(resolve_table_path(rules), Path(folder) / TABLE_FILE)
+
+
+__all__ = ["DEFAULT_TABLE", "TABLE_FILE", "RuleTable", "RuleTableError", "copy_table", "default_table", "load_table",
+           "resolve_table_path", "table_named"]

@@ -15,9 +15,9 @@ from typing import Any
 
 import numpy as np
 
+from .engine import thresholds
 from .sample import reading_pairs, sample_params, sample_states
 from .schema import RuleTable, RuleTableError, load_table
-from .engine import thresholds
 from .text import answer_grammar, compact_width, render_prompt, teacher_trace
 
 CHECK_STATES = 100_000
@@ -37,7 +37,8 @@ def check_crossing(table: RuleTable, n: int = 20_000, seed: int = 0) -> None:
                     ex = ", ".join(f"{q.name}={p[q.name][k] / q.scale:g}" for q in table.params)
                     raise RuleTableError(
                         Path(table.path).name, f"thresholds {a} and {b}",
-                        f"can cross within the declared params: {a} < {b} for some specs and {a} > {b} for others, e.g. {ex} "
+                        f"can cross within the declared params: {a} < {b} for some specs and {a} > {b} for others, "
+                        f"e.g. {ex} "
                         f"(both are compared with {reading})",
                         "add a constraint (e.g. 'safety_margin > band') or narrow a params range")
 
@@ -82,7 +83,7 @@ def describe(table: RuleTable) -> str:
     for i, r in enumerate(table.rules):
         lines.append(f"  rule {i + 1} {r.name}: " + (f"when {r.when_text} " if r.when is not None else "otherwise ")
                      + f"-> {r.then}")
-    lines.append(f"  reward cases: " + ", ".join(f"{k} {v:g}" for k, v in table.rewards.scores().items()))
+    lines.append("  reward cases: " + ", ".join(f"{k} {v:g}" for k, v in table.rewards.scores().items()))
     lines.append(f"  compact width: {compact_width(table)} integer digits")
     return "\n".join(lines)
 

@@ -195,10 +195,6 @@ def label_scalar(table: RuleTable, state: dict[str, int]) -> tuple[int, int]:
         acts = [None if r.then == KEEP else table.value_of_action(r.then) for r in table.rules]
         c = _COMPILED[id(table)] = (table, conds, acts)
     _, conds, acts = c
-    for i, f in enumerate(conds):
-        if f(state):
-            break
-    else:
-        i = len(conds)
+    i = next((j for j, f in enumerate(conds) if f(state)), len(conds))
     a = acts[i]
     return (int(state["a_prev"]) if a is None else a), i

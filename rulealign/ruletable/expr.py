@@ -16,7 +16,8 @@ from dataclasses import dataclass
 from typing import Any
 
 OPS = ("<=", ">=", "==", "!=", "<", ">")
-_TOKEN = re.compile(r"\s*(?:(?P<num>\d+(?:\.\d+)?|\.\d+)|(?P<name>[A-Za-z_][A-Za-z0-9_]*)|(?P<op><=|>=|==|!=|[<>()+\-*/\[\],]))")
+_TOKEN = re.compile(r"\s*(?:(?P<num>\d+(?:\.\d+)?|\.\d+)|(?P<name>[A-Za-z_][A-Za-z0-9_]*)"
+                    r"|(?P<op><=|>=|==|!=|[<>()+\-*/\[\],]))")
 
 
 class ExprError(ValueError):
@@ -123,7 +124,7 @@ class _Parser:
     def _paren_is_condition(self) -> bool:
         """Whether the '(' here opens a condition (it holds a comparison or and/or at its own depth)."""
         depth = 0
-        for kind, val in self.toks[self.i:]:
+        for _, val in self.toks[self.i:]:
             if val == "(":
                 depth += 1
             elif val == ")":

@@ -40,6 +40,9 @@ def _families() -> list[str]:
 @dataclass
 class EvalConfig:
     out: str = field(default="runs/eval", metadata={"help": "Output folder."})
+    rules: str = field(default="thermal", metadata={
+        "help": "The rule table (a file or a shipped name). A table with its own (linear) plant is evaluated by "
+                "rulealign.table_eval: its closed loop and its held-out families."})
     controllers: list[str] = field(default_factory=lambda: ["hrbc"], metadata={
         "help": "Each: 'hrbc', a local checkpoint path, 'vllm:<path>' (vLLM in-process) or 'openai:<model>' "
                 "(OpenAI-compatible endpoint); '@closed_loop,benchmark' after it limits its protocols."})
@@ -108,8 +111,17 @@ class EvalConfig:
         bad = [p for p in self.protocols if p not in PROTOCOLS]
         if bad:
             raise ValueError(f"protocols entry {bad[0]!r}; allowed: {list(PROTOCOLS)}")
-        from ..states import FAMILIES
+        from ..ruletable import default_table, table_named
 
+        table = table_named(self.rules)
+        if table is default_table():
+            from ..states import FAMILIES
+        else:
+            from ..table_states import families
+
+            FAMILIES = families(table)
+            if self.families == _families():
+                self.families = list(FAMILIES)
         bad = [f for f in self.families if f not in FAMILIES]
         if bad:
             raise ValueError(f"families entry {bad[0]!r}; allowed: {list(FAMILIES)}")
@@ -230,6 +242,12 @@ def _hrbc_reference(scn: Scenarios, names: list[str], cfg: EvalConfig, plant: An
 
 
 def run_evaluate(cfg: EvalConfig) -> Path:
+    from ..ruletable import default_table, table_named
+
+    if table_named(cfg.rules) is not default_table():
+        from ..table_eval import run_table_eval
+
+        return run_table_eval(cfg)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
     controllers = list(cfg.controllers)

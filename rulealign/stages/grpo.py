@@ -17,10 +17,19 @@ from typing import Any
 
 import numpy as np
 
-from ..heldout import evaluate_families, evaluate_heldout, format_families, heldout_rows, reuse_heldout, write_heldout
+from ..heldout import (
+    evaluate_families,
+    evaluate_heldout,
+    format_families,
+    heldout_rows,
+    reuse_heldout,
+    table_of,
+    write_heldout,
+)
 from ..models import SYMBOL_FILE, freeze_symbol_rows, looks_local, read_symbol_marker
+from ..ruletable import copy_table
+from ..scenarios import rng_for
 from ..spec import copy_spec_range
-from ..states import PROMPT_KEYS
 from ..training import train_resumable, trainer_stage_start
 from .sft import ActionScriptArguments
 
@@ -108,9 +117,26 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
     from datasets import load_from_disk
 
     from ..agents import ActionAgent, TransformersBackend
+    from ..heldout import heldout_columns, table_of
+    from ..ruletable import default_table
 
+    table = table_of(script_args)
     rng = np.random.default_rng(seed)
-    if script_args.prompt_source == "near_threshold":
+    if script_args.prompt_source == "near_threshold" and table is not default_table():
+        from datasets import Dataset
+
+        from ..ruletable.sample import sample_states
+        from ..table_states import columns
+
+        n = script_args.prompt_pool * rounds
+        s = sample_states(table, n, rng_for(seed + 101, "train"), near_fraction=0.9, rule_fraction=0.05)
+        units = None
+        if table.unit is not None:
+            from ..states import draw_units
+
+            units = draw_units(n, seed, [table.unit], script_args.prompt_pool_unit_share)
+        pool = Dataset.from_dict(columns(table, s, units, script_args.prompt_style))
+    elif script_args.prompt_source == "near_threshold":
         from datasets import Dataset
 
         from ..states import draw_units, mixed_states, states_to_columns
@@ -134,11 +160,11 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
     stats: dict[str, Any] = {"pool": len(pool)}
     if script_args.pass_rate_filter and len(pool):
         samples = script_args.pass_rate_samples
-        rows = pool.select_columns([*PROMPT_KEYS, "expert_action"]).to_list()
+        rows = pool.select_columns([*heldout_columns(table)]).to_list()
         backend = TransformersBackend(model, tok, max_new_tokens=script_args.max_new_tokens,
                                       batch_size=script_args.eval_batch_size, do_sample=True,
                                       temperature=script_args.pass_rate_temperature)
-        agent = ActionAgent(backend)
+        agent = ActionAgent(backend, table=table)
         t0 = time.perf_counter()
         was_training = model.training
         model.eval()
@@ -156,8 +182,9 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
         logger.info("grpo: pass-rate filter: %d of %d prompts unsure (mean sampled pass rate %.3f); training on %d",
                     stats["unsure"], len(rows), rate.mean(), len(keep))
     # the state beside the prompt: rewards that check the reasoning lines (rewards.reasoning_reward) read it
-    cols = ["prompt", "expert_action", "rule", "unit",
-            *(k for k in PROMPT_KEYS if k != "unit" and k in pool.column_names)]
+    keys = heldout_columns(table)
+    cols = ["prompt", "expert_action", "rule", *(["unit"] if "unit" in keys else []),
+            *(k for k in keys if k not in ("unit", "expert_action", "rule") and k in pool.column_names)]
     return pool.select_columns(cols), stats
 
 
@@ -188,7 +215,8 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
     if not Path(script_args.train_data).exists():
         raise FileNotFoundError(f"grpo: train_data={script_args.train_data!r} does not exist; run "
                                 "`rulealign run recipes/tiny-cpu --only states` (or `rulealign states`)")
-    reward_funcs = get_reward_funcs(script_args.reward_funcs, _table(script_args))
+    table = table_of(script_args)
+    reward_funcs = get_reward_funcs(script_args.reward_funcs, _table(script_args), table)
     model, tok = load_model(model_args)
     symbols = read_symbol_marker(name) if local else None
     callbacks = []
@@ -205,7 +233,7 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
         callbacks.append(symbol_embedding_callback(tok, symbols["std"], symbols["seed"]))
     elif symbols:  # the letter rows stay the random draw the SFT stage left (an unseen symbol stays like a seen one)
         freeze_symbol_rows(model, symbols["token_ids"])
-    rows = heldout_rows(script_args.eval_states, script_args.eval_n) if script_args.eval_n else []
+    rows = heldout_rows(script_args.eval_states, script_args.eval_n, table) if script_args.eval_n else []
     before = fam_before = None
     if rows and training_args.process_index == 0:  # the main process scores; the others only train
         # the SFT stage scored these very states with this very checkpoint: reuse its saved decisions
@@ -214,7 +242,7 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
             before, fam_before = reused
         else:
             before = evaluate_heldout(model, tok, rows, script_args.eval_batch_size, script_args.max_new_tokens,
-                                      script_args.prompt_style)
+                                      script_args.prompt_style, table)
             fam_before = evaluate_families(model, tok, script_args)
         print(f"grpo: held-out greedy accuracy before GRPO {before['accuracy']:.4f} on {before['n']} states"
               + (" (the input checkpoint's saved decisions)" if reused is not None else ""))
@@ -234,7 +262,7 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
             extra["sampler"]["logps_computed"] = sampler.logps_computed
     if rows and trainer.is_world_process_zero():
         res = evaluate_heldout(trainer.model, tok, rows, script_args.eval_batch_size, script_args.max_new_tokens,
-                               script_args.prompt_style)
+                               script_args.prompt_style, table)
         err_b, err_a = 1 - before["accuracy"], 1 - res["accuracy"]
         rel = (err_b - err_a) / err_b if err_b > 0 else None  # undefined: no error to reduce
         fam = evaluate_families(trainer.model, tok, script_args, out)
@@ -251,6 +279,7 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
         print(f"grpo: held-out greedy accuracy {before['accuracy']:.4f} -> {res['accuracy']:.4f} "
               f"(error {err_b:.4f} -> {err_a:.4f}, {change or 'no held-out error before GRPO to reduce'})")
     if trainer.is_world_process_zero():
+        copy_table(out, script_args.rules)
         if local:
             copy_spec_range(name, out)
             if symbols:

@@ -18,8 +18,10 @@ from ..heldout import (
     format_families,
     heldout_rows,
     learning_curve_callback,
+    table_of,
     write_heldout,
 )
+from ..ruletable import copy_table
 from ..sft_trainer import sft_trainer
 from ..spec import copy_spec_range
 from ..training import ensure_tiny_model, release_model, resume_checkpoint, train_resumable, trainer_stage_start
@@ -31,6 +33,8 @@ logger = logging.getLogger(__name__)
 class ActionScriptArguments:
     """Our fields for the SFT and GRPO recipes (trl's SFTConfig/GRPOConfig and ModelConfig carry the rest)."""
 
+    rules: str = field(default="thermal", metadata={
+        "help": "The rule table the agent follows (a file or a shipped name): prompts, answers, held-out families."})
     train_data: str = field(default="runs/traces", metadata={"help": "Training DatasetDict (its train split)."})
     eval_states: str = field(default="runs/states", metadata={"help": "States DatasetDict; its test split is "
                                                                       "the held-out set for greedy accuracy."})
@@ -81,8 +85,19 @@ class ActionScriptArguments:
             raise ValueError(f"copy_warmup_batch_size={self.copy_warmup_batch_size}; allowed: an integer >= 1 or None")
         if self.symbol_embeddings not in ("learned", "shuffled"):
             raise ValueError(f"symbol_embeddings={self.symbol_embeddings!r}; allowed: ['learned', 'shuffled']")
-        from ..states import FAMILIES
+        from ..heldout import table_of
+        from ..ruletable import default_table
 
+        table = table_of(self)
+        if table is default_table():
+            from ..states import FAMILIES
+        else:
+            from ..table_states import families
+
+            FAMILIES = families(table)
+            if self.copy_warmup_steps:
+                raise ValueError(f"copy_warmup_steps={self.copy_warmup_steps}: the unit-copy drills are written for "
+                                 f"the default table's layout; rule table {table.name} allowed: 0")
         bad = [f for f in self.eval_families if f not in FAMILIES]
         if bad:
             raise ValueError(f"eval_families entry {bad[0]!r}; allowed: {list(FAMILIES)}")
@@ -136,7 +151,8 @@ def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: 
         train = train.select(range(min(script_args.max_train_rows, len(train))))
     train = train.select_columns(["prompt", "completion"])
     model, tok = load_model(model_args)
-    rows = heldout_rows(script_args.eval_states, script_args.eval_n) if script_args.eval_n else []
+    table = table_of(script_args)
+    rows = heldout_rows(script_args.eval_states, script_args.eval_n, table) if script_args.eval_n else []
     resume = resume_checkpoint(str(out), key, training_args.resume_from_checkpoint)
     resuming = resume is not None
     callbacks = []
@@ -151,7 +167,7 @@ def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: 
             curve.unlink(missing_ok=True)
         callbacks.append(learning_curve_callback(tok, rows[: script_args.curve_n], script_args.curve_every, curve,
                                                  script_args.eval_batch_size, script_args.max_new_tokens,
-                                                 script_args.prompt_style))
+                                                 script_args.prompt_style, table))
     if script_args.copy_warmup_steps and not resuming:
         copy_warmup(model, tok, script_args, training_args, out, callbacks[:1] if script_args.symbol_embeddings ==
                     "shuffled" else [])
@@ -163,13 +179,14 @@ def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: 
                              "log_history": trainer.state.log_history}
     if trainer.is_world_process_zero():
         copy_spec_range(script_args.train_data, out)
+        copy_table(out, script_args.rules)
         if script_args.symbol_embeddings == "shuffled":
             from ..models import write_symbol_marker
 
             write_symbol_marker(out, tok, script_args.symbol_embedding_std, training_args.seed)
     if rows and trainer.is_world_process_zero():
         res = evaluate_heldout(trainer.model, tok, rows, script_args.eval_batch_size, script_args.max_new_tokens,
-                               script_args.prompt_style)
+                               script_args.prompt_style, table)
         fam = evaluate_families(trainer.model, tok, script_args, out)
         write_heldout(out, res, rows, {"stage": "sft", "checkpoint": str(out), "per_family": fam})
         extra["heldout_accuracy"] = res["accuracy"]

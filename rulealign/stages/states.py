@@ -11,8 +11,11 @@ import logging
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import numpy as np
+
 from ..artifacts import check_replaceable, dataset_card, is_fresh, push_dataset, save_dataset_dir
 from ..rules import RULES
+from ..ruletable import TABLE_FILE, copy_table
 from ..spec import PAPER_GRID, SUPPORTED_RANGE, RequirementSpec, SpecRange, validate_unit, write_spec_range
 from ..states import UNIT_POOL_SIZE, draw_units, mixed_states, rule_shares, states_to_columns
 from ..text import PROMPT_STYLES
@@ -23,6 +26,8 @@ logger = logging.getLogger(__name__)
 @dataclass
 class StatesConfig:
     out: str = field(default="runs/states", metadata={"help": "Output folder (a DatasetDict on disk)."})
+    rules: str = field(default="thermal", metadata={
+        "help": "The rule table (a YAML file, or a shipped table's name: rules/<name>.yaml) whose states these are."})
     n: int = field(default=100_000, metadata={"help": "Rows in the train split."})
     n_test: int = field(default=2_000, metadata={"help": "Rows in the test split (disjoint seed stream)."})
     seed: int = field(default=7, metadata={"help": "Root seed; splits use the 'train' and 'test' streams."})
@@ -39,6 +44,9 @@ class StatesConfig:
     scenario_kinds: list[str] = field(default_factory=lambda: ["paper", "feasible", "hard"], metadata={
         "help": "Scenario generators whose HRBC trajectories give the rows (hard: setpoints near the ambient limits, "
                 "so negative limits are covered)."})
+    trajectory_fraction: float = field(default=0.3, metadata={
+        "help": "Tables with a linear plant: the share of rows from the plant's expert rollouts (the rest are "
+                "sampled over the declared ranges)."})
     band: float = field(default=2.0, metadata={"help": "Spec band (degC)."})
     safety_margin: float = field(default=5.0, metadata={"help": "Spec safety margin (degC)."})
     units: list[str] = field(default_factory=lambda: ["Q"], metadata={"help": "Unit symbols drawn per row."})
@@ -69,7 +77,7 @@ class StatesConfig:
         if not 0.0 <= self.min_rule_share <= 1.0 / len(RULES):
             raise ValueError(f"min_rule_share={self.min_rule_share!r}; allowed: a number in [0, 1/7]")
         for name in ("threshold_fraction", "on_threshold_share", "perturb_prev", "spec_fraction", "far_fraction",
-                     "pool_unit_share"):
+                     "pool_unit_share", "trajectory_fraction"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"{name}={v!r}; allowed: a number in [0, 1]")
@@ -81,6 +89,9 @@ class StatesConfig:
         if bad or not self.scenario_kinds:
             raise ValueError(f"scenario_kinds={self.scenario_kinds!r}; allowed: a non-empty list of "
                              f"{list(SCENARIO_KINDS)}")
+        from ..ruletable import table_named
+
+        table_named(self.rules)  # a missing or broken table fails here, before any work
         if isinstance(self.units, str):
             self.units = [self.units]
         for u in self.units:
@@ -97,13 +108,50 @@ def spec_range_of(cfg: StatesConfig) -> SpecRange:
                      unit_letters=(min(lengths), max(lengths)), T=PAPER_GRID.T)
 
 
+def _build_table_states(cfg: StatesConfig, out: Path) -> None:
+    """States of a rule table with its own plant: expert rollouts and states sampled over its declared ranges."""
+    from datasets import Dataset, DatasetDict
+
+    from ..ruletable import table_named
+    from ..table_states import columns, split_states
+
+    table = table_named(cfg.rules)
+    splits, stats = {}, {}
+    for split, n in (("train", cfg.n), ("test", cfg.n_test)):
+        if n == 0:
+            continue
+        s = split_states(table, n, cfg.seed, split, cfg.trajectory_fraction, cfg.far_fraction, cfg.perturb_prev)
+        units = None
+        if table.unit is not None:
+            units = draw_units(n, cfg.seed + (split == "test"), cfg.units if cfg.units != ["Q"] else [table.unit],
+                               cfg.pool_unit_share, cfg.unit_pool_size)
+        cols = columns(table, s, units, cfg.prompt_style)
+        counts = np.bincount(s["rule"], minlength=len(table.rules)) / n
+        stats[f"{split} rows"] = n
+        stats[f"{split} on a threshold"] = f"{np.mean(cols['on_threshold']):.3f}"
+        stats.update({f"{split} share {r}": f"{v:.3f}" for r, v in zip(table.rule_names, counts)})
+        splits[split] = Dataset.from_dict(cols)
+    card = dataset_card(
+        f"rulealign states ({table.name})",
+        f"Rule-labelled states of the rule table `{table.name}` (its file is beside them: {TABLE_FILE}), labels "
+        "computed on the values as shown. Rows come from expert rollouts of the table's plant and from states "
+        "sampled over every declared range; train and test use disjoint seed streams.", cfg, stats)
+    save_dataset_dir(DatasetDict(splits), out, cfg, "states", card, {"stats": stats},
+                     also=lambda d: copy_table(d, cfg.rules))
+    logger.info("states: %s", stats)
+
+
 def build_states(cfg: StatesConfig) -> Path:
     from datasets import Dataset, DatasetDict
+
+    from ..ruletable import table_named
 
     out = Path(cfg.out)
     check_replaceable(out, "states")  # before any work: never wipe what is not ours
     if not cfg.overwrite and is_fresh(out, cfg):
         logger.info("states: %s is up to date, skipping", out)
+    elif table_named(cfg.rules).plant.get("kind") != "thermal":
+        _build_table_states(cfg, out)
     else:
         splits, stats = {}, {}
         for split, n in (("train", cfg.n), ("test", cfg.n_test)):
@@ -132,7 +180,7 @@ def build_states(cfg: StatesConfig) -> Path:
             stats,
         )
         save_dataset_dir(dd, out, cfg, "states", card, {"stats": stats},
-                         also=lambda d: write_spec_range(d, spec_range_of(cfg)))
+                         also=lambda d: (write_spec_range(d, spec_range_of(cfg)), copy_table(d, cfg.rules)))
         logger.info("states: %s", stats)
     if cfg.push_to_hub:
         from datasets import load_from_disk

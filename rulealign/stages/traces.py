@@ -14,18 +14,28 @@ import numpy as np
 
 from ..api_teacher import APITeacherConfig, TeacherError
 from ..artifacts import check_replaceable, dataset_card, input_identity, is_fresh, push_dataset, save_dataset_dir
+from ..ruletable import default_table, table_named
+from ..ruletable.rows import state_keys, unit_of
+from ..ruletable.text import parse_completion
 from ..spec import copy_spec_range
 from ..teachers import REASONING_STYLES, make_teacher
-from ..text import parse_action
 
 logger = logging.getLogger(__name__)
 STATE_COLUMNS = ("T", "T_set", "T_low", "T_high", "T_safe_low", "T_safe_high", "T_out", "a_prev", "expert_action",
                  "rule", "unit")
 
 
+def state_columns(table) -> tuple[str, ...]:
+    """The columns of a state row the teacher reads (the default table's rows carry the ambient for the twin)."""
+    if table is default_table():
+        return STATE_COLUMNS
+    return (*state_keys(table), "expert_action", "rule")
+
+
 @dataclass
 class TracesConfig:
     states: str = field(default="runs/states", metadata={"help": "States DatasetDict (its train split is used)."})
+    rules: str = field(default="thermal", metadata={"help": "The rule table of the states (a file or a shipped name)."})
     out: str = field(default="runs/traces", metadata={"help": "Output folder."})
     n: int = field(default=5000, metadata={"help": "States to ask the teacher about (paper: ~5,000)."})
     teacher: str = field(default="rule", metadata={"help": "'rule' (built in) or 'api' (OpenAI-compatible)."})
@@ -54,6 +64,9 @@ class TracesConfig:
             raise ValueError(f"hinted_fraction={self.hinted_fraction!r}; allowed: a number in [0, 1]")
         if self.n < 1:
             raise ValueError(f"n={self.n}; allowed: an integer >= 1")
+        from ..ruletable import table_named
+
+        table_named(self.rules)
 
 
 def _add_hinted(ds, cfg: TracesConfig):
@@ -69,21 +82,22 @@ def _add_hinted(ds, cfg: TracesConfig):
     k = int(round(cfg.hinted_fraction * len(ds)))
     pick = rng.permutation(len(ds))[:k].tolist()
     sub = ds.select(pick)
-    rows = sub.select_columns(list(STATE_COLUMNS)).to_list()
+    table = table_named(cfg.rules)
+    rows = sub.select_columns(list(state_columns(table))).to_list()
     marked = cfg.hinted_completion != "same"
     if marked:
-        rows = with_wrong_rules(rows, cfg.seed + 2)
-    hints = RuleTeacher().hints(rows, cfg.seed)
+        rows = with_wrong_rules(rows, cfg.seed + 2, table)
+    hints = RuleTeacher(table=table).hints(rows, cfg.seed)
 
     def add(row, i):
         out = {"prompt": with_hint(row["prompt"], hints[i]), "hinted": True}
         if marked:
             msg = row["completion"][0]
             if cfg.hinted_completion == "follow":  # the hint's rule, then the answer: whatever the teacher's style
-                content = format_completion(hinted_reasoning("", row["rule"], "follow"), row["expert_action"],
-                                            row["unit"])
+                content = format_completion(hinted_reasoning("", row["rule"], "follow", table), row["expert_action"],
+                                            unit_of(table, row), table)
             elif "<think>" in msg["content"] and "</think>" in msg["content"]:
-                content = with_hint_line(msg["content"], row["rule"], cfg.hinted_completion)
+                content = with_hint_line(msg["content"], row["rule"], cfg.hinted_completion, table)
             else:
                 raise ValueError(f"traces: hinted_completion={cfg.hinted_completion!r} opens the teacher's <think> "
                                  f"block with the hint's rule, and the {row['teacher']} teacher's trace has none; "
@@ -111,15 +125,17 @@ def build_traces(cfg: TracesConfig, api: APITeacherConfig | None = None) -> Path
             logger.warning("traces: only %d states available (asked for %d)", n, cfg.n)
         idx = np.random.default_rng(cfg.seed).permutation(len(train))[:n]
         rows = train.select(idx.tolist())
-        state_rows = rows.select_columns(list(STATE_COLUMNS)).to_list()
-        teacher = make_teacher(cfg.teacher, cfg.reasoning_style, api)
+        table = table_named(cfg.rules)
+        state_rows = rows.select_columns(list(state_columns(table))).to_list()
+        teacher = make_teacher(cfg.teacher, cfg.reasoning_style, api, table)
         completions = teacher.traces(state_rows, cfg.seed)
         answered = sum(c is not None for c in completions)
         if answered < n:  # an outage is not a finished stage: write nothing final, resume from the cache
             raise TeacherError(f"traces: the {teacher.name} teacher answered {answered} of {n} requests; nothing "
                                f"was written to {out}. Rerun when the endpoint is back: answered requests are "
                                "cached and are not sent again")
-        parsed = [parse_action(c, r["unit"]) if c is not None else None for c, r in zip(completions, state_rows)]
+        parsed = [parse_completion(table, c, unit_of(table, r)).action if c is not None else None
+                  for c, r in zip(completions, state_rows)]
         keep = [p is not None and p == r["expert_action"] for p, r in zip(parsed, state_rows)]
         kept_idx = [i for i, k in enumerate(keep) if k]
         ds = rows.select(kept_idx).add_column("completion", [
