@@ -118,13 +118,17 @@ def closed_loop(table: Any, agent: Any, episodes: int, steps: int | None, seed: 
     return records
 
 
-def generalization(table: Any, agent: Any, families: list[str], n: int, seed: int) -> list[dict[str, Any]]:
+def generalization(table: Any, agent: Any, families: list[str], n: int,
+                   saved: dict[str, list[dict[str, Any]]] | None = None) -> list[dict[str, Any]]:
+    """Greedy first answers per family; `saved`: the decisions the checkpoint's own stage made on these states."""
     from .heldout import family_rows
 
     out = []
     for name in families:
-        rows = family_rows(name, n, seed, table)
-        if agent is None:
+        rows = family_rows(name, n, table=table)  # fixed held-out sets: the same for every recipe seed
+        if saved is not None:
+            acts = [(r["agent_action"], r["completion"]) for r in saved[name]]
+        elif agent is None:
             acts = [(r["expert_action"], None) for r in rows]
         else:
             acts = [(d.action, d.completion) for d in agent.act(rows, do_sample=False)]
@@ -170,12 +174,17 @@ def run_table_eval(cfg: Any) -> Path:
     table = table_named(cfg.rules)
     out = Path(cfg.out)
     out.mkdir(parents=True, exist_ok=True)
-    controllers = [c.partition("@")[0] for c in cfg.controllers]
-    if "hrbc" not in controllers:
-        controllers.insert(0, "hrbc")
-    names = controller_names(controllers)
-    protocols = [p for p in cfg.protocols if p in TABLE_PROTOCOLS] or list(TABLE_PROTOCOLS)
-    for spec in controllers:
+    entries = list(cfg.controllers)
+    if "hrbc" not in [c.partition("@")[0] for c in entries]:
+        entries.insert(0, "hrbc")
+    names = controller_names(entries)
+    for entry in entries:
+        spec, _, only = entry.partition("@")  # "PATH@generalization" limits a controller's protocols
+        protocols = only.split(",") if only else [p for p in cfg.protocols if p in TABLE_PROTOCOLS]
+        bad = [p for p in protocols if p not in TABLE_PROTOCOLS]
+        if bad:
+            raise ValueError(f"controllers entry {entry!r}: protocol {bad[0]!r}; allowed for rule table "
+                             f"{table.name}: {list(TABLE_PROTOCOLS)}")
         agent = None
         for proto in protocols:
             folder = out / names[spec] / proto
@@ -186,14 +195,20 @@ def run_table_eval(cfg: Any) -> Path:
             if not cfg.overwrite and is_fresh(folder, key):
                 logger.info("evaluate: %s/%s is up to date, skipping", names[spec], proto)
                 continue
-            if spec != "hrbc" and agent is None:
+            saved = None
+            if proto == "generalization" and spec != "hrbc" and Path(spec).is_dir() and cfg.decision_cache:
+                from .heldout import saved_family_decisions
+
+                saved = saved_family_decisions(spec, list(cfg.families), cfg.family_n, cfg.prompt_style,
+                                               cfg.max_new_tokens, table)
+            if spec != "hrbc" and agent is None and saved is None:
                 backend = TransformersBackend.from_path(spec, cfg.device, max_new_tokens=cfg.max_new_tokens,
                                                         batch_size=cfg.batch_size)
                 agent = ActionAgent(backend, cfg.prompt_style, table=table, decision_cache=cfg.decision_cache)
             if proto == "closed_loop":
                 recs = closed_loop(table, agent, cfg.episodes, cfg.steps, cfg.seed, cfg.n_max)
             else:
-                recs = generalization(table, agent, list(cfg.families), cfg.family_n, cfg.seed)
+                recs = generalization(table, agent, list(cfg.families), cfg.family_n, saved)
             m = metrics(recs, table)
             with atomic_dir(folder, "eval") as tmp:
                 write_jsonl_atomic(tmp / "records.jsonl", recs)

@@ -1,0 +1,11 @@
+# Stage 5: the closed loop (Algorithm 1 on the tank plant, HRBC beside it) and the held-out families.
+rules: tank
+out: runs/tiny-cpu-tank/eval
+controllers: [hrbc, runs/tiny-cpu-tank/grpo, "runs/tiny-cpu-tank/sft@generalization"]
+protocols: [closed_loop, generalization]
+episodes: 40
+steps: 150
+seed: 7
+n_max: 3
+family_n: 300
+batch_size: 512
