@@ -1,0 +1,11 @@
+# Stage 5: the closed loop (Algorithm 1 on the greenhouse plant, HRBC beside it) and the held-out families.
+rules: greenhouse
+out: runs/tiny-cpu-greenhouse/eval
+controllers: [hrbc, runs/tiny-cpu-greenhouse/grpo, "runs/tiny-cpu-greenhouse/sft@generalization"]
+protocols: [closed_loop, generalization]
+episodes: 40
+steps: 150
+seed: 7
+n_max: 3
+family_n: 300
+batch_size: 512

@@ -1,0 +1,216 @@
+"""Rule tables other than the thermal one, through the pipeline: the shipped tank and greenhouse tables, their
+plants, their states and held-out families, Algorithm 1 on their closed loop, their report, and a table written
+from the README's format alone going through the states and traces stages with no code."""
+
+import json
+
+import numpy as np
+import pytest
+
+from rulealign.agents import Decision
+from rulealign.plants.table import linear_plant, rollout_expert, sample_episodes
+from rulealign.ruletable import RuleTableError, load_table
+from rulealign.ruletable.check import run_check
+from rulealign.ruletable.engine import label
+from rulealign.ruletable.rows import expert_of
+from rulealign.ruletable.schema import table_from_dict
+from rulealign.ruletable.text import parse_completion, teacher_trace
+from rulealign.table_states import families, family_states, split_states
+
+TANK, GREENHOUSE = load_table("tank"), load_table("greenhouse")
+
+
+@pytest.mark.parametrize("name", ["tank", "greenhouse"])
+def test_shipped_tables_pass_the_check(name):
+    t = run_check(name, n_states=20_000, show=False)
+    assert len(t.rules) >= 7
+
+
+def test_the_two_tables_are_unlike_the_thermal_one_in_kind():
+    assert len(GREENHOUSE.readings) == 2 and len(GREENHOUSE.actions) > 5
+    actuators = {k for a in GREENHOUSE.actions for k in a.drive}
+    assert actuators == {"heater", "vent", "mister"}
+    # the greenhouse rules combine both readings
+    assert any("T" in r.when_text and "H" in r.when_text for r in GREENHOUSE.rules if r.when is not None)
+    # the tank's actions are asymmetric (three ways to fill, one to drain) and its alarm is held by a latch
+    fills = [a for a in TANK.actions if a.drive.get("pump", 0) > 0]
+    drains = [a for a in TANK.actions if a.drive.get("valve", 0) > 0]
+    assert len(fills) == 3 and len(drains) == 1
+    held = TANK.rule("alarm_held")
+    assert "prev == alarm" in held.when_text and held.then == "alarm"
+
+
+def test_the_tank_alarm_holds_until_the_level_falls_below_the_reset_level():
+    s = {"L": 700, "L_low": 450, "L_high": 550, "L_alarm": 800, "L_reset": 680, "L_dry": 200}
+    alarm = TANK.value_of_action("alarm")
+    assert expert_of(TANK, {**{k: v / 10 for k, v in s.items()}, "a_prev": alarm})[1] == "alarm_held"
+    assert expert_of(TANK, {**{k: v / 10 for k, v in s.items()}, "a_prev": 0})[1] == "high"
+    below = {**s, "L": 679}
+    assert expert_of(TANK, {**{k: v / 10 for k, v in below.items()}, "a_prev": alarm})[1] == "high"
+
+
+@pytest.mark.parametrize("table", [TANK, GREENHOUSE], ids=["tank", "greenhouse"])
+def test_expert_rollouts_follow_the_rules_and_stay_in_the_declared_ranges(table):
+    plant = linear_plant(table)
+    rng = np.random.default_rng(0)
+    r = rollout_expert(plant, sample_episodes(plant, 8, rng), 60, rng)
+    a, idx = label(table, r)
+    assert (a == r["expert_action"]).all() and (idx == r["rule"]).all()
+    for q in table.readings:
+        assert r[q.name].min() >= q.range[0] * q.scale and r[q.name].max() <= q.range[1] * q.scale
+    assert 0.2 < r["in_range"].mean() < 1.0
+    prev = r["a_prev"].reshape(8, 60)
+    acts = r["expert_action"].reshape(8, 60)
+    assert (prev[:, 1:] == acts[:, :-1]).all()  # each step's previous action is the one executed before
+
+
+def test_a_plant_section_names_its_errors():
+    import yaml
+
+    from rulealign.ruletable.schema import SHIPPED
+
+    d = yaml.safe_load((SHIPPED / "tank.yaml").read_text())
+    d["plant"]["readings"]["L"]["drive"] = {"pumpp": 1.0}
+    with pytest.raises(RuleTableError, match="plant.readings.L.drive.pumpp: no action drives this actuator"):
+        linear_plant(table_from_dict(d, "t.yaml"))
+    d = yaml.safe_load((SHIPPED / "tank.yaml").read_text())
+    d["plant"]["in_range"] = "L >= L_lo"
+    with pytest.raises(RuleTableError, match="plant.in_range: unknown name 'L_lo'"):
+        linear_plant(table_from_dict(d, "t.yaml"))
+
+
+@pytest.mark.parametrize("table", [TANK, GREENHOUSE], ids=["tank", "greenhouse"])
+def test_split_states_mix_rollouts_and_ranges_and_cover_every_rule(table):
+    s = split_states(table, 6000, 7, "train", trajectory_fraction=0.3)
+    assert 0.25 < (s["source"] == 0).mean() < 0.35
+    a, idx = label(table, s)
+    assert (a == s["expert_action"]).all()
+    shares = np.bincount(s["rule"], minlength=len(table.rules)) / len(s["rule"])
+    assert shares.min() > 0.01, dict(zip(table.rule_names, shares))
+    assert set(np.unique(s["a_prev"])) == set(table.action_values)
+    test = split_states(table, 500, 7, "test")
+    assert not np.array_equal(test["L" if table is TANK else "T"][:50], s["L" if table is TANK else "T"][:50])
+
+
+def test_families_cover_each_declared_range_end_and_past_the_limits():
+    fams = families(TANK)
+    assert {"L_low_end", "L_high_end", "L_set_low", "band_high", "past_limits"} <= set(fams)
+    lo = family_states(TANK, "L_low_end", 400)
+    assert lo["L"].max() <= 150 and lo["L"].min() >= 0
+    hi = family_states(TANK, "L_set_high", 400)
+    assert hi["L_set"].min() >= int(10 * (70 - 0.15 * 45)) - 1
+    past = family_states(TANK, "past_limits", 400)
+    outer_hi, outer_lo = past["L_alarm"], past["L_dry"]
+    assert ((past["L"] > outer_hi) | (past["L"] < outer_lo)).all()
+    a, _ = label(TANK, past)
+    assert (a == past["expert_action"]).all()
+    again = family_states(TANK, "past_limits", 400)
+    assert np.array_equal(again["L"], past["L"])  # a fixed held-out set
+
+
+class _Agent:
+    """A controller that answers with the rules' trace, wrong on the first attempt for some rules."""
+
+    def __init__(self, table, wrong_first=()):
+        self.table, self.wrong_first, self.hinted = table, set(wrong_first), 0
+
+    def act(self, rows, hints=None, do_sample=None, seed=None):
+        from rulealign.ruletable.rows import state_of
+
+        out = []
+        for i, r in enumerate(rows):
+            a, rule = expert_of(self.table, r)
+            text = teacher_trace(self.table, state_of(self.table, r))
+            if hints is None and rule in self.wrong_first:
+                text = "<answer>nonsense</answer>"
+            if hints is not None and hints[i]:
+                self.hinted += 1
+                assert hints[i].startswith("Wait...")
+            out.append(Decision(text, parse_completion(self.table, text).action, 10, 0.01))
+        return out
+
+
+def test_algorithm_1_on_a_table_closed_loop_retries_with_hints_and_falls_back_to_the_rules():
+    from rulealign.table_eval import closed_loop, metrics
+
+    hrbc = closed_loop(TANK, None, 6, 40, 7, 3, progress=False)
+    agent = _Agent(TANK, wrong_first={"low"})
+    recs = closed_loop(TANK, agent, 6, 40, 7, 3, progress=False)
+    m, mh = metrics(recs, TANK), metrics(hrbc, TANK)
+    lows = [r for r in recs if r["rule"] == "low"]
+    assert lows and all(not r["first_ok"] and r["accepted"] and r["attempts"] == 2 for r in lows)
+    assert agent.hinted == len(lows)
+    assert m["accuracy"] == 1.0 and m["first_attempt_accuracy"] == pytest.approx(1 - len(lows) / len(recs))
+    assert m["per_rule_first_attempt"]["low"] == 0.0 and m["fallback_rate"] == 0.0
+    # the validator makes every executed action the rules' one: the same trajectory as HRBC's
+    assert [r["L"] for r in recs] == [r["L"] for r in hrbc] and m["in_range_rate"] == mh["in_range_rate"]
+
+
+def test_a_table_report_is_computed_from_its_records(tmp_path):
+    from rulealign.report.table import build_table_report
+    from rulealign.table_eval import closed_loop, generalization, metrics
+
+    for ctrl, agent in (("hrbc", None), ("agent", _Agent(TANK, wrong_first={"rest"}))):
+        for proto in ("closed_loop", "generalization"):
+            recs = (closed_loop(TANK, agent, 3, 20, 7, 2, progress=False) if proto == "closed_loop"
+                    else generalization(TANK, agent, ["sampled", "past_limits"], 50))
+            d = tmp_path / "eval" / ctrl / proto
+            d.mkdir(parents=True)
+            (d / "records.jsonl").write_text("".join(json.dumps(r) + "\n" for r in recs))
+            if ctrl == "agent" and proto == "generalization":
+                want = metrics(recs, TANK)["per_family"]
+    out = build_table_report(str(tmp_path / "eval"), str(tmp_path / "report"), "tank")
+    numbers = json.loads((out / "report.json").read_text())
+    assert numbers["agent"]["generalization"]["per_family"] == want
+    md = (out / "report.md").read_text()
+    assert "| sampled |" in md and "| past_limits |" in md and "HRBC in range" in md
+    assert (out / "episode.png").is_file() and (out / "families.png").is_file()
+
+
+PRESSURE = """
+name: vessel
+description: A pressure vessel kept near its setpoint by a compressor, with a relief valve.
+readings:
+  P: {unit: bar, range: [0, 20], decimals: 1}
+params:
+  P_set: {range: [4, 12]}
+  band: {range: [0.2, 1.5]}
+  relief_gap: {range: [1, 4]}
+thresholds:
+  P_low: {value: P_set - band, short: lo}
+  P_high: {value: P_set + band, short: hi}
+  P_relief: {value: P_set + band + relief_gap, short: relief}
+actions:
+  vent: {text: RELIEF, drive: {valve: 1}}
+  hold: {text: HOLD}
+  pump: {text: PUMP, drive: {compressor: 1}}
+rules:
+  - {name: relief, when: P >= P_relief, then: vent}
+  - {name: above, when: P > P_high, then: hold}
+  - {name: below, when: P < P_low, then: pump}
+  - {name: steady, then: keep}
+plant:
+  readings:
+    P: {start: [1, 18], drive: {compressor: 0.4, valve: -2.0}, disturbance: [-0.3, -0.05], noise: 0.02}
+  in_range: P >= P_low and P <= P_high
+"""
+
+
+def test_a_table_written_from_the_format_alone_goes_through_the_states_and_traces_stages(tmp_path):
+    """No code: a YAML file and two stage configs that name it."""
+    from datasets import load_from_disk
+
+    from rulealign.stages.states import StatesConfig, build_states
+    from rulealign.stages.traces import TracesConfig, build_traces
+
+    p = tmp_path / "vessel.yaml"
+    p.write_text(PRESSURE)
+    assert run_check(str(p), n_states=5000, show=False).rule_names == ("relief", "above", "below", "steady")
+    build_states(StatesConfig(rules=str(p), out=str(tmp_path / "states"), n=2000, n_test=100))
+    build_traces(TracesConfig(rules=str(p), states=str(tmp_path / "states"), out=str(tmp_path / "traces"), n=500))
+    ds = load_from_disk(str(tmp_path / "traces"))["train"]
+    assert len(ds) == 500 and set(ds["rule"]) == {"relief", "above", "below", "steady"}
+    row = ds[0]
+    assert row["prompt"][0]["content"].startswith("P=+") and "prev=" in row["prompt"][0]["content"]
+    assert parse_completion(load_table(str(p)), row["completion"][0]["content"]).action == row["expert_action"]
+    assert (tmp_path / "states" / "rule_table.yaml").read_text() == PRESSURE
