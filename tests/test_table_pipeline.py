@@ -214,3 +214,22 @@ def test_a_table_written_from_the_format_alone_goes_through_the_states_and_trace
     assert row["prompt"][0]["content"].startswith("P=+") and "prev=" in row["prompt"][0]["content"]
     assert parse_completion(load_table(str(p)), row["completion"][0]["content"]).action == row["expert_action"]
     assert (tmp_path / "states" / "rule_table.yaml").read_text() == PRESSURE
+
+
+def test_the_readme_format_example_is_a_valid_table_that_goes_through_the_first_stages(tmp_path):
+    """The README's "Your rules" example, as written, checks and makes states and traces."""
+    import re
+    from pathlib import Path
+
+    from rulealign.stages.states import StatesConfig, build_states
+    from rulealign.stages.traces import TracesConfig, build_traces
+
+    readme = (Path(__file__).resolve().parents[1] / "README.md").read_text()
+    section = readme.split("## Your rules", 1)[1].split("\n## ", 1)[0]
+    block = next(b for b in re.findall(r"```yaml\n(.*?)```", section, re.S) if b.startswith("name:"))
+    p = tmp_path / "readme_table.yaml"
+    p.write_text(block)
+    t = run_check(str(p), n_states=5000, show=False)
+    assert "keep_pumping" in t.rule_names
+    build_states(StatesConfig(rules=str(p), out=str(tmp_path / "states"), n=1000, n_test=100))
+    build_traces(TracesConfig(rules=str(p), states=str(tmp_path / "states"), out=str(tmp_path / "traces"), n=300))
