@@ -16,8 +16,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
-from .states import state_of
-from .text import render_prompt
+from .ruletable.rows import prompt_of
 
 logger = logging.getLogger(__name__)
 
@@ -31,10 +30,31 @@ AUDITOR_SYSTEM = (
 
 
 API_TRACE_STYLES = ("model", "brief")
-BRIEF_INSTRUCTION = (
-    "\nInside <think> </think> write one line only: T=<T>: then each threshold in rule order with its comparison "
-    "and yes/no, stopping at the rule that decides, e.g. `T=16.4: >=25.6 no, <=15.6 no, >22.6 no, <18.6 yes -> "
-    "lower_band` (inside the band: `-> in band, previous +Q -> latch_heat`).")
+
+
+def brief_instruction(table: Any = None) -> str:
+    """What a `brief` trace is, with two worked lines of the table's own (the rule teacher's `brief` style): a rule
+    that fires on a reading, and the closing rules over the previous action."""
+    import numpy as np
+
+    from .ruletable import default_table
+    from .ruletable.sample import sample_states
+    from .ruletable.text import prev_tail, reasoning_lines
+
+    table = table or default_table()
+    s = sample_states(table, 2000, np.random.default_rng(0), rule_fraction=1.0)
+    tail = prev_tail(table)
+
+    def example(pick: Any) -> str:
+        i = int(np.flatnonzero(pick)[0])
+        return reasoning_lines(table, {k: int(v[i]) for k, v in s.items()}, None, "brief")[0][0]
+
+    heads = " ".join(f"{q.short}=<{q.short}>" for q in table.readings)
+    text = (f"\nInside <think> </think> write one line only: {heads}: then each threshold in rule order with its "
+            f"comparison and yes/no, stopping at the rule that decides, e.g. `{example(s['rule'] == tail - 1)}`")
+    if tail < len(table.rules) - 1:
+        text += f" (when only the rules over the previous action are left: `{example(s['rule'] == tail)}`)"
+    return text + "."
 
 
 @dataclass
@@ -122,8 +142,12 @@ class APITeacher:
 
     name = "api"
 
-    def __init__(self, cfg: APITeacherConfig, client: Any = None) -> None:
+    def __init__(self, cfg: APITeacherConfig, client: Any = None, table: Any = None) -> None:
+        from .ruletable import default_table
+
         self.cfg = cfg
+        self.table = table or default_table()  # the rule table whose prompts it is asked in
+        self.brief = brief_instruction(self.table) if cfg.trace_style == "brief" else ""
         self.cache = RequestCache(cfg.cache)
         if client is None:
             from openai import OpenAI
@@ -187,11 +211,9 @@ class APITeacher:
     def traces(self, rows: Sequence[dict[str, Any]], seed: int = 0) -> list[str | None]:
         reqs = []
         for r in rows:
-            s = state_of(r)
-            msgs = render_prompt(s["T"], s["T_low"], s["T_high"], s["T_safe_low"], s["T_safe_high"], s["a_prev"],
-                                 r.get("unit", "Q"), "full")
+            msgs = prompt_of(self.table, r, "full")
             if self.cfg.trace_style == "brief":
-                msgs[0] = {**msgs[0], "content": msgs[0]["content"] + BRIEF_INSTRUCTION}
+                msgs[0] = {**msgs[0], "content": msgs[0]["content"] + self.brief}
             reqs.append(self._request(msgs))
         out = []
         for r in self._map(reqs):
@@ -209,10 +231,7 @@ class APITeacher:
     def hints(self, failures: Sequence[dict[str, Any]], seed: int = 0) -> list[str | None]:
         reqs = []
         for f in failures:
-            s = state_of(f)
-            unit = f.get("unit", "Q")
-            state = render_prompt(s["T"], s["T_low"], s["T_high"], s["T_safe_low"], s["T_safe_high"], s["a_prev"],
-                                  unit, "full")
+            state = prompt_of(self.table, f, "full")
             user = (f"{state[0]['content']}\n\n{state[1]['content']}\n\nAgent's completion:\n{f.get('completion', '')}"
                     f"\n\nWrite the hint.")
             reqs.append(self._request([{"role": "system", "content": AUDITOR_SYSTEM},

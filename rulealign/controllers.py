@@ -3,6 +3,7 @@ path, 'vllm:<path>' (vLLM in-process) or 'openai:<model>' (an OpenAI-compatible 
 
 from __future__ import annotations
 
+import re
 from pathlib import Path
 from typing import Any
 
@@ -31,3 +32,28 @@ def make_agent(spec: str, *, device: str | None = None, max_new_tokens: int = 16
     return ActionAgent(TransformersBackend.from_path(spec, device, max_new_tokens=max_new_tokens,
                                                      batch_size=batch_size), prompt_style,
                        strict=strict_spec_range, decision_cache=decision_cache)
+
+
+def controller_name(spec: str) -> str:
+    if spec == "hrbc":
+        return "hrbc"
+    if spec.startswith(("openai:", "vllm:")):
+        kind, rest = spec.split(":", 1)
+        return f"{kind}-" + re.sub(r"[^A-Za-z0-9._-]", "_", Path(rest).name if kind == "vllm" else rest)
+    return re.sub(r"[^A-Za-z0-9._-]", "_", Path(spec).name or "model")
+
+
+def controller_names(controllers: list[str]) -> dict[str, str]:
+    """Each controller's output folder name: its folder's name, or, where two controllers' folders share a name
+    (a/grpo, b/grpo), the parent's name before it (a-grpo, b-grpo), so no run replaces another's records."""
+    specs = list(dict.fromkeys(c.partition("@")[0] for c in controllers))
+    names = {s: controller_name(s) for s in specs}
+    for n in {n for n in names.values() if list(names.values()).count(n) > 1}:
+        for s in [s for s in specs if names[s] == n]:
+            parent = re.sub(r"[^A-Za-z0-9._-]", "_", Path(s.split(":", 1)[-1]).resolve().parent.name)
+            names[s] = f"{parent}-{n}"
+    dup = sorted({n for n in names.values() if list(names.values()).count(n) > 1})
+    if dup:
+        raise ValueError(f"controllers: two controllers would write to the same folder {dup[0]!r}; allowed: "
+                         "controllers whose folder names (or parent-folder names) differ")
+    return names

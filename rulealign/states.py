@@ -14,7 +14,7 @@ import numpy as np
 
 from .plants.base import rollout_hrbc
 from .plants.thermal import PlantParams
-from .rules import RULES, expert_action_tenths
+from .rules import RULES, TABLE, expert_action_tenths
 from .scenarios import rng_for, sample_scenarios
 from .spec import THRESHOLD_KEYS, thresholds_tenths, to_tenths
 from .text import render_prompts
@@ -128,27 +128,42 @@ def sample_states(
 
 
 def _place_for_rule(rule: str, th: dict[str, np.ndarray], rng: np.random.Generator):
-    """Temperatures (tenths) and a_prev that make `rule` fire, spread over its whole region."""
-    k = len(th["T_low"])
-    lo, hi, slo, shi = th["T_low"], th["T_high"], th["T_safe_low"], th["T_safe_high"]
-    prev = rng.integers(-2, 3, k)
-    if rule == "safety_high":
-        T = shi + rng.integers(0, 101, k)
-    elif rule == "safety_low":
-        T = slo - rng.integers(0, 101, k)
-    elif rule == "upper_band":
-        T = rng.integers(hi + 1, np.maximum(shi, hi + 2))  # margin = band + 0.1: no upper_band state
-    elif rule == "lower_band":
-        T = rng.integers(np.minimum(slo + 1, lo - 1), lo)
-    else:
-        T = rng.integers(lo, hi + 1)
-        if rule == "latch_heat":
-            prev = rng.integers(1, 3, k)
-        elif rule == "latch_cool":
-            prev = -rng.integers(1, 3, k)
-        else:
-            prev = np.zeros(k, dtype=np.int64)
-    return T, prev
+    """Temperatures (tenths) and a_prev that make `rule` fire, spread over its whole region, from the table's rules:
+    a rule `T >= X` (or `T <= X`) with no earlier rule on its side puts T up to 10 degC past X; a rule `T > X` (or
+    `T < X`) puts T between X and the threshold of the earlier rule on its side; a closing rule over the previous
+    action puts T inside the innermost thresholds and draws a previous action that makes it fire."""
+    from .ruletable.engine import condition_holds
+    from .ruletable.text import prev_tail
+
+    k = len(next(iter(th.values())))
+    i = RULES.index(rule)
+    values = sorted(TABLE.action_values, key=lambda v: (abs(v), v))
+    prev = np.asarray(sorted(values))[rng.integers(0, len(values), k)]
+    reading = TABLE.readings[0].name
+    sides = [(r.when[1], r.when[3][1]) for r in TABLE.rules[:prev_tail(TABLE)]]  # (op, threshold) in order
+    if i < len(sides):
+        op, x = sides[i]
+        up = op in (">", ">=")
+        earlier = [t for o, t in sides[:i] if (o in (">", ">=")) == up]
+        if not earlier:
+            d = rng.integers(0, 101, k)
+            return (th[x] + d if up else th[x] - d), prev
+        y = th[earlier[-1]]
+        if up:
+            return rng.integers(th[x] + 1, np.maximum(y, th[x] + 2)), prev  # y = x + 0.1: no state of this rule
+        return rng.integers(np.minimum(y + 1, th[x] - 1), th[x]), prev
+    inner_hi = th[[t for o, t in sides if o in (">", ">=")][-1]]
+    inner_lo = th[[t for o, t in sides if o in ("<", "<=")][-1]]
+    T = rng.integers(inner_lo, inner_hi + 1)
+    r = TABLE.rules[i]
+    fits = [v for v in values
+            if r.when is None or bool(condition_holds(TABLE, r.when, {reading: 0, "a_prev": np.int64(v)}))]
+    if r.when is None:  # the default: a previous action no closing rule before it takes
+        fits = [v for v in values if not any(bool(condition_holds(TABLE, q.when, {reading: 0, "a_prev": np.int64(v)}))
+                                             for q in TABLE.rules[prev_tail(TABLE):-1])]
+    if len(fits) == 1:
+        return T, np.full(k, fits[0], dtype=np.int64)
+    return T, np.asarray(fits)[rng.integers(0, len(fits), k)]
 
 
 def states_to_columns(arr: dict[str, np.ndarray], units: list[str], style: str, seed: int,

@@ -168,8 +168,8 @@ def run_table_eval(cfg: Any) -> Path:
     """The eval stage for a rule table with its own plant (cfg: stages.evaluate.EvalConfig)."""
     from .agents import ActionAgent, TransformersBackend
     from .artifacts import atomic_dir, input_identity, is_fresh, write_json_atomic, write_jsonl_atomic, write_manifest
+    from .controllers import controller_names
     from .ruletable import table_named
-    from .stages.evaluate import controller_names
 
     table = table_named(cfg.rules)
     out = Path(cfg.out)

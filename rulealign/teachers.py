@@ -270,13 +270,10 @@ def make_teacher(kind: str, style: str = "digits", api: Any = None, table: Any =
     """`api`: an `api_teacher.APITeacherConfig` (kind 'api'; its defaults when None). `table`: the rule table."""
     if kind == "rule":
         return RuleTeacher(style=style, table=table)
-    if table is not None and table is not TABLE:
-        raise ValueError(f"teacher=api asks in the words of the default rule table; for rule table {table.name} "
-                         "allowed: teacher=rule")
     if kind == "api":
         from .api_teacher import APITeacher, APITeacherConfig
 
-        return APITeacher(api or APITeacherConfig())
+        return APITeacher(api or APITeacherConfig(), table=table)
     raise ValueError(f"teacher={kind!r}; allowed: ['rule', 'api']")
 
 

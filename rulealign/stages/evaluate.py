@@ -8,7 +8,6 @@ reference on the same scenarios, and a summary computed from those records.
 from __future__ import annotations
 
 import logging
-import re
 import time
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -17,6 +16,7 @@ from typing import Any
 import numpy as np
 
 from ..artifacts import atomic_dir, file_digest, input_identity, is_fresh, write_json_atomic, write_manifest
+from ..controllers import controller_name, controller_names  # noqa: F401  (the eval stage's names)
 from ..controllers import make_agent as _make_agent
 from ..loop import LoopConfig, run_closed_loops
 from ..metrics import in_range_of_rollout, summarize
@@ -145,31 +145,6 @@ class EvalConfig:
             raise ValueError(f"tclab_episodes={self.tclab_episodes}, tclab_steps={self.tclab_steps}; allowed: "
                              "integers >= 1")
         tclab_protocol.plant(self)  # validates the heater map and sample time
-
-
-def controller_name(spec: str) -> str:
-    if spec == "hrbc":
-        return "hrbc"
-    if spec.startswith(("openai:", "vllm:")):
-        kind, rest = spec.split(":", 1)
-        return f"{kind}-" + re.sub(r"[^A-Za-z0-9._-]", "_", Path(rest).name if kind == "vllm" else rest)
-    return re.sub(r"[^A-Za-z0-9._-]", "_", Path(spec).name or "model")
-
-
-def controller_names(controllers: list[str]) -> dict[str, str]:
-    """Each controller's output folder name: its folder's name, or, where two controllers' folders share a name
-    (a/grpo, b/grpo), the parent's name before it (a-grpo, b-grpo), so no run replaces another's records."""
-    specs = list(dict.fromkeys(c.partition("@")[0] for c in controllers))
-    names = {s: controller_name(s) for s in specs}
-    for n in {n for n in names.values() if list(names.values()).count(n) > 1}:
-        for s in [s for s in specs if names[s] == n]:
-            parent = re.sub(r"[^A-Za-z0-9._-]", "_", Path(s.split(":", 1)[-1]).resolve().parent.name)
-            names[s] = f"{parent}-{n}"
-    dup = sorted({n for n in names.values() if list(names.values()).count(n) > 1})
-    if dup:
-        raise ValueError(f"controllers: two controllers would write to the same folder {dup[0]!r}; allowed: "
-                         "controllers whose folder names (or parent-folder names) differ")
-    return names
 
 
 # EvalConfig fields that cannot change a run's records: where they go, whether finished runs are redone, which
