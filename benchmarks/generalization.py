@@ -12,6 +12,7 @@ any a_prev, and a unit of 1-3 random ASCII letters outside the training pool. Th
 decision are saved under --out.
 
     python -m benchmarks.generalization --model runs/tiny-cpu/sft runs/tiny-cpu/grpo
+    python -m benchmarks.generalization --rules tank --model runs/tiny-cpu-tank/grpo   # another table's families
 """
 
 from __future__ import annotations
@@ -63,13 +64,16 @@ def uniform_states(n: int, seed: int) -> list[dict]:
 
 def main() -> None:
     from rulealign.cli import main as cli
+    from rulealign.ruletable import default_table, table_named
     from rulealign.states import FAMILIES
 
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--rules", default="thermal", help="the rule table (another one: its own families, "
+                                                       "rulealign.table_states.families)")
     ap.add_argument("--model", nargs="+", default=["runs/tiny-cpu/grpo"])
     ap.add_argument("--out", default="runs/generalization")
     ap.add_argument("--n", type=int, default=1000, help="states per family")
-    ap.add_argument("--families", nargs="+", default=list(FAMILIES))
+    ap.add_argument("--families", nargs="+", default=None, help="default: every family of the table")
     ap.add_argument("--fresh", type=int, default=None, help="draw the families anew with this root seed")
     ap.add_argument("--states", nargs="*", default=[], help="extra JSONL state files, each scored as a family")
     ap.add_argument("--uniform", type=int, default=0, help="add N states of the plain uniform generator")
@@ -78,7 +82,20 @@ def main() -> None:
     args = ap.parse_args()
     out = Path(args.out)
     out.mkdir(parents=True, exist_ok=True)
-    sets = {f: family_states(f, args.n, args.fresh) for f in args.families}
+    table = table_named(args.rules)
+    fields = STATE_FIELDS
+    if table is default_table():
+        sets = {f: family_states(f, args.n, args.fresh) for f in args.families or list(FAMILIES)}
+    else:
+        from rulealign.heldout import family_rows
+        from rulealign.ruletable.rows import prompt_keys
+        from rulealign.table_states import families
+
+        fields = prompt_keys(table)
+        sets = {f: family_rows(f, args.n, 7 if args.fresh is None else args.fresh, table)
+                for f in args.families or list(families(table))}
+    if args.uniform and table is not default_table():
+        raise SystemExit(f"--uniform is the thermal table's plain generator; rule table {table.name}: leave it out")
     if args.uniform:
         sets["uniform_any_spec"] = uniform_states(args.uniform, args.uniform_seed)
     for p in args.states:
@@ -86,12 +103,12 @@ def main() -> None:
     results = []
     for name, rows in sets.items():
         inp = out / f"{name}.jsonl"
-        inp.write_text("".join(json.dumps({k: r[k] for k in STATE_FIELDS if k in r}) + "\n" for r in rows))
+        inp.write_text("".join(json.dumps({k: r[k] for k in fields if k in r}) + "\n" for r in rows))
         for model in args.model:
             dec = out / f"{name}__{Path(model).name}.jsonl"
             t0 = time.perf_counter()
             cli(["act", "--model", model, "--input", str(inp), "--output", str(dec), "--overwrite", "true",
-                 "--batch_size", str(args.batch_size)])
+                 "--batch_size", str(args.batch_size), "--rules", args.rules])
             recs = [json.loads(x) for x in dec.read_text().splitlines() if x.strip()]
             results.append({"family": name, "model": model, "n": len(recs),
                             "accuracy": sum(r["agent_action"] == r["expert_action"] for r in recs) / len(recs),

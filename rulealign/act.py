@@ -21,6 +21,8 @@ THRESHOLDS = ("T_low", "T_high", "T_safe_low", "T_safe_high")
 @dataclass
 class ActConfig:
     model: str = field(default="runs/tiny-cpu/grpo", metadata={"help": "Checkpoint folder or hub name."})
+    rules: str = field(default="thermal", metadata={"help": "The rule table the agent follows (a file or a shipped "
+                                                            "name); its states' fields are the table's."})
     input: str = field(default="states.jsonl", metadata={"help": "One JSON state per line."})
     output: str = field(default="actions.jsonl", metadata={"help": "One JSON decision per line."})
     batch_size: int = field(default=256, metadata={"help": "States per generate call."})
@@ -104,7 +106,39 @@ def normalize_state(rec: Any, where: str, band: float = 2.0, safety_margin: floa
     return out
 
 
-def read_states(path: str | Path, band: float = 2.0, safety_margin: float = 5.0) -> list[dict[str, Any]]:
+def normalize_table_state(table: Any, rec: Any, where: str) -> dict[str, Any]:
+    """A state line of a rule table -> its fields: every reading, and every threshold or else every param (the
+    thresholds are then derived), a_prev (an action's value, default the table's start) and the unit symbol."""
+    from .ruletable.engine import params_scaled, thresholds
+
+    if not isinstance(rec, dict):
+        raise ValueError(f"{where}: expected a JSON object, got {type(rec).__name__}")
+    out: dict[str, Any] = {q.name: _number(rec, q.name, where) for q in table.readings}
+    thr = [t.name for t in table.thresholds]
+    params = [p.name for p in table.params]
+    if all(k in rec for k in thr):
+        out.update({k: _number(rec, k, where) for k in thr})
+    elif params and all(k in rec for k in params):
+        th = thresholds(table, params_scaled(table, {k: _number(rec, k, where) for k in params}))
+        out.update({t.name: int(th[t.name]) / t.scale for t in table.thresholds})
+    else:
+        raise ValueError(f"{where}: give either all of the thresholds {thr} or all of the params {params} "
+                         f"(rule table {table.name})")
+    a_prev = rec.get("a_prev", table.value_of_action(table.start))
+    if isinstance(a_prev, bool) or a_prev not in table.action_values:
+        raise ValueError(f"{where}: field 'a_prev'={a_prev!r}; allowed: the action values "
+                         f"{sorted(table.action_values)} of rule table {table.name}")
+    out["a_prev"] = int(a_prev)
+    if table.unit is not None:
+        try:
+            out["unit"] = validate_unit(rec.get("unit", table.unit))
+        except SpecError as e:
+            raise ValueError(f"{where}: {e}") from None
+    return out
+
+
+def read_states(path: str | Path, band: float = 2.0, safety_margin: float = 5.0,
+                table: Any = None) -> list[dict[str, Any]]:
     rows = []
     if not Path(path).is_file():
         raise FileNotFoundError(f"input={str(path)!r}: no such file (one JSON state per line)")
@@ -119,7 +153,8 @@ def read_states(path: str | Path, band: float = 2.0, safety_margin: float = 5.0)
             rec = json.loads(line)
         except json.JSONDecodeError as e:
             raise ValueError(f"{path}:{i}: not valid JSON ({e.msg})") from None
-        rows.append(normalize_state(rec, f"{path}:{i}", band, safety_margin))
+        rows.append(normalize_state(rec, f"{path}:{i}", band, safety_margin) if table is None
+                    else normalize_table_state(table, rec, f"{path}:{i}"))
     if not rows:
         raise ValueError(f"{path}: no states (one JSON object per line, e.g. "
                          '{"T": 24.1, "T_set": 25.0, "a_prev": 0})')
@@ -128,19 +163,21 @@ def read_states(path: str | Path, band: float = 2.0, safety_margin: float = 5.0)
 
 def run_act(cfg: ActConfig) -> Path:
     from .agents import ActionAgent, TransformersBackend
-    from .states import expert_of, state_of
+    from .ruletable import default_table, table_named
+    from .ruletable.rows import expert_of
 
-    rows = read_states(cfg.input, cfg.band, cfg.safety_margin)
+    table = table_named(cfg.rules)
+    rows = read_states(cfg.input, cfg.band, cfg.safety_margin, None if table is default_table() else table)
     backend = TransformersBackend.from_path(cfg.model, cfg.device, max_new_tokens=cfg.max_new_tokens,
                                             batch_size=cfg.batch_size)
-    agent = ActionAgent(backend, cfg.prompt_style, strict=cfg.strict)
+    agent = ActionAgent(backend, cfg.prompt_style, strict=cfg.strict, table=table)
     decisions = agent.act(rows, do_sample=False)
     from .artifacts import write_jsonl_atomic
 
     out = Path(cfg.output)
     records = []
     for r, d in zip(rows, decisions):
-        expert, rule = expert_of(state_of(r))
+        expert, rule = expert_of(table, r)
         records.append({**r, "completion": d.completion, "agent_action": d.action, "tokens": d.tokens,
                         "latency_s": round(d.latency_s, 5), "batch_size": cfg.batch_size,
                         "expert_action": expert, "rule": rule})

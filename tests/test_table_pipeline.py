@@ -233,3 +233,21 @@ def test_the_readme_format_example_is_a_valid_table_that_goes_through_the_first_
     assert "keep_pumping" in t.rule_names
     build_states(StatesConfig(rules=str(p), out=str(tmp_path / "states"), n=1000, n_test=100))
     build_traces(TracesConfig(rules=str(p), states=str(tmp_path / "states"), out=str(tmp_path / "traces"), n=300))
+
+
+def test_act_reads_a_table_state_by_its_thresholds_or_its_params_and_names_bad_fields():
+    from rulealign.act import normalize_table_state
+    from rulealign.ruletable.engine import params_scaled, thresholds
+
+    p = {"L_set": 50.0, "band": 3.0, "alarm_gap": 10.0, "reset_drop": 4.0, "dry_gap": 8.0}
+    by_params = normalize_table_state(TANK, {"L": 61.0, **p, "a_prev": -1}, "x:1")
+    th = thresholds(TANK, params_scaled(TANK, p))
+    assert by_params["L_alarm"] == th["L_alarm"] / 10 == 63.0 and by_params["L_reset"] == 59.0
+    assert expert_of(TANK, by_params)[1] == "alarm_held"
+    assert normalize_table_state(TANK, {"L": 61.0, **{k: by_params[k] for k in th}}, "x:2")["a_prev"] == 0
+    with pytest.raises(ValueError, match=r"x:3: field 'a_prev'=7; allowed: the action values \[-1, 0, 1, 2, 3\]"):
+        normalize_table_state(TANK, {"L": 61.0, **p, "a_prev": 7}, "x:3")
+    with pytest.raises(ValueError, match="x:4: give either all of the thresholds"):
+        normalize_table_state(TANK, {"L": 61.0, "L_set": 50.0}, "x:4")
+    with pytest.raises(ValueError, match="x:5: field 'L'"):
+        normalize_table_state(TANK, {"L": "high", **p}, "x:5")
