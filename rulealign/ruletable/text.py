@@ -41,7 +41,7 @@ def action_texts(table: RuleTable, unit: str | None = None) -> list[str]:
 
 def parse_action_text(table: RuleTable, s: Any, unit: str | None = None) -> int | None:
     """An answer's action value; anything that is not exactly one action's text (in `unit`) -> None."""
-    u = unit or table.unit or ""
+    u = (table.unit if unit is None else unit) or ""
     if not isinstance(s, str) or (table.unit is not None and not _UNIT_OK.match(u)):
         return None
     s = s.strip(WHITESPACE)
