@@ -251,3 +251,11 @@ def test_act_reads_a_table_state_by_its_thresholds_or_its_params_and_names_bad_f
         normalize_table_state(TANK, {"L": 61.0, "L_set": 50.0}, "x:4")
     with pytest.raises(ValueError, match="x:5: field 'L'"):
         normalize_table_state(TANK, {"L": "high", **p}, "x:5")
+
+
+def test_end_fraction_puts_readings_at_the_ends_of_their_ranges():
+    plain = split_states(TANK, 20_000, 7, "train", end_fraction=0.0)
+    ends = split_states(TANK, 20_000, 7, "train", end_fraction=0.1)
+    at_top = lambda s: float(((s["L"] == 1000) & (s["source"] == 1)).mean())  # noqa: E731
+    assert at_top(plain) < 0.002 and at_top(ends) > 0.02
+    assert ends["L"].min() >= 0 and ends["L"].max() <= 1000

@@ -2,7 +2,7 @@
 rules: greenhouse
 states: runs/tiny-cpu-greenhouse/states
 out: runs/tiny-cpu-greenhouse/traces
-n: 40000
+n: 60000
 teacher: rule
 reasoning_style: digits
 seed: 7

@@ -22,9 +22,9 @@ gradient_accumulation_steps: 4
 train_sampling_strategy: batch_rebalance
 learning_rate: 2.0e-3
 lr_scheduler_type: cosine
-warmup_steps: 60
+warmup_steps: 100
 weight_decay: 0.01
-max_steps: 700
+max_steps: 1000
 logging_steps: 25
 save_strategy: steps
 save_steps: 300

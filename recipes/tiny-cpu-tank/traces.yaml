@@ -2,7 +2,7 @@
 rules: tank
 states: runs/tiny-cpu-tank/states
 out: runs/tiny-cpu-tank/traces
-n: 40000
+n: 60000
 teacher: rule
 reasoning_style: digits
 seed: 7

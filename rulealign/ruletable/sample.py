@@ -86,8 +86,10 @@ def reading_pairs(table: RuleTable) -> dict[str, list[str]]:
 
 
 def _readings(table: RuleTable, n: int, rng: np.random.Generator, s: dict[str, np.ndarray], near_fraction: float,
-              far_fraction: float, reading_ranges: dict[str, tuple[float, float]]) -> None:
-    """Fill each reading of s: near one of its thresholds, far (anywhere in range), else around its thresholds."""
+              far_fraction: float, reading_ranges: dict[str, tuple[float, float]], end_fraction: float = 0.0) -> None:
+    """Fill each reading of s: near one of its thresholds, far (anywhere in range), at an end of its range
+    (end_fraction: the end itself or within ten steps of it, where a reading can have one digit more), else
+    around its thresholds."""
     pairs = reading_pairs(table)
     for q in table.readings:
         lo_d, hi_d = reading_ranges.get(q.name, q.range)
@@ -111,18 +113,24 @@ def _readings(table: RuleTable, n: int, rng: np.random.Generator, s: dict[str, n
             v = rng.integers(lo, hi + 1, n)
         far = (rng.random(n) < far_fraction) | (v < lo) | (v > hi)  # outside the range: anywhere in it instead
         v[far] = rng.integers(lo, hi + 1, int(far.sum()))
+        if end_fraction:
+            end = rng.random(n) < end_fraction
+            k = int(end.sum())
+            step = np.where(rng.random(k) < 0.5, 0, rng.integers(1, 11, k))
+            v[end] = np.where(rng.random(k) < 0.5, lo + step, hi - step).clip(lo, hi)
         s[q.name] = v
 
 
 def sample_states(table: RuleTable, n: int, rng: np.random.Generator,
                   params: dict[str, tuple[float, float]] | None = None,
                   readings: dict[str, tuple[float, float]] | None = None, near_fraction: float = 0.35,
-                  rule_fraction: float = 0.4, far_fraction: float = 0.05) -> dict[str, np.ndarray]:
+                  rule_fraction: float = 0.4, far_fraction: float = 0.05,
+                  end_fraction: float = 0.0) -> dict[str, np.ndarray]:
     """n labelled states: params over their ranges (narrowed by `params`), a_prev uniform over the actions, readings
     (within `readings` where given, else their declared ranges) near a threshold (near_fraction), anywhere in range
-    (far_fraction) or around the thresholds; rule_fraction of the rows are redrawn until a rule drawn uniformly
-    fires, so rare rules (latches, defaults) are covered. Keys: params, readings, thresholds, a_prev,
-    expert_action, rule (index into table.rules)."""
+    (far_fraction), at either end of the range (end_fraction) or around the thresholds; rule_fraction of the rows
+    are redrawn until a rule drawn uniformly fires, so rare rules (latches, defaults) are covered. Keys: params,
+    readings, thresholds, a_prev, expert_action, rule (index into table.rules)."""
     readings = readings or {}
     for k in readings:
         if k not in {q.name for q in table.readings}:
@@ -130,7 +138,7 @@ def sample_states(table: RuleTable, n: int, rng: np.random.Generator,
     s: dict[str, np.ndarray] = sample_params(table, n, rng, params)
     s.update(thresholds(table, s))
     s["a_prev"] = np.asarray(table.action_values, dtype=np.int64)[rng.integers(0, len(table.actions), n)]
-    _readings(table, n, rng, s, near_fraction, far_fraction, readings)
+    _readings(table, n, rng, s, near_fraction, far_fraction, readings, end_fraction)
     placed = np.flatnonzero(rng.random(n) < rule_fraction)
     want = rng.integers(0, len(table.rules), len(placed))
     for _ in range(MAX_REJECTION_ROUNDS):
@@ -145,7 +153,7 @@ def sample_states(table: RuleTable, n: int, rng: np.random.Generator,
         fresh.update(sample_params(table, len(placed), rng, params))
         fresh.update(thresholds(table, fresh))
         fresh["a_prev"] = np.asarray(table.action_values)[rng.integers(0, len(table.actions), len(placed))]
-        _readings(table, len(placed), rng, fresh, near_fraction, far_fraction, readings)
+        _readings(table, len(placed), rng, fresh, near_fraction, far_fraction, readings, end_fraction)
         for k, v in fresh.items():
             s[k][placed] = v
     s["expert_action"], s["rule"] = label(table, s)

@@ -44,6 +44,9 @@ class StatesConfig:
     scenario_kinds: list[str] = field(default_factory=lambda: ["paper", "feasible", "hard"], metadata={
         "help": "Scenario generators whose HRBC trajectories give the rows (hard: setpoints near the ambient limits, "
                 "so negative limits are covered)."})
+    end_fraction: float = field(default=0.0, metadata={
+        "help": "Tables with a linear plant: the share of sampled rows whose readings sit at an end of their declared "
+                "range (the end itself or within ten steps of it: 100.0 has a digit more than 99.9)."})
     trajectory_fraction: float = field(default=0.3, metadata={
         "help": "Tables with a linear plant: the share of rows from the plant's expert rollouts (the rest are "
                 "sampled over the declared ranges)."})
@@ -77,7 +80,7 @@ class StatesConfig:
         if not 0.0 <= self.min_rule_share <= 1.0 / len(RULES):
             raise ValueError(f"min_rule_share={self.min_rule_share!r}; allowed: a number in [0, 1/7]")
         for name in ("threshold_fraction", "on_threshold_share", "perturb_prev", "spec_fraction", "far_fraction",
-                     "pool_unit_share", "trajectory_fraction"):
+                     "pool_unit_share", "trajectory_fraction", "end_fraction"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"{name}={v!r}; allowed: a number in [0, 1]")
@@ -120,7 +123,8 @@ def _build_table_states(cfg: StatesConfig, out: Path) -> None:
     for split, n in (("train", cfg.n), ("test", cfg.n_test)):
         if n == 0:
             continue
-        s = split_states(table, n, cfg.seed, split, cfg.trajectory_fraction, cfg.far_fraction, cfg.perturb_prev)
+        s = split_states(table, n, cfg.seed, split, cfg.trajectory_fraction, cfg.far_fraction, cfg.perturb_prev,
+                         cfg.end_fraction)
         units = None
         if table.unit is not None:
             units = draw_units(n, cfg.seed + (split == "test"), cfg.units if cfg.units != ["Q"] else [table.unit],
