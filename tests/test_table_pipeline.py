@@ -257,5 +257,5 @@ def test_end_fraction_puts_readings_at_the_ends_of_their_ranges():
     plain = split_states(TANK, 20_000, 7, "train", end_fraction=0.0)
     ends = split_states(TANK, 20_000, 7, "train", end_fraction=0.1)
     at_top = lambda s: float(((s["L"] == 1000) & (s["source"] == 1)).mean())  # noqa: E731
-    assert at_top(plain) < 0.002 and at_top(ends) > 0.02
+    assert at_top(plain) < 0.002 and at_top(ends) > 0.01  # 0.1 x (top half) x (the end itself half) of 70 %
     assert ends["L"].min() >= 0 and ends["L"].max() <= 1000
