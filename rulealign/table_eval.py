@@ -3,8 +3,9 @@
 Two protocols, each a folder of per-step records (`records.jsonl`) and the metrics computed from them:
 - `closed_loop` (protocol (i)'s analogue): episodes of the table's plant, every step Algorithm 1: the agent's
   greedy answer, checked by the rules (the validator); a wrong one is retried up to n_max - 1 times with the rule
-  teacher's hint ("Wait..." for the rule that decides), and after n_max wrong answers the expert's action is
-  executed (the fallback). HRBC, on the same episodes and noise, gives the in-range rate beside it.
+  teacher's hint ("Wait..." for the rule that decides; sampled at retry_temperature when it is > 0), and after
+  n_max wrong answers the expert's action is executed (the fallback). HRBC, on the same episodes and noise, gives
+  the in-range rate beside it.
 - `generalization`: greedy first answers on the held-out families of the table's declared ranges
   (rulealign.table_states.families), per family: accuracy and the share of parsable answers.
 """
@@ -36,8 +37,11 @@ def _rows(table: Any, s: dict[str, np.ndarray], units: list[str | None]) -> list
 
 
 def decide(table: Any, agent: Any, rows: list[dict[str, Any]], expert: np.ndarray, rule_idx: np.ndarray,
-           n_max: int, hints: bool = True) -> list[dict[str, Any]]:
-    """Algorithm 1 for a batch of states: attempts until the rules accept an answer or n_max are spent."""
+           n_max: int, hints: bool = True, retry_temperature: float = 0.0, seed: int = 0) -> list[dict[str, Any]]:
+    """Algorithm 1 for a batch of states: attempts until the rules accept an answer or n_max are spent. Retries
+    carry the hint and, with retry_temperature > 0, are sampled at that temperature (a greedy retry of an agent
+    that reads past the hint repeats its first answer)."""
+    from .loop import _sampling_temperature
     from .ruletable.text import rule_hint, rule_of_action
 
     n = len(rows)
@@ -53,7 +57,10 @@ def decide(table: Any, agent: Any, rows: list[dict[str, Any]], expert: np.ndarra
                 last = res[i]["attempts"][-1]["action"]
                 hint_list.append(rule_hint(table, table.rules[int(rule_idx[i])].name, rule_of_action(table, last),
                                            attempt - 1))
-        dec = agent.act([rows[i] for i in todo], hints=hint_list, do_sample=False)
+        sample = bool(attempt) and retry_temperature > 0
+        with _sampling_temperature(agent, retry_temperature if sample else 0.0):
+            dec = agent.act([rows[i] for i in todo], hints=hint_list, do_sample=sample,
+                            seed=seed + attempt if sample else None)
         left = []
         for j, (i, d) in enumerate(zip(todo, dec)):
             ok = d.action is not None and d.action == int(expert[i])
@@ -70,7 +77,7 @@ def decide(table: Any, agent: Any, rows: list[dict[str, Any]], expert: np.ndarra
 
 
 def closed_loop(table: Any, agent: Any, episodes: int, steps: int | None, seed: int, n_max: int,
-                progress: bool = True) -> list[dict[str, Any]]:
+                progress: bool = True, retry_temperature: float = 0.0) -> list[dict[str, Any]]:
     """Per-step records of `episodes` episodes of the table's plant under Algorithm 1 (agent None: HRBC)."""
     from .plants.table import in_range, linear_plant, sample_episodes, shown, step
     from .ruletable.engine import label, thresholds
@@ -99,7 +106,8 @@ def closed_loop(table: Any, agent: Any, episodes: int, steps: int | None, seed: 
             results = [{"attempts": [{"action": int(a), "completion": None, "tokens": 0, "hint": None,
                                       "latency_s": 0.0}], "accepted": True} for a in expert]
         else:
-            results = decide(table, agent, rows, expert, idx, n_max)
+            results = decide(table, agent, rows, expert, idx, n_max, retry_temperature=retry_temperature,
+                             seed=seed * 100_003 + t * 7)
         executed = np.array([r["attempts"][-1]["action"] if r["accepted"] else int(e)
                              for r, e in zip(results, expert)], dtype=np.int64)
         for e in range(episodes):
@@ -190,7 +198,8 @@ def run_table_eval(cfg: Any) -> Path:
             folder = out / names[spec] / proto
             key = {"controller": spec, "run": proto, "inputs": input_identity(spec if spec != "hrbc" else None),
                    "cfg": {"rules": cfg.rules, "episodes": cfg.episodes, "steps": cfg.steps, "seed": cfg.seed,
-                           "n_max": cfg.n_max, "families": list(cfg.families), "family_n": cfg.family_n,
+                           "n_max": cfg.n_max, "retry_temperature": cfg.retry_temperature,
+                           "families": list(cfg.families), "family_n": cfg.family_n,
                            "prompt_style": cfg.prompt_style, "max_new_tokens": cfg.max_new_tokens}}
             if not cfg.overwrite and is_fresh(folder, key):
                 logger.info("evaluate: %s/%s is up to date, skipping", names[spec], proto)
@@ -206,7 +215,8 @@ def run_table_eval(cfg: Any) -> Path:
                                                         batch_size=cfg.batch_size)
                 agent = ActionAgent(backend, cfg.prompt_style, table=table, decision_cache=cfg.decision_cache)
             if proto == "closed_loop":
-                recs = closed_loop(table, agent, cfg.episodes, cfg.steps, cfg.seed, cfg.n_max)
+                recs = closed_loop(table, agent, cfg.episodes, cfg.steps, cfg.seed, cfg.n_max,
+                                   retry_temperature=cfg.retry_temperature)
             else:
                 recs = generalization(table, agent, list(cfg.families), cfg.family_n, saved)
             m = metrics(recs, table)

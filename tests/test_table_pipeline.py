@@ -259,3 +259,23 @@ def test_end_fraction_puts_readings_at_the_ends_of_their_ranges():
     at_top = lambda s: float(((s["L"] == 1000) & (s["source"] == 1)).mean())  # noqa: E731
     assert at_top(plain) < 0.002 and at_top(ends) > 0.01  # 0.1 x (top half) x (the end itself half) of 70 %
     assert ends["L"].min() >= 0 and ends["L"].max() <= 1000
+
+
+def test_sampled_retries_are_asked_at_the_retry_temperature():
+    from rulealign.table_eval import closed_loop
+
+    class Sampler(_Agent):
+        def __init__(self, table):
+            super().__init__(table, wrong_first={"low", "high"})
+            self.backend = type("B", (), {"temperature": 0.3})()
+            self.calls = []
+
+        def act(self, rows, hints=None, do_sample=None, seed=None):
+            self.calls.append((bool(do_sample), self.backend.temperature, hints is not None))
+            return super().act(rows, hints, do_sample, seed)
+
+    agent = Sampler(TANK)
+    closed_loop(TANK, agent, 4, 30, 7, 3, progress=False, retry_temperature=1.0)
+    assert {c for c in agent.calls if c[2]} == {(True, 1.0, True)}  # every retry: hinted, sampled at 1.0
+    assert {c for c in agent.calls if not c[2]} == {(False, 0.3, False)}  # first answers greedy
+    assert agent.backend.temperature == 0.3

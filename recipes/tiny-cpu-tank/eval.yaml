@@ -7,5 +7,7 @@ episodes: 40
 steps: 150
 seed: 7
 n_max: 3
+# retries carry the rule teacher's hint and are sampled: a greedy retry repeats a near-threshold miscopy
+retry_temperature: 1.0
 family_n: 300
 batch_size: 512
