@@ -174,9 +174,8 @@ def metrics(records: list[dict[str, Any]], table: Any) -> dict[str, Any]:
 
 def run_table_eval(cfg: Any) -> Path:
     """The eval stage for a rule table with its own plant (cfg: stages.evaluate.EvalConfig)."""
-    from .agents import ActionAgent, TransformersBackend
     from .artifacts import atomic_dir, input_identity, is_fresh, write_json_atomic, write_jsonl_atomic, write_manifest
-    from .controllers import controller_names
+    from .controllers import controller_names, make_agent
     from .ruletable import table_named
 
     table = table_named(cfg.rules)
@@ -201,6 +200,8 @@ def run_table_eval(cfg: Any) -> Path:
                            "n_max": cfg.n_max, "retry_temperature": cfg.retry_temperature,
                            "families": list(cfg.families), "family_n": cfg.family_n,
                            "prompt_style": cfg.prompt_style, "max_new_tokens": cfg.max_new_tokens}}
+            if spec.startswith("openai:"):  # what an API controller answers depends on where and how it is asked
+                key["cfg"].update(api_base_url=cfg.api_base_url, api_prompt_style=cfg.api_prompt_style)
             if not cfg.overwrite and is_fresh(folder, key):
                 logger.info("evaluate: %s/%s is up to date, skipping", names[spec], proto)
                 continue
@@ -210,15 +211,23 @@ def run_table_eval(cfg: Any) -> Path:
 
                 saved = saved_family_decisions(spec, list(cfg.families), cfg.family_n, cfg.prompt_style,
                                                cfg.max_new_tokens, table)
-            if spec != "hrbc" and agent is None and saved is None:
-                backend = TransformersBackend.from_path(spec, cfg.device, max_new_tokens=cfg.max_new_tokens,
-                                                        batch_size=cfg.batch_size)
-                agent = ActionAgent(backend, cfg.prompt_style, table=table, decision_cache=cfg.decision_cache)
+            if spec != "hrbc" and agent is None and saved is None:  # a checkpoint, vllm:<path> or openai:<model>
+                agent = make_agent(spec, device=cfg.device, max_new_tokens=cfg.max_new_tokens,
+                                   batch_size=cfg.batch_size, prompt_style=cfg.prompt_style,
+                                   api_prompt_style=cfg.api_prompt_style, api_base_url=cfg.api_base_url,
+                                   api_key_env=cfg.api_key_env, decision_cache=cfg.decision_cache, table=table)
             if proto == "closed_loop":
                 recs = closed_loop(table, agent, cfg.episodes, cfg.steps, cfg.seed, cfg.n_max,
                                    retry_temperature=cfg.retry_temperature)
             else:
                 recs = generalization(table, agent, list(cfg.families), cfg.family_n, saved)
+            from .agents import ControllerError, take_failures
+
+            failures = take_failures(agent)
+            if failures:  # an outage is a failed run, not a result
+                raise ControllerError(f"evaluate: {spec} could not answer {len(failures)} request(s) of {proto} "
+                                      f"(first: {failures[0]}); nothing was saved for it: fix the endpoint or key "
+                                      "(api_base_url, api_key_env) and rerun")
             m = metrics(recs, table)
             with atomic_dir(folder, "eval") as tmp:
                 write_jsonl_atomic(tmp / "records.jsonl", recs)

@@ -279,3 +279,36 @@ def test_sampled_retries_are_asked_at_the_retry_temperature():
     assert {c for c in agent.calls if c[2]} == {(True, 1.0, True)}  # every retry: hinted, sampled at 1.0
     assert {c for c in agent.calls if not c[2]} == {(False, 0.3, False)}  # first answers greedy
     assert agent.backend.temperature == 0.3
+
+
+def test_an_api_controller_is_asked_the_tables_rules_in_words_and_scored_on_its_families():
+    """Protocol (ii)'s path for any table: the `full` prompt states the table's rules; the answers parse."""
+    import re
+    from types import SimpleNamespace
+
+    from rulealign.agents import ActionAgent, OpenAIBackend
+    from rulealign.table_eval import generalization, metrics
+
+    seen = []
+
+    class Completions:
+        def create(self, model, messages, max_tokens, temperature):
+            seen.append(messages)
+            user = messages[-1]["content"]
+            vals = {k: float(v) for k, v in re.findall(r"(L\w*) = (-?\d+\.\d)", user)}
+            prev = re.search(r"previous action = ([A-Z0-9]+)", user).group(1)
+            row = {**vals, "a_prev": next(a.value for a in TANK.actions if a.text == prev)}
+            a, _ = expert_of(TANK, row)
+            text = f"<think>checked</think><answer>{TANK.action_of_value(a).text}</answer>"
+            return SimpleNamespace(choices=[SimpleNamespace(message=SimpleNamespace(content=text))],
+                                   usage=SimpleNamespace(completion_tokens=5))
+
+    client = SimpleNamespace(chat=SimpleNamespace(completions=Completions()))
+    agent = ActionAgent(OpenAIBackend("fake", client=client, max_concurrency=2), "full", table=TANK)
+    recs = generalization(TANK, agent, ["sampled", "past_limits"], 40)
+    system = seen[0][0]["content"]
+    assert "tank level controller" in system and "1. overflow: if L >= L_alarm, answer ALARM." in system
+    assert "2. alarm_held: if the previous action was ALARM and L >= L_reset" in system
+    assert "one of: ALARM, STOP, P1, P2, P3." in system
+    m = metrics(recs, TANK)
+    assert m["first_attempt_accuracy"] == 1.0 and m["per_family"]["past_limits"]["n"] == 40
