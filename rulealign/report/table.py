@@ -88,7 +88,6 @@ def plot_episode(runs: dict[str, dict[str, list[dict[str, Any]]]], table: Any, o
     recs = [r for r in runs[ctrl]["closed_loop"] if r["episode"] == 0]
     t = [r["t"] for r in recs]
     fig, axes = plt.subplots(len(table.readings) + 1, 1, figsize=(9, 2.4 * (len(table.readings) + 1)), sharex=True)
-    from ..plants.table import linear_plant
     from ..ruletable.sample import reading_pairs
 
     pairs = reading_pairs(table)
@@ -108,7 +107,6 @@ def plot_episode(runs: dict[str, dict[str, list[dict[str, Any]]]], table: Any, o
     axes[-1].set_yticks(range(len(values)), [names[v] for v in values])
     axes[-1].set_xlabel("step")
     axes[-1].legend(fontsize=7)
-    linear_plant(table)  # the plant the episode ran on (validated)
     fig.suptitle(f"{table.name}: episode 0 under {ctrl}")
     fig.tight_layout()
     p = out / "episode.png"
