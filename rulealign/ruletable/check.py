@@ -111,6 +111,8 @@ def main(argv: list[str]) -> int:
     if len(argv) < 2 or argv[0] != "check":
         print(usage, file=sys.stderr)
         return 2
+    import yaml
+
     rc = 0
     for path in argv[1:]:
         try:
@@ -118,12 +120,7 @@ def main(argv: list[str]) -> int:
         except (RuleTableError, FileNotFoundError, ValueError) as e:
             print(f"rulealign rules check: {e}", file=sys.stderr)
             rc = 2
-        except Exception as e:  # a YAML syntax error and the like: one line, not a traceback
-            import yaml
-
-            if isinstance(e, yaml.YAMLError):
-                print(f"rulealign rules check: {path}: invalid YAML: {' '.join(str(e).split())}", file=sys.stderr)
-                rc = 2
-            else:
-                raise
+        except yaml.YAMLError as e:  # one line, not a traceback
+            print(f"rulealign rules check: {path}: invalid YAML: {' '.join(str(e).split())}", file=sys.stderr)
+            rc = 2
     return rc
