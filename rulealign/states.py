@@ -210,7 +210,8 @@ def sample_spec_states(n: int, rng: np.random.Generator, spec_range: Any = None,
                        margin: tuple[float, float] | None = None, near_fraction: float = 0.35,
                        rule_fraction: float = 0.4, far_fraction: float = 0.05,
                        T_range: tuple[float, float] | None = None,
-                       past_limits: float | None = None) -> dict[str, np.ndarray]:
+                       past_limits: float | None = None, shift_fraction: float = 0.0,
+                       digit_strata: bool = False) -> dict[str, np.ndarray]:
     """Labelled states with a spec drawn per row (integer tenths), by default over the whole supported range.
 
     `T_set`, `band` and `margin` narrow the draw (margin is clipped to (band, margin_max]). Temperatures:
@@ -218,7 +219,12 @@ def sample_spec_states(n: int, rng: np.random.Generator, spec_range: Any = None,
     region (rules drawn uniformly, so latch and default are covered), far_fraction anywhere in the
     range's T, the rest uniform over the safety envelope widened by 30 degC; a_prev uniform in -2..2.
     `T_range` instead draws every temperature uniformly in that range; `past_limits` (degC) every temperature
-    uniformly from that far past a safety limit to the end of the range's T, on either side."""
+    uniformly from that far past a safety limit to the end of the range's T, on either side. `digit_strata` draws
+    T_set with its count of integer digits uniform (rulealign.ruletable.sample.digit_strata: setpoints of 100-120
+    degC a third of the rows, not 13 %); shift_fraction of the rows get a T with one integer digit fewer or more
+    than one of the thresholds (`digit_shifted`: T 14.1 against 109.7)."""
+    from .ruletable.sample import digit_shifted
+    from .ruletable.sample import digit_strata as strata
     from .spec import SUPPORTED_RANGE
 
     R = spec_range or SUPPORTED_RANGE
@@ -226,7 +232,7 @@ def sample_spec_states(n: int, rng: np.random.Generator, spec_range: Any = None,
     b_lo, b_hi = (int(x) for x in to_tenths(band or R.band))
     m_hi = int(to_tenths(R.margin_max))
     T_lo, T_hi = (int(x) for x in to_tenths(R.T))
-    s = rng.integers(s_lo, s_hi + 1, n)
+    s = strata(s_lo, s_hi, 10, n, rng) if digit_strata else rng.integers(s_lo, s_hi + 1, n)
     b = rng.integers(b_lo, b_hi + 1, n)
     if margin is None:
         m = b + 1 + (rng.random(n) * (m_hi - b)).astype(np.int64)
@@ -252,6 +258,11 @@ def sample_spec_states(n: int, rng: np.random.Generator, spec_range: Any = None,
         take = placed[r_pick == r_idx]
         if len(take):
             T[take], prev[take] = _place_for_rule(RULES[r_idx], {kk: v[take] for kk, v in th.items()}, rng)
+    if shift_fraction:
+        sh = np.flatnonzero(rng.random(n) < shift_fraction)
+        which = rng.integers(0, 4, len(sh))
+        T[sh] = digit_shifted(np.stack([th[name][sh] for name in THRESHOLD_KEYS])[which, np.arange(len(sh))],
+                              T_lo, T_hi, 10, rng)
     T = np.clip(T, T_lo, T_hi)
     if T_range is not None:
         lo_t, hi_t = (int(x) for x in to_tenths(T_range))
@@ -348,7 +359,7 @@ def family_states(name: str, n: int, seed: int = 7) -> dict[str, Any]:
 
 
 def mixed_states(n: int, seed: int, stream: str, spec_fraction: float = 0.0, far_fraction: float = 0.05,
-                 **grid: Any) -> dict[str, np.ndarray]:
+                 shift_fraction: float = 0.0, digit_strata: bool = False, **grid: Any) -> dict[str, np.ndarray]:
     """n labelled states: a share spec_fraction drawn over the whole supported range (`sample_spec_states`, with
     far_fraction of those anywhere in the range's T), the rest from the paper's grid (`sample_states` with the
     `grid` keyword arguments), shuffled together."""
@@ -358,7 +369,8 @@ def mixed_states(n: int, seed: int, stream: str, spec_fraction: float = 0.0, far
         parts.append(sample_states(n - n_spec, seed, stream, **grid))
     rng = np.random.default_rng([int(rng_for(seed, stream).integers(2**31)), 77])
     if n_spec:
-        parts.append(sample_spec_states(n_spec, rng, far_fraction=far_fraction))
+        parts.append(sample_spec_states(n_spec, rng, far_fraction=far_fraction, shift_fraction=shift_fraction,
+                                        digit_strata=digit_strata))
     keys = [k for k in parts[0] if all(k in p for p in parts)]
     order = rng.permutation(n) if len(parts) > 1 else np.arange(n)
     return {k: np.concatenate([p[k] for p in parts])[order] for k in keys}

@@ -312,3 +312,36 @@ def test_an_api_controller_is_asked_the_tables_rules_in_words_and_scored_on_its_
     assert "one of: ALARM, STOP, P1, P2, P3." in system
     m = metrics(recs, TANK)
     assert m["first_attempt_accuracy"] == 1.0 and m["per_family"]["past_limits"]["n"] == 40
+
+
+def test_shift_fraction_gives_readings_one_integer_digit_off_a_threshold():
+    from rulealign.ruletable.sample import _int_digits
+
+    plain = split_states(TANK, 20_000, 7, "train", trajectory_fraction=0.0)
+    shifted = split_states(TANK, 20_000, 7, "train", trajectory_fraction=0.0, shift_fraction=0.2)
+    one_digit = lambda s: float((_int_digits(s["L"], 10) == 1).mean())  # noqa: E731  level below 10.0 %
+    # the tank's thresholds are two-digit levels, so a shifted level is 0.0-9.9 (100.0, the range's top, is rare)
+    assert one_digit(shifted) > one_digit(plain) + 0.1
+    assert shifted["L"].min() >= 0 and shifted["L"].max() <= 1000
+    _, idx = label(TANK, {k: v for k, v in shifted.items() if k not in ("expert_action", "rule", "source")})
+    assert (idx == shifted["rule"]).all()  # labelled after the shift
+
+
+def test_digit_helpers_shift_and_stratify_integer_digits():
+    from rulealign.ruletable.sample import _int_digits, digit_shifted, digit_strata
+
+    rng = np.random.default_rng(0)
+    t = np.repeat(np.array([1097, 174, -49, 2500, 0]), 2000)  # tenths: 109.7, 17.4, -4.9, 250.0, 0.0
+    v = digit_shifted(t, -1000, 2500, 10, rng)
+    assert ((v >= -1000) & (v <= 2500)).all()
+    assert (np.abs(_int_digits(v, 10) - _int_digits(t, 10)) == 1).all()  # every one has a digit more or fewer
+    assert ((v < 0) == (t < 0)).all()  # the sign kept (0.0 counts as positive)
+    assert set(_int_digits(v[t == 174], 10)) == {1, 3}  # both ways where the range allows
+    assert set(_int_digits(v[t == 2500], 10)) == {2}  # 250.0: only fewer (no 4-digit values in range)
+    assert (digit_shifted(np.full(2000, 500), 0, 1000, 10, rng) == 1000).mean() < 0.05  # 50.0: 100.0 is rare
+    s = digit_strata(-300, 1200, 10, 30_000, rng)  # the thermal T_set range -30..120 degC
+    share = np.bincount(_int_digits(s, 10), minlength=4)[1:] / len(s)
+    assert np.allclose(share, 1 / 3, atol=0.02) and s.min() >= -300 and s.max() <= 1200
+    assert (s < 0).any() and (s >= 1000).any()
+    top = digit_strata(0, 1000, 10, 30_000, rng)  # 0..100: the one 3-digit value stays rare
+    assert (top == 1000).mean() < 0.01

@@ -11,3 +11,7 @@ spec_fraction: 0.75
 pool_unit_share: 0.7
 # of those, 20 % draw the temperature anywhere in the declared T range (-100-250 degC), so both ends are trained
 far_fraction: 0.2
+# 10 % of them get a temperature one integer digit off a threshold (14.1 against 109.7: the digit pairs' alignment
+# across sizes), and setpoints are drawn with 1, 2 and 3 integer digits a third each (100-120 degC is 13 % uniform)
+shift_fraction: 0.1
+digit_strata: true

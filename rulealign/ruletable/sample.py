@@ -18,26 +18,94 @@ from .schema import RuleTable
 MAX_REJECTION_ROUNDS = 200
 
 
-def _draw_box(q: Any, n: int, rng: np.random.Generator, lo: float | None = None, hi: float | None = None) -> np.ndarray:
+def _int_digits(v: np.ndarray, scale: int) -> np.ndarray:
+    """Integer digits of each |value| shown (0.4 -> 1, 17.4 -> 2, 109.7 -> 3) of integer counts at `scale`."""
+    a = np.abs(np.asarray(v, dtype=np.int64)) // scale
+    return np.where(a == 0, 1, np.floor(np.log10(np.maximum(a, 1))).astype(np.int64) + 1)
+
+
+def _magnitude_bounds(k: np.ndarray, sign: np.ndarray, scale: int, lo: Any, hi: Any) -> tuple[np.ndarray, np.ndarray]:
+    """Bounds (counts at `scale`) of the values of that sign with k integer digits, within [lo, hi]."""
+    k = np.maximum(k, 1)
+    m_lo = np.where(k == 1, 0, 10 ** (k - 1) * scale)
+    m_hi = 10 ** k * scale - 1
+    return (np.maximum(np.where(sign > 0, m_lo, -m_hi), lo), np.minimum(np.where(sign > 0, m_hi, -m_lo), hi))
+
+
+def digit_shifted(t: np.ndarray, lo: Any, hi: Any, scale: int, rng: np.random.Generator) -> np.ndarray:
+    """A value of the sign of each t with one integer digit fewer or more (uniform among those, within [lo, hi]):
+    T 11.0 or 14.1 against a limit of 109.7, T 174.0 against 17.4. Comparing them takes the digit pairs' alignment
+    (leading zeros included), which a tiny model trained on like-sized numbers miscopies. t where neither exists."""
+    t = np.asarray(t, dtype=np.int64)
+    n = len(t)
+    k = _int_digits(t, scale)
+    sign = np.where(t < 0, -1, 1)
+    lo_up, hi_up = _magnitude_bounds(k + 1, sign, scale, lo, hi)
+    lo_dn, hi_dn = _magnitude_bounds(k - 1, sign, scale, lo, hi)
+    # each way in proportion to its values, up to a tenth of the range (0..100: 100.0 alone stays rare)
+    tenth = 0.1 * (np.asarray(hi) - np.asarray(lo) + 1)
+    w_up = np.minimum(1.0, np.maximum(hi_up - lo_up + 1, 0) / tenth)
+    w_dn = np.where(k > 1, np.minimum(1.0, np.maximum(hi_dn - lo_dn + 1, 0) / tenth), 0.0)
+    up = rng.random(n) * np.maximum(w_up + w_dn, 1e-12) < w_up
+    a, b = np.where(up, lo_up, lo_dn), np.where(up, hi_up, hi_dn)
+    v = a + np.floor(rng.random(n) * np.maximum(b - a + 1, 1)).astype(np.int64)
+    return np.where(w_up + w_dn > 0, v, t)
+
+
+def digit_strata(lo: int, hi: int, scale: int, n: int, rng: np.random.Generator) -> np.ndarray:
+    """n values in [lo, hi] (counts at `scale`) whose count of integer digits is uniform over the counts the range
+    holds, each uniform within its count (either sign): -30..120 gives 1, 2 and 3 digits a third each, where a
+    uniform draw gives 3 digits 13 %. A count holding under a tenth of the range is drawn in proportion."""
+    top = int(_int_digits(np.array([max(abs(lo), abs(hi))]), scale)[0])
+    spans = []
+    for k in range(1, top + 1):
+        parts = []
+        for sign in (1, -1):
+            a, b = (int(x[0]) for x in _magnitude_bounds(np.array([k]), np.array([sign]), scale, lo, hi))
+            b = min(b, -1) if sign < 0 else b  # zero counts once, with the positive values
+            if a <= b:
+                parts.append((a, b))
+        if parts:
+            spans.append(parts)
+    # a count whose values are under a tenth of the range is drawn in proportion (0..100: 100.0 stays rare)
+    width = np.array([sum(b - a + 1 for a, b in parts) for parts in spans], dtype=np.float64)
+    weight = np.minimum(1.0, width / (0.1 * (hi - lo + 1)))
+    pick = rng.choice(len(spans), n, p=weight / weight.sum())
+    out = np.empty(n, dtype=np.int64)
+    for i, parts in enumerate(spans):
+        rows = np.flatnonzero(pick == i)
+        widths = np.array([b - a + 1 for a, b in parts], dtype=np.float64)
+        u = np.floor(rng.random(len(rows)) * widths.sum()).astype(np.int64)
+        edges = np.cumsum(widths).astype(np.int64)
+        j = np.searchsorted(edges, u, side="right")
+        starts = np.array([a for a, _ in parts]) - np.concatenate([[0], edges[:-1]])
+        out[rows] = u + starts[j]
+    return out
+
+
+def _draw_box(q: Any, n: int, rng: np.random.Generator, lo: float | None = None, hi: float | None = None,
+              strata: bool = False) -> np.ndarray:
     a, b = (q.range[0] if lo is None else lo), (q.range[1] if hi is None else hi)
-    return rng.integers(int(round(a * q.scale)), int(round(b * q.scale)) + 1, n)
+    a, b = int(round(a * q.scale)), int(round(b * q.scale))
+    return digit_strata(a, b, q.scale, n, rng) if strata else rng.integers(a, b + 1, n)
 
 
 def sample_params(table: RuleTable, n: int, rng: np.random.Generator,
-                  ranges: dict[str, tuple[float, float]] | None = None) -> dict[str, np.ndarray]:
-    """n spec parameter sets, uniform over the declared box (or `ranges`, per param) where every constraint holds."""
+                  ranges: dict[str, tuple[float, float]] | None = None, strata: bool = False) -> dict[str, np.ndarray]:
+    """n spec parameter sets, uniform over the declared box (or `ranges`, per param) where every constraint holds
+    (strata: each param's count of integer digits uniform, `digit_strata`)."""
     ranges = ranges or {}
     for k in ranges:
         if k not in {p.name for p in table.params}:
             raise ValueError(f"params range {k!r}; allowed: {[p.name for p in table.params]}")
-    out = {p.name: _draw_box(p, n, rng, *ranges.get(p.name, (None, None))) for p in table.params}
+    out = {p.name: _draw_box(p, n, rng, *ranges.get(p.name, (None, None)), strata=strata) for p in table.params}
     for _ in range(MAX_REJECTION_ROUNDS):
         bad = ~constraints_hold(table, out)
         if not bad.any():
             return out
         k = int(bad.sum())
         for p in table.params:
-            out[p.name][bad] = _draw_box(p, k, rng, *ranges.get(p.name, (None, None)))
+            out[p.name][bad] = _draw_box(p, k, rng, *ranges.get(p.name, (None, None)), strata=strata)
     raise ValueError(f"rule table {table.name}: the constraints {[c for c, _ in table.constraints]} hold for almost "
                      f"no spec within the declared params ranges {ranges or ''}; widen a range or relax a constraint")
 
@@ -86,10 +154,11 @@ def reading_pairs(table: RuleTable) -> dict[str, list[str]]:
 
 
 def _readings(table: RuleTable, n: int, rng: np.random.Generator, s: dict[str, np.ndarray], near_fraction: float,
-              far_fraction: float, reading_ranges: dict[str, tuple[float, float]], end_fraction: float = 0.0) -> None:
+              far_fraction: float, reading_ranges: dict[str, tuple[float, float]], end_fraction: float = 0.0,
+              shift_fraction: float = 0.0) -> None:
     """Fill each reading of s: near one of its thresholds, far (anywhere in range), at an end of its range
-    (end_fraction: the end itself or within ten steps of it, where a reading can have one digit more), else
-    around its thresholds."""
+    (end_fraction: the end itself or within ten steps of it, where a reading can have one digit more), one integer
+    digit fewer or more than one of its thresholds (shift_fraction, `digit_shifted`), else around its thresholds."""
     pairs = reading_pairs(table)
     for q in table.readings:
         lo_d, hi_d = reading_ranges.get(q.name, q.range)
@@ -118,6 +187,10 @@ def _readings(table: RuleTable, n: int, rng: np.random.Generator, s: dict[str, n
             k = int(end.sum())
             step = np.where(rng.random(k) < 0.5, 0, rng.integers(1, 11, k))
             v[end] = np.where(rng.random(k) < 0.5, lo + step, hi - step).clip(lo, hi)
+        if shift_fraction and others:
+            sh = np.flatnonzero(rng.random(n) < shift_fraction)
+            which = stack[rng.integers(0, len(others), len(sh)), sh]
+            v[sh] = digit_shifted(which, lo, hi, q.scale, rng)
         s[q.name] = v
 
 
@@ -125,20 +198,22 @@ def sample_states(table: RuleTable, n: int, rng: np.random.Generator,
                   params: dict[str, tuple[float, float]] | None = None,
                   readings: dict[str, tuple[float, float]] | None = None, near_fraction: float = 0.35,
                   rule_fraction: float = 0.4, far_fraction: float = 0.05,
-                  end_fraction: float = 0.0) -> dict[str, np.ndarray]:
+                  end_fraction: float = 0.0, shift_fraction: float = 0.0,
+                  digit_strata: bool = False) -> dict[str, np.ndarray]:
     """n labelled states: params over their ranges (narrowed by `params`), a_prev uniform over the actions, readings
     (within `readings` where given, else their declared ranges) near a threshold (near_fraction), anywhere in range
-    (far_fraction), at either end of the range (end_fraction) or around the thresholds; rule_fraction of the rows
+    (far_fraction), at either end of the range (end_fraction), one integer digit off a threshold (shift_fraction)
+    or around the thresholds (digit_strata: params drawn by `digit_strata`); rule_fraction of the rows
     are redrawn until a rule drawn uniformly fires, so rare rules (latches, defaults) are covered. Keys: params,
     readings, thresholds, a_prev, expert_action, rule (index into table.rules)."""
     readings = readings or {}
     for k in readings:
         if k not in {q.name for q in table.readings}:
             raise ValueError(f"readings range {k!r}; allowed: {[q.name for q in table.readings]}")
-    s: dict[str, np.ndarray] = sample_params(table, n, rng, params)
+    s: dict[str, np.ndarray] = sample_params(table, n, rng, params, digit_strata)
     s.update(thresholds(table, s))
     s["a_prev"] = np.asarray(table.action_values, dtype=np.int64)[rng.integers(0, len(table.actions), n)]
-    _readings(table, n, rng, s, near_fraction, far_fraction, readings, end_fraction)
+    _readings(table, n, rng, s, near_fraction, far_fraction, readings, end_fraction, shift_fraction)
     placed = np.flatnonzero(rng.random(n) < rule_fraction)
     want = rng.integers(0, len(table.rules), len(placed))
     for _ in range(MAX_REJECTION_ROUNDS):
@@ -150,10 +225,11 @@ def sample_states(table: RuleTable, n: int, rng: np.random.Generator,
         if not len(placed):
             break
         fresh = {k: v[placed].copy() for k, v in s.items()}
-        fresh.update(sample_params(table, len(placed), rng, params))
+        fresh.update(sample_params(table, len(placed), rng, params, digit_strata))
         fresh.update(thresholds(table, fresh))
         fresh["a_prev"] = np.asarray(table.action_values)[rng.integers(0, len(table.actions), len(placed))]
-        _readings(table, len(placed), rng, fresh, near_fraction, far_fraction, readings, end_fraction)
+        _readings(table, len(placed), rng, fresh, near_fraction, far_fraction, readings, end_fraction,
+                  shift_fraction)
         for k, v in fresh.items():
             s[k][placed] = v
     s["expert_action"], s["rule"] = label(table, s)

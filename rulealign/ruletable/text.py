@@ -295,8 +295,11 @@ def reasoning_lines(table: RuleTable, state: dict[str, Any], unit: str | None = 
             from_tail = True
             break
         fires, parts = _eval_lines(table, r.when, state, seg)
-        lines.append(" ".join(parts) + (f" yes {r.name}" if style == "digits" and fires else
-                                        " yes" if fires else " no"))
+        line = " ".join(parts) + (f" yes {r.name}" if style == "digits" and fires else " yes" if fires else " no")
+        if not fires and line in lines:
+            # a rule that fails on a comparison already written (`T hi ... no` of hot_dry, then of hot) adds nothing
+            continue
+        lines.append(line)
         if fires:
             if style == "brief":
                 lines[-1] += f" -> {r.name}"

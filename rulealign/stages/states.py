@@ -59,6 +59,14 @@ class StatesConfig:
     far_fraction: float = field(default=0.05, metadata={
         "help": "Of the rows drawn over the supported spec range, the share whose temperature is drawn anywhere in "
                 "the declared T range (-100-250 degC), so its far ends are trained, not only the safety envelope."})
+    shift_fraction: float = field(default=0.0, metadata={
+        "help": "Of the rows drawn over the declared ranges, the share whose reading gets one integer digit fewer or "
+                "more than one of its thresholds (T 14.1 against 109.7): the digit pairs' alignment across sizes, "
+                "which a tiny model trained on like-sized numbers miscopies."})
+    digit_strata: bool = field(default=False, metadata={
+        "help": "Draw each spec parameter with its count of integer digits uniform over the counts its range holds "
+                "(the thermal T_set -30..120: 100-120 degC a third of the spec rows, not 13 %), so long numbers are "
+                "trained as much as short ones."})
     pool_unit_share: float = field(default=0.0, metadata={
         "help": "Share of rows whose unit symbol comes from the training pool (1-3 letters, never F) instead of "
                 "`units`."})
@@ -80,7 +88,7 @@ class StatesConfig:
         if not 0.0 <= self.min_rule_share <= 1.0 / len(RULES):
             raise ValueError(f"min_rule_share={self.min_rule_share!r}; allowed: a number in [0, 1/7]")
         for name in ("threshold_fraction", "on_threshold_share", "perturb_prev", "spec_fraction", "far_fraction",
-                     "pool_unit_share", "trajectory_fraction", "end_fraction"):
+                     "pool_unit_share", "trajectory_fraction", "end_fraction", "shift_fraction"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"{name}={v!r}; allowed: a number in [0, 1]")
@@ -124,7 +132,7 @@ def _build_table_states(cfg: StatesConfig, out: Path) -> None:
         if n == 0:
             continue
         s = split_states(table, n, cfg.seed, split, cfg.trajectory_fraction, cfg.far_fraction, cfg.perturb_prev,
-                         cfg.end_fraction)
+                         cfg.end_fraction, cfg.shift_fraction, cfg.digit_strata)
         units = None
         if table.unit is not None:
             units = draw_units(n, cfg.seed + (split == "test"), cfg.units if cfg.units != ["Q"] else [table.unit],
@@ -161,7 +169,8 @@ def build_states(cfg: StatesConfig) -> Path:
         for split, n in (("train", cfg.n), ("test", cfg.n_test)):
             if n == 0:
                 continue
-            arr = mixed_states(n, cfg.seed, split, cfg.spec_fraction, cfg.far_fraction,
+            arr = mixed_states(n, cfg.seed, split, cfg.spec_fraction, cfg.far_fraction, cfg.shift_fraction,
+                               cfg.digit_strata,
                                threshold_fraction=cfg.threshold_fraction,
                                on_threshold_share=cfg.on_threshold_share, perturb_prev=cfg.perturb_prev,
                                band=cfg.band, safety_margin=cfg.safety_margin, episode_steps=cfg.episode_steps,
