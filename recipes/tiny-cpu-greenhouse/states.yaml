@@ -9,3 +9,5 @@ trajectory_fraction: 0.3
 far_fraction: 0.1
 # and 5 % sit at an end of a reading's range (100.0 has a digit more than 99.9)
 end_fraction: 0.05
+# and 5 % have a reading one integer digit off a threshold (8.7 against 29.7: digit pairs across sizes)
+shift_fraction: 0.05

@@ -7,9 +7,11 @@ eval_states: runs/tiny-cpu-tank/states
 eval_n: 2000
 eval_families: [sampled, L_low_end, L_high_end, L_set_low, L_set_high, band_low, band_high, alarm_gap_low,
                 alarm_gap_high, reset_drop_low, reset_drop_high, dry_gap_low, dry_gap_high, past_limits]
-eval_family_n: 300
+eval_family_n: 500
 prompt_pool: 2000
 prompt_source: near_threshold
+# 10 % of the prompts have a reading one integer digit off a threshold (8.7 against 29.7)
+prompt_shift_fraction: 0.1
 pass_rate_filter: true
 pass_rate_samples: 2
 pass_rate_temperature: 1.0

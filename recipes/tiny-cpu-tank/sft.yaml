@@ -11,7 +11,7 @@ eval_states: runs/tiny-cpu-tank/states
 eval_n: 2000
 eval_families: [sampled, L_low_end, L_high_end, L_set_low, L_set_high, band_low, band_high, alarm_gap_low,
                 alarm_gap_high, reset_drop_low, reset_drop_high, dry_gap_low, dry_gap_high, past_limits]
-eval_family_n: 300
+eval_family_n: 500
 output_dir: runs/tiny-cpu-tank/sft
 use_cpu: true
 bf16: false
@@ -24,7 +24,8 @@ learning_rate: 2.0e-3
 lr_scheduler_type: cosine
 warmup_steps: 100
 weight_decay: 0.01
-max_steps: 1000
+# 1,400 steps: 1,000 left 2 errors in 300 in two families on a second seed (docs/results.md)
+max_steps: 1400
 logging_steps: 25
 save_strategy: steps
 save_steps: 300

@@ -10,6 +10,8 @@ prompt_pool: 2000
 prompt_source: near_threshold
 prompt_spec_fraction: 0.6
 prompt_pool_unit_share: 0.5
+# 15 % of the spec-range prompts have a temperature one integer digit off a threshold (14.1 against 109.7)
+prompt_shift_fraction: 0.15
 eval_families: [like_training, hot_setpoints, negative_setpoints, narrow_bands, wide_bands, unit_F, unseen_units,
                 hot_readings, cold_readings, past_limits]
 eval_family_n: 500

@@ -57,6 +57,10 @@ class GRPOScriptArguments(ActionScriptArguments):
     min_prompts: int = field(default=64, metadata={"help": "Pad the filtered set with random prompts to this size."})
     prompt_spec_fraction: float = field(default=0.0, metadata={
         "help": "near_threshold source: share of the pool drawn over the whole supported spec range."})
+    prompt_shift_fraction: float = field(default=0.0, metadata={
+        "help": "near_threshold source: share of the pool's states (of its spec-range share, for the default table) "
+                "whose reading is one integer digit off a threshold (the states stage's shift_fraction), where a "
+                "tiny model's digit alignment fails."})
     prompt_pool_unit_share: float = field(default=0.0, metadata={
         "help": "near_threshold source: share of prompts whose unit comes from the training pool (never F)."})
     symbol_shuffle: bool = field(default=False, metadata={
@@ -69,6 +73,10 @@ class GRPOScriptArguments(ActionScriptArguments):
         if self.pass_rate_filter and not (isinstance(self.pass_rate_samples, int) and self.pass_rate_samples >= 1):
             raise ValueError(f"grpo: pass_rate_samples={self.pass_rate_samples!r} selects no prompts; allowed: an "
                              "integer >= 1, or pass_rate_filter=false")
+        for name in ("prompt_spec_fraction", "prompt_shift_fraction", "prompt_pool_unit_share"):
+            v = getattr(self, name)
+            if not 0.0 <= v <= 1.0:
+                raise ValueError(f"grpo: {name}={v!r}; allowed: a number in [0, 1]")
 
 def _table(script_args: GRPOScriptArguments) -> dict[str, float] | None:
     t = script_args.reward_table
@@ -129,7 +137,8 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
         from ..table_states import columns
 
         n = script_args.prompt_pool * rounds
-        s = sample_states(table, n, rng_for(seed + 101, "train"), near_fraction=0.9, rule_fraction=0.05)
+        s = sample_states(table, n, rng_for(seed + 101, "train"), near_fraction=0.9, rule_fraction=0.05,
+                          shift_fraction=script_args.prompt_shift_fraction)
         units = None
         if table.unit is not None:
             from ..states import draw_units
@@ -143,6 +152,7 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
 
         n = script_args.prompt_pool * rounds
         arr = mixed_states(n, seed + 101, "train", script_args.prompt_spec_fraction, threshold_fraction=0.9,
+                           shift_fraction=script_args.prompt_shift_fraction,
                            kinds=("paper", "feasible", "hard"))
         units = draw_units(n, seed, ["Q"], script_args.prompt_pool_unit_share)
         pool = Dataset.from_dict(states_to_columns(arr, ["Q"], script_args.prompt_style, seed, units))
