@@ -345,3 +345,17 @@ def test_digit_helpers_shift_and_stratify_integer_digits():
     assert (s < 0).any() and (s >= 1000).any()
     top = digit_strata(0, 1000, 10, 30_000, rng)  # 0..100: the one 3-digit value stays rare
     assert (top == 1000).mean() < 0.01
+
+
+def test_param_end_fraction_trains_specs_with_several_params_at_their_ends():
+    green = load_table("greenhouse")
+    plain = split_states(green, 20_000, 7, "train", trajectory_fraction=0.0)
+    ends = split_states(green, 20_000, 7, "train", trajectory_fraction=0.0, param_end_fraction=0.4)
+    # the frost limit just below zero takes a low setpoint and a wide band and gap at once
+    below_zero = lambda s: float(((s["T_frost"] < 0) & (s["T_frost"] > -10)).mean())  # noqa: E731
+    assert below_zero(ends) > 2 * below_zero(plain)
+    for p in green.params:
+        lo, hi = (round(x * p.scale) for x in p.range)
+        assert ends[p.name].min() >= lo and ends[p.name].max() <= hi
+    lowest = lambda s: float((s["T_set"] <= 150).mean())  # noqa: E731  T_set in 12-15 degC, its lowest 15 %
+    assert lowest(ends) > lowest(plain) + 0.1

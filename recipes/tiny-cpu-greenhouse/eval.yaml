@@ -9,5 +9,5 @@ seed: 7
 n_max: 3
 # retries carry the rule teacher's hint and are sampled: a greedy retry repeats a near-threshold miscopy
 retry_temperature: 1.0
-family_n: 300
+family_n: 500
 batch_size: 512

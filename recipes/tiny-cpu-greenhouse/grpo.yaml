@@ -7,7 +7,7 @@ eval_states: runs/tiny-cpu-greenhouse/states
 eval_n: 2000
 eval_families: [sampled, T_low_end, T_high_end, H_low_end, H_high_end, T_set_low, T_set_high, T_band_low,
                 T_band_high, frost_gap_low, frost_gap_high, H_low_low, H_low_high, H_high_low, H_high_high, past_limits]
-eval_family_n: 300
+eval_family_n: 500
 prompt_pool: 2000
 prompt_source: near_threshold
 # 10 % of the prompts have a reading one integer digit off a threshold (8.7 against 29.7)

@@ -90,22 +90,38 @@ def _draw_box(q: Any, n: int, rng: np.random.Generator, lo: float | None = None,
     return digit_strata(a, b, q.scale, n, rng) if strata else rng.integers(a, b + 1, n)
 
 
+END_SHARE = 0.15  # a range's "end": its lowest or highest 15 % (the held-out families' `<name>_low`/`_high`)
+
+
 def sample_params(table: RuleTable, n: int, rng: np.random.Generator,
-                  ranges: dict[str, tuple[float, float]] | None = None, strata: bool = False) -> dict[str, np.ndarray]:
+                  ranges: dict[str, tuple[float, float]] | None = None, strata: bool = False,
+                  end_fraction: float = 0.0) -> dict[str, np.ndarray]:
     """n spec parameter sets, uniform over the declared box (or `ranges`, per param) where every constraint holds
-    (strata: each param's count of integer digits uniform, `digit_strata`)."""
+    (strata: each param's count of integer digits uniform, `digit_strata`; end_fraction: each param, independently,
+    in the lowest or highest END_SHARE of its range, so specs with several params at their ends are trained)."""
     ranges = ranges or {}
     for k in ranges:
         if k not in {p.name for p in table.params}:
             raise ValueError(f"params range {k!r}; allowed: {[p.name for p in table.params]}")
-    out = {p.name: _draw_box(p, n, rng, *ranges.get(p.name, (None, None)), strata=strata) for p in table.params}
+
+    def draw(p: Any, k: int) -> np.ndarray:
+        v = _draw_box(p, k, rng, *ranges.get(p.name, (None, None)), strata=strata)
+        if end_fraction and p.name not in ranges:
+            end = np.flatnonzero(rng.random(k) < end_fraction)
+            lo, hi = p.range
+            w = (hi - lo) * END_SHARE
+            low = rng.random(len(end)) < 0.5
+            v[end] = np.where(low, _draw_box(p, len(end), rng, lo, lo + w), _draw_box(p, len(end), rng, hi - w, hi))
+        return v
+
+    out = {p.name: draw(p, n) for p in table.params}
     for _ in range(MAX_REJECTION_ROUNDS):
         bad = ~constraints_hold(table, out)
         if not bad.any():
             return out
         k = int(bad.sum())
         for p in table.params:
-            out[p.name][bad] = _draw_box(p, k, rng, *ranges.get(p.name, (None, None)), strata=strata)
+            out[p.name][bad] = draw(p, k)
     raise ValueError(f"rule table {table.name}: the constraints {[c for c, _ in table.constraints]} hold for almost "
                      f"no spec within the declared params ranges {ranges or ''}; widen a range or relax a constraint")
 
@@ -199,18 +215,19 @@ def sample_states(table: RuleTable, n: int, rng: np.random.Generator,
                   readings: dict[str, tuple[float, float]] | None = None, near_fraction: float = 0.35,
                   rule_fraction: float = 0.4, far_fraction: float = 0.05,
                   end_fraction: float = 0.0, shift_fraction: float = 0.0,
-                  digit_strata: bool = False) -> dict[str, np.ndarray]:
+                  digit_strata: bool = False, param_end_fraction: float = 0.0) -> dict[str, np.ndarray]:
     """n labelled states: params over their ranges (narrowed by `params`), a_prev uniform over the actions, readings
     (within `readings` where given, else their declared ranges) near a threshold (near_fraction), anywhere in range
     (far_fraction), at either end of the range (end_fraction), one integer digit off a threshold (shift_fraction)
-    or around the thresholds (digit_strata: params drawn by `digit_strata`); rule_fraction of the rows
+    or around the thresholds (digit_strata, param_end_fraction: the params' draw, `sample_params`); rule_fraction of
+    the rows
     are redrawn until a rule drawn uniformly fires, so rare rules (latches, defaults) are covered. Keys: params,
     readings, thresholds, a_prev, expert_action, rule (index into table.rules)."""
     readings = readings or {}
     for k in readings:
         if k not in {q.name for q in table.readings}:
             raise ValueError(f"readings range {k!r}; allowed: {[q.name for q in table.readings]}")
-    s: dict[str, np.ndarray] = sample_params(table, n, rng, params, digit_strata)
+    s: dict[str, np.ndarray] = sample_params(table, n, rng, params, digit_strata, param_end_fraction)
     s.update(thresholds(table, s))
     s["a_prev"] = np.asarray(table.action_values, dtype=np.int64)[rng.integers(0, len(table.actions), n)]
     _readings(table, n, rng, s, near_fraction, far_fraction, readings, end_fraction, shift_fraction)
@@ -225,7 +242,7 @@ def sample_states(table: RuleTable, n: int, rng: np.random.Generator,
         if not len(placed):
             break
         fresh = {k: v[placed].copy() for k, v in s.items()}
-        fresh.update(sample_params(table, len(placed), rng, params, digit_strata))
+        fresh.update(sample_params(table, len(placed), rng, params, digit_strata, param_end_fraction))
         fresh.update(thresholds(table, fresh))
         fresh["a_prev"] = np.asarray(table.action_values)[rng.integers(0, len(table.actions), len(placed))]
         _readings(table, len(placed), rng, fresh, near_fraction, far_fraction, readings, end_fraction,

@@ -63,6 +63,10 @@ class StatesConfig:
         "help": "Of the rows drawn over the declared ranges, the share whose reading gets one integer digit fewer or "
                 "more than one of its thresholds (T 14.1 against 109.7): the digit pairs' alignment across sizes, "
                 "which a tiny model trained on like-sized numbers miscopies."})
+    param_end_fraction: float = field(default=0.0, metadata={
+        "help": "Tables with a linear plant: the chance that each spec parameter, independently, is drawn in the "
+                "lowest or highest 15 % of its declared range (the held-out `<param>_low`/`_high` families), so specs "
+                "with several params at their ends (a frost limit just below 0) are trained."})
     digit_strata: bool = field(default=False, metadata={
         "help": "Draw each spec parameter with its count of integer digits uniform over the counts its range holds "
                 "(the thermal T_set -30..120: 100-120 degC a third of the spec rows, not 13 %), so long numbers are "
@@ -88,7 +92,8 @@ class StatesConfig:
         if not 0.0 <= self.min_rule_share <= 1.0 / len(RULES):
             raise ValueError(f"min_rule_share={self.min_rule_share!r}; allowed: a number in [0, 1/7]")
         for name in ("threshold_fraction", "on_threshold_share", "perturb_prev", "spec_fraction", "far_fraction",
-                     "pool_unit_share", "trajectory_fraction", "end_fraction", "shift_fraction"):
+                     "pool_unit_share", "trajectory_fraction", "end_fraction", "shift_fraction",
+                     "param_end_fraction"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"{name}={v!r}; allowed: a number in [0, 1]")
@@ -132,7 +137,7 @@ def _build_table_states(cfg: StatesConfig, out: Path) -> None:
         if n == 0:
             continue
         s = split_states(table, n, cfg.seed, split, cfg.trajectory_fraction, cfg.far_fraction, cfg.perturb_prev,
-                         cfg.end_fraction, cfg.shift_fraction, cfg.digit_strata)
+                         cfg.end_fraction, cfg.shift_fraction, cfg.digit_strata, cfg.param_end_fraction)
         units = None
         if table.unit is not None:
             units = draw_units(n, cfg.seed + (split == "test"), cfg.units if cfg.units != ["Q"] else [table.unit],
