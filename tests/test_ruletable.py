@@ -153,3 +153,19 @@ def test_check_finds_unreachable_rules_and_crossing_thresholds(tmp_path, capsys)
 def test_a_missing_table_lists_the_shipped_ones():
     with pytest.raises(FileNotFoundError, match="shipped tables: .*thermal"):
         load_table("no-such-table")
+
+
+def test_a_rule_failing_on_a_line_already_written_is_skipped():
+    green = load_table("greenhouse")
+    s = {"T": 150, "H": 500, "T_set": 150, "T_band": 30, "frost_gap": 80, "H_low": 400, "H_high": 800, "a_prev": 0}
+    s.update(engine.thresholds(green, s))
+    lines, action, rule = ttext.reasoning_lines(green, s)
+    # hot_dry and hot both fail on `T hi`, cold_humid, cold_dry and cold on `T lo`: each written once
+    assert lines == ["T frost ++ 10 > no", "T hi ++ 11 58 < no", "T lo ++ 11 52 > no", "H hmax ++ 58 < no",
+                     "H hmin ++ 54 > no", "prev IDLE no", "rest"]
+    assert (action, rule) == (0, "rest")
+    hot = dict(s, T=225)  # T hi holds, H hmin fails: hot_dry's line differs from hot's, both written
+    lines, _, rule = ttext.reasoning_lines(green, hot)
+    assert lines[1:] == ["T hi ++ 21 > H hmin ++ 54 > no", "T hi ++ 21 > yes hot"] and rule == "hot"
+    brief, _, _ = ttext.reasoning_lines(green, s, style="brief")
+    assert brief[0].count("T>18.0 no") == 1 and brief[0].count("T<12.0 no") == 1
