@@ -61,9 +61,10 @@ def shift_seeds(configs: tuple[Any, ...], recipe_seed: int) -> None:
             setattr(obj, name, getattr(obj, name) + SEED_STEP * recipe_seed)
 
 
-def seeded_recipe(recipe: Path, spec: dict[str, Any], seed: int) -> tuple[dict[str, Any], Path]:
-    """The pipeline with every `<out>/` path moved to `<out>-seed<N>/`, and the folder of its rewritten stage
-    configs (kept beside the runs, so what ran is on disk)."""
+def seeded_spec(recipe: Path, spec: dict[str, Any], seed: int) -> dict[str, Any]:
+    """The pipeline of recipe seed N: every `<out>/` path moved to `<out>-seed<N>/` (seed 0: the pipeline as is)."""
+    if not seed:
+        return dict(spec, out=str(spec.get("out", f"runs/{recipe.name}")))
     root = str(spec.get("out", f"runs/{recipe.name}")).rstrip("/")
     new_root = f"{root}-seed{seed}"
 
@@ -73,6 +74,19 @@ def seeded_recipe(recipe: Path, spec: dict[str, Any], seed: int) -> tuple[dict[s
     out = dict(spec, out=new_root, stages=[dict(st, output=move(str(st["output"]))) for st in spec["stages"]])
     if spec.get("report"):
         out["report"] = move(str(spec["report"]))
+    return out
+
+
+def seeded_recipe(recipe: Path, spec: dict[str, Any], seed: int) -> tuple[dict[str, Any], Path]:
+    """The pipeline with every `<out>/` path moved to `<out>-seed<N>/`, and the folder of its rewritten stage
+    configs (kept beside the runs, so what ran is on disk)."""
+    root = str(spec.get("out", f"runs/{recipe.name}")).rstrip("/")
+    out = seeded_spec(recipe, spec, seed)
+    new_root = out["out"]
+
+    def move(text: str) -> str:
+        return text.replace(f"{root}/", f"{new_root}/")
+
     folder = Path(new_root) / ".recipe"
     folder.mkdir(parents=True, exist_ok=True)
     for st in spec["stages"]:
