@@ -359,3 +359,16 @@ def test_param_end_fraction_trains_specs_with_several_params_at_their_ends():
         assert ends[p.name].min() >= lo and ends[p.name].max() <= hi
     lowest = lambda s: float((s["T_set"] <= 150).mean())  # noqa: E731  T_set in 12-15 degC, its lowest 15 %
     assert lowest(ends) > lowest(plain) + 0.1
+
+
+def test_states_near_a_latched_comparison_carry_the_previous_action_that_reads_it():
+    from rulealign.ruletable.sample import prev_gates
+
+    assert prev_gates(TANK) == {"L": {"L_reset": [-1]}}  # alarm_held: `prev == alarm and L >= L_reset`
+    green = load_table("greenhouse")
+    assert prev_gates(green)["T"] == {"T_mid": [1, 4, 5]}  # warm_up: prev in [heat, heat_vent, heat_mist]
+    s = split_states(TANK, 20_000, 7, "train", trajectory_fraction=0.0)
+    alarm = lambda near: float((s["a_prev"][near] == -1).mean())  # noqa: E731
+    # a uniform a_prev reads the latch's reset comparison after ALARM in a fifth of the states near L_reset
+    assert alarm(np.abs(s["L"] - s["L_reset"]) <= 10) > 0.5
+    assert alarm(np.abs(s["L"] - s["L_low"]) <= 10) < 0.35

@@ -11,7 +11,7 @@ from typing import Any
 
 import numpy as np
 
-from .engine import condition_holds, label, thresholds
+from .engine import PREV, condition_holds, label, thresholds
 from .expr import comparisons
 from .schema import RuleTable
 
@@ -169,6 +169,51 @@ def reading_pairs(table: RuleTable) -> dict[str, list[str]]:
     return out
 
 
+def prev_gates(table: RuleTable) -> dict[str, dict[str, list[int]]]:
+    """Per reading and what it is compared with, the previous actions under which a rule reads that comparison:
+    `prev == alarm and L >= L_reset` reads L against L_reset only after ALARM (its line short-circuits on `prev`
+    otherwise). Only rules whose condition is a conjunction (`and` alone) are read this way."""
+    from .engine import _side
+
+    hit = _GATES.get(id(table))
+    if hit is not None and hit[0] is table:
+        return hit[1]
+    out: dict[str, dict[str, list[int]]] = {q.name: {} for q in table.readings}
+
+    def leaves(node: Any) -> list[Any] | None:
+        if node[0] in ("cmp", "in"):
+            return [node]
+        if node[0] == "and":
+            a, b = leaves(node[1]), leaves(node[2])
+            return None if a is None or b is None else a + b
+        return None
+
+    for r in table.rules:
+        got = leaves(r.when) if r.when is not None else None
+        if not got:
+            continue
+        vals: list[int] = []
+        pairs = []
+        for c in got:
+            if c[0] == "in":
+                vals += [table.value_of_action(x) for x in c[2]]
+            elif c[1] == "==" and ("name", PREV) in (c[2], c[3]):
+                other = c[3] if c[2] == ("name", PREV) else c[2]
+                vals.append(int(_side(table, other, {}, True)))
+            elif c[2][0] == "name" and c[3][0] == "name" and ("name", PREV) not in (c[2], c[3]):
+                pairs.append((c[2][1], c[3][1]))
+        for a, b in pairs:
+            for x, y in ((a, b), (b, a)):
+                if x in out and vals:
+                    out[x].setdefault(y, [])
+                    out[x][y] += [v for v in vals if v not in out[x][y]]
+    _GATES[id(table)] = (table, out)
+    return out
+
+
+_GATES: dict[int, tuple[RuleTable, dict[str, dict[str, list[int]]]]] = {}
+
+
 def _readings(table: RuleTable, n: int, rng: np.random.Generator, s: dict[str, np.ndarray], near_fraction: float,
               far_fraction: float, reading_ranges: dict[str, tuple[float, float]], end_fraction: float = 0.0,
               shift_fraction: float = 0.0) -> None:
@@ -190,10 +235,19 @@ def _readings(table: RuleTable, n: int, rng: np.random.Generator, s: dict[str, n
             v = rng.integers(e_lo, e_hi + 1)
             near = rng.random(n) < near_fraction
             k = int(near.sum())
-            which = stack[rng.integers(0, len(others), k), np.flatnonzero(near)]
+            pick = rng.integers(0, len(others), k)
+            which = stack[pick, np.flatnonzero(near)]
             on = rng.random(k) < 0.35
             d = rng.choice([-1, 1], k) * np.where(rng.random(k) < 0.5, 1, rng.integers(2, 11, k))
             v[near] = which + np.where(on, 0, d)
+            # half the states near a comparison some rule reads only after given previous actions get one of them
+            # (near L_reset the alarm's latch is read only after ALARM: a uniform a_prev reads it a fifth as often)
+            gates = prev_gates(table)[q.name]
+            rows = np.flatnonzero(near)
+            for j, o in enumerate(others):
+                if gates.get(o):
+                    sel = rows[(pick == j) & (rng.random(k) < 0.5)]
+                    s["a_prev"][sel] = rng.choice(np.asarray(gates[o], dtype=np.int64), len(sel))
         else:
             v = rng.integers(lo, hi + 1, n)
         far = (rng.random(n) < far_fraction) | (v < lo) | (v > hi)  # outside the range: anywhere in it instead
