@@ -40,7 +40,8 @@ def host() -> str:
         text = Path("/proc/cpuinfo").read_text()
         first = dict(line.split(":", 1) for line in text.split("\n\n")[0].splitlines() if ":" in line)
         first = {k.strip(): v.strip() for k, v in first.items()}
-        name = f"{first.get('model name', name)}, CPU family {first.get('cpu family', '?')} model {first.get('model', '?')}"
+        name = (f"{first.get('model name', name)}, CPU family {first.get('cpu family', '?')} "
+                f"model {first.get('model', '?')}")
         avx512 = " avx512f" in text
     except OSError:
         pass
