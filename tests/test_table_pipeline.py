@@ -367,8 +367,11 @@ def test_states_near_a_latched_comparison_carry_the_previous_action_that_reads_i
     assert prev_gates(TANK) == {"L": {"L_reset": [-1]}}  # alarm_held: `prev == alarm and L >= L_reset`
     green = load_table("greenhouse")
     assert prev_gates(green)["T"] == {"T_mid": [1, 4, 5]}  # warm_up: prev in [heat, heat_vent, heat_mist]
-    s = split_states(TANK, 20_000, 7, "train", trajectory_fraction=0.0)
-    alarm = lambda near: float((s["a_prev"][near] == -1).mean())  # noqa: E731
+    plain = split_states(TANK, 20_000, 7, "train", trajectory_fraction=0.0)
+    s = split_states(TANK, 20_000, 7, "train", trajectory_fraction=0.0, prev_gate_fraction=0.5)
+    alarm = lambda s, near: float((s["a_prev"][near] == -1).mean())  # noqa: E731
     # a uniform a_prev reads the latch's reset comparison after ALARM in a fifth of the states near L_reset
-    assert alarm(np.abs(s["L"] - s["L_reset"]) <= 10) > 0.5
-    assert alarm(np.abs(s["L"] - s["L_low"]) <= 10) < 0.35
+    near_reset = lambda s: np.abs(s["L"] - s["L_reset"]) <= 10  # noqa: E731
+    assert alarm(s, near_reset(s)) > alarm(plain, near_reset(plain)) + 0.15
+    near_low = lambda s: np.abs(s["L"] - s["L_low"]) <= 10  # noqa: E731  read under any previous action: unchanged
+    assert abs(alarm(s, near_low(s)) - alarm(plain, near_low(plain))) < 0.05

@@ -11,3 +11,5 @@ far_fraction: 0.1
 end_fraction: 0.05
 # and 5 % have a reading one integer digit off a threshold (8.7 against 29.7: digit pairs across sizes)
 shift_fraction: 0.05
+# half the states near L_reset carry ALARM, the one previous action under which the latch reads L against it
+prev_gate_fraction: 0.5

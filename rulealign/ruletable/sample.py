@@ -216,7 +216,7 @@ _GATES: dict[int, tuple[RuleTable, dict[str, dict[str, list[int]]]]] = {}
 
 def _readings(table: RuleTable, n: int, rng: np.random.Generator, s: dict[str, np.ndarray], near_fraction: float,
               far_fraction: float, reading_ranges: dict[str, tuple[float, float]], end_fraction: float = 0.0,
-              shift_fraction: float = 0.0) -> None:
+              shift_fraction: float = 0.0, prev_gate_fraction: float = 0.0) -> None:
     """Fill each reading of s: near one of its thresholds, far (anywhere in range), at an end of its range
     (end_fraction: the end itself or within ten steps of it, where a reading can have one digit more), one integer
     digit fewer or more than one of its thresholds (shift_fraction, `digit_shifted`), else around its thresholds."""
@@ -240,13 +240,14 @@ def _readings(table: RuleTable, n: int, rng: np.random.Generator, s: dict[str, n
             on = rng.random(k) < 0.35
             d = rng.choice([-1, 1], k) * np.where(rng.random(k) < 0.5, 1, rng.integers(2, 11, k))
             v[near] = which + np.where(on, 0, d)
-            # half the states near a comparison some rule reads only after given previous actions get one of them
-            # (near L_reset the alarm's latch is read only after ALARM: a uniform a_prev reads it a fifth as often)
-            gates = prev_gates(table)[q.name]
+            # prev_gate_fraction of the states near a comparison some rule reads only after given previous actions
+            # get one of them (near L_reset the alarm's latch is read only after ALARM: a uniform a_prev reads it a
+            # fifth as often)
+            gates = prev_gates(table)[q.name] if prev_gate_fraction else {}
             rows = np.flatnonzero(near)
             for j, o in enumerate(others):
                 if gates.get(o):
-                    sel = rows[(pick == j) & (rng.random(k) < 0.5)]
+                    sel = rows[(pick == j) & (rng.random(k) < prev_gate_fraction)]
                     s["a_prev"][sel] = rng.choice(np.asarray(gates[o], dtype=np.int64), len(sel))
         else:
             v = rng.integers(lo, hi + 1, n)
@@ -269,12 +270,14 @@ def sample_states(table: RuleTable, n: int, rng: np.random.Generator,
                   readings: dict[str, tuple[float, float]] | None = None, near_fraction: float = 0.35,
                   rule_fraction: float = 0.4, far_fraction: float = 0.05,
                   end_fraction: float = 0.0, shift_fraction: float = 0.0,
-                  digit_strata: bool = False, param_end_fraction: float = 0.0) -> dict[str, np.ndarray]:
+                  digit_strata: bool = False, param_end_fraction: float = 0.0,
+                  prev_gate_fraction: float = 0.0) -> dict[str, np.ndarray]:
     """n labelled states: params over their ranges (narrowed by `params`), a_prev uniform over the actions, readings
     (within `readings` where given, else their declared ranges) near a threshold (near_fraction), anywhere in range
     (far_fraction), at either end of the range (end_fraction), one integer digit off a threshold (shift_fraction)
-    or around the thresholds (digit_strata, param_end_fraction: the params' draw, `sample_params`); rule_fraction of
-    the rows
+    or around the thresholds (digit_strata, param_end_fraction: the params' draw, `sample_params`; prev_gate_fraction:
+    of the states near a comparison a rule reads only after given previous actions, the share that carry one,
+    `prev_gates`); rule_fraction of the rows
     are redrawn until a rule drawn uniformly fires, so rare rules (latches, defaults) are covered. Keys: params,
     readings, thresholds, a_prev, expert_action, rule (index into table.rules)."""
     readings = readings or {}
@@ -284,7 +287,8 @@ def sample_states(table: RuleTable, n: int, rng: np.random.Generator,
     s: dict[str, np.ndarray] = sample_params(table, n, rng, params, digit_strata, param_end_fraction)
     s.update(thresholds(table, s))
     s["a_prev"] = np.asarray(table.action_values, dtype=np.int64)[rng.integers(0, len(table.actions), n)]
-    _readings(table, n, rng, s, near_fraction, far_fraction, readings, end_fraction, shift_fraction)
+    _readings(table, n, rng, s, near_fraction, far_fraction, readings, end_fraction, shift_fraction,
+              prev_gate_fraction)
     placed = np.flatnonzero(rng.random(n) < rule_fraction)
     want = rng.integers(0, len(table.rules), len(placed))
     for _ in range(MAX_REJECTION_ROUNDS):
@@ -300,7 +304,7 @@ def sample_states(table: RuleTable, n: int, rng: np.random.Generator,
         fresh.update(thresholds(table, fresh))
         fresh["a_prev"] = np.asarray(table.action_values)[rng.integers(0, len(table.actions), len(placed))]
         _readings(table, len(placed), rng, fresh, near_fraction, far_fraction, readings, end_fraction,
-                  shift_fraction)
+                  shift_fraction, prev_gate_fraction)
         for k, v in fresh.items():
             s[k][placed] = v
     s["expert_action"], s["rule"] = label(table, s)

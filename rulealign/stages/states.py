@@ -67,6 +67,10 @@ class StatesConfig:
         "help": "Tables with a linear plant: the chance that each spec parameter, independently, is drawn in the "
                 "lowest or highest 15 % of its declared range (the held-out `<param>_low`/`_high` families), so specs "
                 "with several params at their ends (a frost limit just below 0) are trained."})
+    prev_gate_fraction: float = field(default=0.0, metadata={
+        "help": "Tables with a linear plant: of the states near a comparison a rule reads only after given previous "
+                "actions (the tank's `prev == alarm and L >= L_reset`), the share whose previous action is one of "
+                "them (a uniform a_prev reads the tank's latch a fifth as often as its other comparisons)."})
     digit_strata: bool = field(default=False, metadata={
         "help": "Draw each spec parameter with its count of integer digits uniform over the counts its range holds "
                 "(the thermal T_set -30..120: 100-120 degC a third of the spec rows, not 13 %), so long numbers are "
@@ -93,7 +97,7 @@ class StatesConfig:
             raise ValueError(f"min_rule_share={self.min_rule_share!r}; allowed: a number in [0, 1/7]")
         for name in ("threshold_fraction", "on_threshold_share", "perturb_prev", "spec_fraction", "far_fraction",
                      "pool_unit_share", "trajectory_fraction", "end_fraction", "shift_fraction",
-                     "param_end_fraction"):
+                     "param_end_fraction", "prev_gate_fraction"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"{name}={v!r}; allowed: a number in [0, 1]")
@@ -137,7 +141,8 @@ def _build_table_states(cfg: StatesConfig, out: Path) -> None:
         if n == 0:
             continue
         s = split_states(table, n, cfg.seed, split, cfg.trajectory_fraction, cfg.far_fraction, cfg.perturb_prev,
-                         cfg.end_fraction, cfg.shift_fraction, cfg.digit_strata, cfg.param_end_fraction)
+                         cfg.end_fraction, cfg.shift_fraction, cfg.digit_strata, cfg.param_end_fraction,
+                         cfg.prev_gate_fraction)
         units = None
         if table.unit is not None:
             units = draw_units(n, cfg.seed + (split == "test"), cfg.units if cfg.units != ["Q"] else [table.unit],
