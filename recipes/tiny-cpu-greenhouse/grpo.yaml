@@ -10,8 +10,6 @@ eval_families: [sampled, T_low_end, T_high_end, H_low_end, H_high_end, T_set_low
 eval_family_n: 500
 prompt_pool: 2000
 prompt_source: near_threshold
-# 10 % of the prompts have a reading one integer digit off a threshold (8.7 against 29.7)
-prompt_shift_fraction: 0.1
 pass_rate_filter: true
 pass_rate_samples: 2
 pass_rate_temperature: 1.0

@@ -284,6 +284,7 @@ def reasoning_lines(table: RuleTable, state: dict[str, Any], unit: str | None = 
         return f"{left}{op}{fmt_plain(_operand_value(table, b, state), bq)}"
 
     seg = seg_digits if style == "digits" else seg_brief
+    skip = table.reasoning.get("skip_repeated") in (True, "True", "true")
     lines: list[str] = []
     from_tail = False
     for i, r in enumerate(table.rules):
@@ -296,7 +297,7 @@ def reasoning_lines(table: RuleTable, state: dict[str, Any], unit: str | None = 
             break
         fires, parts = _eval_lines(table, r.when, state, seg)
         line = " ".join(parts) + (f" yes {r.name}" if style == "digits" and fires else " yes" if fires else " no")
-        if not fires and line in lines:
+        if skip and not fires and line in lines:
             # a rule that fails on a comparison already written (`T hi ... no` of hot_dry, then of hot) adds nothing
             continue
         lines.append(line)
