@@ -17,7 +17,7 @@ import numpy as np
 from .ruletable import RuleTable
 from .ruletable.engine import label
 from .ruletable.rows import to_columns
-from .ruletable.sample import END_SHARE, on_threshold, reading_pairs, sample_states
+from .ruletable.sample import END_SHARE, on_threshold, range_end, reading_pairs, sample_states
 from .scenarios import rng_for
 
 SOURCES = ("trajectory", "sampled")
@@ -77,11 +77,6 @@ def columns(table: RuleTable, s: dict[str, np.ndarray], units: list[str] | None,
 # ------------------------------------------------------------------------------------------------
 # held-out families of the declared ranges
 # ------------------------------------------------------------------------------------------------
-def _end(lo: float, hi: float, which: str) -> tuple[float, float]:
-    w = (hi - lo) * END_SHARE
-    return (lo, lo + w) if which == "low" else (hi - w, hi)
-
-
 def families(table: RuleTable) -> dict[str, dict[str, Any]]:
     """name -> {"text", "params", "readings", "past", "unit"}: the held-out families of the table's ranges."""
     out: dict[str, dict[str, Any]] = {"sampled": {"text": "states sampled over every declared range, as in training "
@@ -89,11 +84,11 @@ def families(table: RuleTable) -> dict[str, dict[str, Any]]:
     for q in table.readings:
         for which in ("low", "high"):
             out[f"{q.name}_{which}_end"] = {"text": f"{q.name} in the {which}est {END_SHARE:.0%} of its declared "
-                                            f"range", "readings": {q.name: _end(*q.range, which)}}
+                                            f"range", "readings": {q.name: range_end(*q.range, which)}}
     for p in table.params:
         for which in ("low", "high"):
             out[f"{p.name}_{which}"] = {"text": f"{p.name} in the {which}est {END_SHARE:.0%} of its declared range",
-                                        "params": {p.name: _end(*p.range, which)}}
+                                        "params": {p.name: range_end(*p.range, which)}}
     out["past_limits"] = {"text": "every reading past its outermost threshold (toward the range's ends)",
                           "past": True}
     if table.unit is not None:

@@ -93,6 +93,12 @@ def _draw_box(q: Any, n: int, rng: np.random.Generator, lo: float | None = None,
 END_SHARE = 0.15  # a range's "end": its lowest or highest 15 % (the held-out families' `<name>_low`/`_high`)
 
 
+def range_end(lo: float, hi: float, which: str) -> tuple[float, float]:
+    """The lowest ("low") or highest ("high") END_SHARE of [lo, hi]."""
+    w = (hi - lo) * END_SHARE
+    return (lo, lo + w) if which == "low" else (hi - w, hi)
+
+
 def sample_params(table: RuleTable, n: int, rng: np.random.Generator,
                   ranges: dict[str, tuple[float, float]] | None = None, strata: bool = False,
                   end_fraction: float = 0.0) -> dict[str, np.ndarray]:
@@ -108,10 +114,9 @@ def sample_params(table: RuleTable, n: int, rng: np.random.Generator,
         v = _draw_box(p, k, rng, *ranges.get(p.name, (None, None)), strata=strata)
         if end_fraction and p.name not in ranges:
             end = np.flatnonzero(rng.random(k) < end_fraction)
-            lo, hi = p.range
-            w = (hi - lo) * END_SHARE
             low = rng.random(len(end)) < 0.5
-            v[end] = np.where(low, _draw_box(p, len(end), rng, lo, lo + w), _draw_box(p, len(end), rng, hi - w, hi))
+            v[end] = np.where(low, _draw_box(p, len(end), rng, *range_end(*p.range, "low")),
+                              _draw_box(p, len(end), rng, *range_end(*p.range, "high")))
         return v
 
     out = {p.name: draw(p, n) for p in table.params}
