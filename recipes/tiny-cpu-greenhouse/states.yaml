@@ -7,5 +7,7 @@ seed: 7
 trajectory_fraction: 0.3
 # of the sampled rows, 10 % draw each reading anywhere in its declared range
 far_fraction: 0.1
-# and 5 % sit at an end of a reading's range (100.0 has a digit more than 99.9)
-end_fraction: 0.05
+# and 10 % sit at an end of a reading's range (H 100.0 has a digit more than its limits)
+end_fraction: 0.1
+# each param in the lowest or highest 15 % of its range for 15 % of the specs (a frost limit below 0 needs three)
+param_end_fraction: 0.15
