@@ -104,13 +104,13 @@ def family_rows(name: str, n: int, seed: int = 7, table: Any = None) -> list[dic
     if table is not None and table is not default_table():
         import numpy as np
 
-        from .table_states import columns, family_units
+        from .ruletable.rows import to_columns
+        from .table_states import family_units
         from .table_states import family_states as table_family
 
         s = table_family(table, name, n, seed)
-        cols = columns(table, s, family_units(table, name, n, np.random.default_rng([seed, 99])), "compact")
-        keys = [k for k in cols if k not in ("prompt", "source", "on_threshold")]
-        return [{k: cols[k][i] for k in keys} for i in range(n)]
+        cols = to_columns(table, s, None, family_units(table, name, n, np.random.default_rng([seed, 99])))
+        return [{k: cols[k][i] for k in cols} for i in range(n)]
 
     p = eval_set_path(f"generalization/{name}")
     if p.is_file() and seed == FAMILY_SEED:

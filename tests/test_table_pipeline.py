@@ -108,6 +108,16 @@ def test_families_cover_each_declared_range_end_and_past_the_limits():
     assert np.array_equal(again["L"], past["L"])  # a fixed held-out set
 
 
+def test_family_rows_are_the_familys_labelled_states_without_prompts():
+    from rulealign.heldout import family_rows
+
+    rows = family_rows("H_high_end", 50, table=GREENHOUSE)
+    s = family_states(GREENHOUSE, "H_high_end", 50)
+    assert "prompt" not in rows[0] and {"H", "H_max", "a_prev", "expert_action", "rule"} <= set(rows[0])
+    assert [r["H"] for r in rows] == (s["H"] / 10).tolist()
+    assert [r["rule"] for r in rows] == [GREENHOUSE.rule_names[i] for i in s["rule"]]
+
+
 class _Agent:
     """A controller that answers with the rules' trace, wrong on the first attempt for some rules."""
 

@@ -47,9 +47,10 @@ def prompt_of(table: RuleTable, row: dict[str, Any], style: str = "compact", hin
     return render_prompt(table, state_of(table, row), unit_of(table, row), style, hint)
 
 
-def to_columns(table: RuleTable, s: dict[str, np.ndarray], style: str = "compact",
+def to_columns(table: RuleTable, s: dict[str, np.ndarray], style: str | None = "compact",
                units: Sequence[str] | None = None, extra: dict[str, Any] | None = None) -> dict[str, Any]:
-    """Dataset columns of integer states `s` (engine.py's layout; labelled here if not yet)."""
+    """Dataset columns of integer states `s` (engine.py's layout; labelled here if not yet), with each state's
+    prompt in `style` (None: no prompt column, for callers that render their own)."""
     if "expert_action" not in s or "rule" not in s:
         s = dict(s)
         s["expert_action"], s["rule"] = label(table, s)
@@ -67,8 +68,9 @@ def to_columns(table: RuleTable, s: dict[str, np.ndarray], style: str = "compact
     ints = {q.name: np.asarray(s[q.name], dtype=np.int64) for q in (*table.readings, *table.thresholds)}
     prev = np.asarray(s["a_prev"], dtype=np.int64)
     unit_col = cols.get("unit", [None] * n)
-    cols["prompt"] = [render_prompt(table, {**{k: int(v[i]) for k, v in ints.items()}, "a_prev": int(prev[i])},
-                                    unit_col[i], style) for i in range(n)]
+    if style is not None:
+        cols["prompt"] = [render_prompt(table, {**{k: int(v[i]) for k, v in ints.items()}, "a_prev": int(prev[i])},
+                                        unit_col[i], style) for i in range(n)]
     cols.update(extra or {})
     return cols
 
