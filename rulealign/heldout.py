@@ -105,8 +105,8 @@ def family_rows(name: str, n: int, seed: int = 7, table: Any = None) -> list[dic
         import numpy as np
 
         from .ruletable.rows import to_columns
-        from .table_states import family_units
         from .table_states import family_states as table_family
+        from .table_states import family_units
 
         s = table_family(table, name, n, seed)
         cols = to_columns(table, s, None, family_units(table, name, n, np.random.default_rng([seed, 99])))
