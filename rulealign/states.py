@@ -99,8 +99,7 @@ def sample_states(
     redraw[thr_rows] = True
     rows["a_prev"][redraw] = rng.integers(-2, 3, int(redraw.sum()))
 
-    which = rng.integers(0, 4, n_thr)
-    thr_val = np.stack([th[name][thr_rows] for name in THRESHOLD_KEYS])[which, np.arange(n_thr)]
+    thr_val = _one_threshold(th, thr_rows, rng)
     on = rng.random(n_thr) < on_threshold_share
     near = rng.choice([-1, 1], n_thr) * np.where(rng.random(n_thr) < 0.5, 1, rng.integers(2, 11, n_thr))
     rows["T"][thr_rows] = thr_val + np.where(on, 0, near)
@@ -125,6 +124,12 @@ def sample_states(
     for name in THRESHOLD_KEYS:
         on_threshold |= rows["T"] == th[name]
     return {**rows, **th, "expert_action": action, "rule": rule, "source": source, "on_threshold": on_threshold}
+
+
+def _one_threshold(th: dict[str, np.ndarray], rows: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """At each of `rows` (indices), one of the four thresholds drawn uniformly."""
+    which = rng.integers(0, 4, len(rows))
+    return np.stack([th[name][rows] for name in THRESHOLD_KEYS])[which, np.arange(len(rows))]
 
 
 def _place_for_rule(rule: str, th: dict[str, np.ndarray], rng: np.random.Generator):
@@ -247,8 +252,7 @@ def sample_spec_states(n: int, rng: np.random.Generator, spec_range: Any = None,
     T[far] = rng.integers(T_lo, T_hi + 1, int(far.sum()))
     near = kind < near_fraction
     k = int(near.sum())
-    which = rng.integers(0, 4, k)
-    thr_val = np.stack([th[name][near] for name in THRESHOLD_KEYS])[which, np.arange(k)]
+    thr_val = _one_threshold(th, np.flatnonzero(near), rng)
     on = rng.random(k) < 0.35
     d = rng.choice([-1, 1], k) * np.where(rng.random(k) < 0.5, 1, rng.integers(2, 11, k))
     T[near] = thr_val + np.where(on, 0, d)
@@ -260,9 +264,7 @@ def sample_spec_states(n: int, rng: np.random.Generator, spec_range: Any = None,
             T[take], prev[take] = _place_for_rule(RULES[r_idx], {kk: v[take] for kk, v in th.items()}, rng)
     if shift_fraction:
         sh = np.flatnonzero(rng.random(n) < shift_fraction)
-        which = rng.integers(0, 4, len(sh))
-        T[sh] = digit_shifted(np.stack([th[name][sh] for name in THRESHOLD_KEYS])[which, np.arange(len(sh))],
-                              T_lo, T_hi, 10, rng)
+        T[sh] = digit_shifted(_one_threshold(th, sh, rng), T_lo, T_hi, 10, rng)
     T = np.clip(T, T_lo, T_hi)
     if T_range is not None:
         lo_t, hi_t = (int(x) for x in to_tenths(T_range))
