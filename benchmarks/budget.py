@@ -58,6 +58,8 @@ def scores(folder: Path) -> dict:
 
 
 def run(args) -> list[dict]:
+    from rulealign.artifacts import write_text_atomic
+
     rec, out = Path(args.recipe), Path(args.out)
     cfg = {f.stem: yaml.safe_load(f.read_text()) for f in rec.glob("*.yaml")}
     hinted = float(cfg["traces"].get("hinted_fraction", 0.0))
@@ -109,9 +111,7 @@ def run(args) -> list[dict]:
                "sft": scores(d / "sft"), "grpo": scores(d / "grpo"),
                "more_sft": scores(d / "sft_more"), "settings": settings}
         rows.append(row)
-        tmp = out / "budget.json.tmp"
-        tmp.write_text(json.dumps(merged(earlier, rows), indent=2) + "\n")
-        os.replace(tmp, out / "budget.json")
+        write_text_atomic(out / "budget.json", json.dumps(merged(earlier, rows), indent=2) + "\n")
     table_rows = merged(earlier, rows)
     (out / "budget.md").write_text(table(table_rows) + "\n")
     plot(table_rows, out / "budget.png")

@@ -25,7 +25,6 @@ from __future__ import annotations
 
 import argparse
 import json
-import os
 import platform
 import time
 from pathlib import Path
@@ -98,6 +97,7 @@ def run(args) -> dict:
     import torch
     import transformers
 
+    from rulealign.artifacts import write_text_atomic
     from rulealign.loop import LoopConfig, run_closed_loop
     from rulealign.scenarios import sample_scenarios
 
@@ -151,9 +151,7 @@ def run(args) -> dict:
                 f.write(json.dumps({"mode": name, "episode": r["episode"], "step": r["step"],
                                     "latency_s": r["latency_s"], "tokens": r["tokens"],
                                     "batch_size": r.get("batch_size")}) + "\n")
-    tmp = out / "summary.json.tmp"
-    tmp.write_text(json.dumps(summary, indent=2) + "\n")
-    os.replace(tmp, out / "summary.json")
+    write_text_atomic(out / "summary.json", json.dumps(summary, indent=2) + "\n")
     return summary
 
 

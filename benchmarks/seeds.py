@@ -177,13 +177,10 @@ def markdown(recipe: Path, rows: list[dict[str, Any]], host_name: str) -> str:
 
 
 def write(out: Path, recipe: Path, rows: list[dict[str, Any]], host_name: str) -> None:
-    from rulealign.artifacts import write_json_atomic
+    from rulealign.artifacts import write_json_atomic, write_text_atomic
 
-    out.mkdir(parents=True, exist_ok=True)
     write_json_atomic(out / "seeds.json", {"recipe": str(recipe), "host": host_name, "bars": BARS, "rows": rows})
-    tmp = out / "seeds.md.tmp"
-    tmp.write_text(markdown(recipe, rows, host_name))
-    tmp.replace(out / "seeds.md")
+    write_text_atomic(out / "seeds.md", markdown(recipe, rows, host_name))
 
 
 def main(argv: list[str] | None = None) -> list[dict[str, Any]]:

@@ -185,12 +185,17 @@ def file_digest(path: str | Path) -> str:
     return _file_sha256(path).hexdigest()[:16]
 
 
-def write_json_atomic(path: str | Path, obj: Any) -> None:
+def write_text_atomic(path: str | Path, text: str) -> None:
+    """`text` to a temporary file beside `path`, renamed over it when complete (a crash leaves the old file)."""
     path = Path(path)
     path.parent.mkdir(parents=True, exist_ok=True)
     tmp = path.with_name(f".{path.name}.tmp-{os.getpid()}")
-    tmp.write_text(json.dumps(jsonable(obj), indent=2, sort_keys=True))
+    tmp.write_text(text)
     os.replace(tmp, path)
+
+
+def write_json_atomic(path: str | Path, obj: Any) -> None:
+    write_text_atomic(path, json.dumps(jsonable(obj), indent=2, sort_keys=True))
 
 
 def write_jsonl_atomic(path: str | Path, records: Any) -> int:
