@@ -7,7 +7,10 @@ seed: 7
 trajectory_fraction: 0.3
 # of the sampled rows, 10 % draw each reading anywhere in its declared range
 far_fraction: 0.1
-# and 10 % sit at an end of a reading's range (H 100.0 has a digit more than its limits)
+# 10 % sit at an end of a reading's range (H 100.0 has a digit more than its limits)
 end_fraction: 0.1
+# and each reading, at 15 %, anywhere in its lowest or highest 15 % (H 10-15 % shares 100.0's leading digits:
+# trained less often than 100.0, the agent reads it as 100.0)
+reading_end_fraction: 0.15
 # each param in the lowest or highest 15 % of its range for 15 % of the specs (a frost limit below 0 needs three)
 param_end_fraction: 0.15

@@ -221,10 +221,13 @@ _GATES: dict[int, tuple[RuleTable, dict[str, dict[str, list[int]]]]] = {}
 
 def _readings(table: RuleTable, n: int, rng: np.random.Generator, s: dict[str, np.ndarray], near_fraction: float,
               far_fraction: float, reading_ranges: dict[str, tuple[float, float]], end_fraction: float = 0.0,
-              shift_fraction: float = 0.0, prev_gate_fraction: float = 0.0) -> None:
+              shift_fraction: float = 0.0, prev_gate_fraction: float = 0.0,
+              reading_end_fraction: float = 0.0) -> None:
     """Fill each reading of s: near one of its thresholds, far (anywhere in range), at an end of its range
-    (end_fraction: the end itself or within ten steps of it, where a reading can have one digit more), one integer
-    digit fewer or more than one of its thresholds (shift_fraction, `digit_shifted`), else around its thresholds."""
+    (end_fraction: the end itself or within ten steps of it, where a reading can have one digit more), anywhere in
+    the lowest or highest END_SHARE of its range (reading_end_fraction: the held-out `<reading>_low_end`/`_high_end`
+    families' regions), one integer digit fewer or more than one of its thresholds (shift_fraction,
+    `digit_shifted`), else around its thresholds."""
     pairs = reading_pairs(table)
     for q in table.readings:
         lo_d, hi_d = reading_ranges.get(q.name, q.range)
@@ -263,6 +266,13 @@ def _readings(table: RuleTable, n: int, rng: np.random.Generator, s: dict[str, n
             k = int(end.sum())
             step = np.where(rng.random(k) < 0.5, 0, rng.integers(1, 11, k))
             v[end] = np.where(rng.random(k) < 0.5, lo + step, hi - step).clip(lo, hi)
+        if reading_end_fraction:
+            # H 10-15 % of 0-100 sits in its low end, rarely near a threshold: an end-region draw trains it
+            # beside the 100.0 the end draw gives, which shares its leading digits
+            reg = np.flatnonzero(rng.random(n) < reading_end_fraction)
+            low = rng.random(len(reg)) < 0.5
+            v[reg] = np.where(low, _draw_box(q, len(reg), rng, *range_end(lo_d, hi_d, "low")),
+                              _draw_box(q, len(reg), rng, *range_end(lo_d, hi_d, "high")))
         if shift_fraction and others:
             sh = np.flatnonzero(rng.random(n) < shift_fraction)
             which = stack[rng.integers(0, len(others), len(sh)), sh]
@@ -276,10 +286,11 @@ def sample_states(table: RuleTable, n: int, rng: np.random.Generator,
                   rule_fraction: float = 0.4, far_fraction: float = 0.05,
                   end_fraction: float = 0.0, shift_fraction: float = 0.0,
                   digit_strata: bool = False, param_end_fraction: float = 0.0,
-                  prev_gate_fraction: float = 0.0) -> dict[str, np.ndarray]:
+                  prev_gate_fraction: float = 0.0, reading_end_fraction: float = 0.0) -> dict[str, np.ndarray]:
     """n labelled states: params over their ranges (narrowed by `params`), a_prev uniform over the actions, readings
     (within `readings` where given, else their declared ranges) near a threshold (near_fraction), anywhere in range
-    (far_fraction), at either end of the range (end_fraction), one integer digit off a threshold (shift_fraction)
+    (far_fraction), at either end of the range (end_fraction), anywhere in its lowest or highest 15 %
+    (reading_end_fraction), one integer digit off a threshold (shift_fraction)
     or around the thresholds (digit_strata, param_end_fraction: the params' draw, `sample_params`; prev_gate_fraction:
     of the states near a comparison a rule reads only after given previous actions, the share that carry one,
     `prev_gates`); rule_fraction of the rows
@@ -293,7 +304,7 @@ def sample_states(table: RuleTable, n: int, rng: np.random.Generator,
     s.update(thresholds(table, s))
     s["a_prev"] = np.asarray(table.action_values, dtype=np.int64)[rng.integers(0, len(table.actions), n)]
     _readings(table, n, rng, s, near_fraction, far_fraction, readings, end_fraction, shift_fraction,
-              prev_gate_fraction)
+              prev_gate_fraction, reading_end_fraction)
     placed = np.flatnonzero(rng.random(n) < rule_fraction)
     want = rng.integers(0, len(table.rules), len(placed))
     for _ in range(MAX_REJECTION_ROUNDS):
@@ -309,7 +320,7 @@ def sample_states(table: RuleTable, n: int, rng: np.random.Generator,
         fresh.update(thresholds(table, fresh))
         fresh["a_prev"] = np.asarray(table.action_values)[rng.integers(0, len(table.actions), len(placed))]
         _readings(table, len(placed), rng, fresh, near_fraction, far_fraction, readings, end_fraction,
-                  shift_fraction, prev_gate_fraction)
+                  shift_fraction, prev_gate_fraction, reading_end_fraction)
         for k, v in fresh.items():
             s[k][placed] = v
     s["expert_action"], s["rule"] = label(table, s)

@@ -47,6 +47,10 @@ class StatesConfig:
     end_fraction: float = field(default=0.0, metadata={
         "help": "Tables with a linear plant: the share of sampled rows whose readings sit at an end of their declared "
                 "range (the end itself or within ten steps of it: 100.0 has a digit more than 99.9)."})
+    reading_end_fraction: float = field(default=0.0, metadata={
+        "help": "Tables with a linear plant: the chance that each reading of a sampled row, independently, is drawn "
+                "anywhere in the lowest or highest 15 % of its declared range (the held-out `<reading>_low_end`/"
+                "`_high_end` families), where few thresholds lie (H 10-15 % beside the end draw's 100.0)."})
     trajectory_fraction: float = field(default=0.3, metadata={
         "help": "Tables with a linear plant: the share of rows from the plant's expert rollouts (the rest are "
                 "sampled over the declared ranges)."})
@@ -97,7 +101,7 @@ class StatesConfig:
             raise ValueError(f"min_rule_share={self.min_rule_share!r}; allowed: a number in [0, 1/7]")
         for name in ("threshold_fraction", "on_threshold_share", "perturb_prev", "spec_fraction", "far_fraction",
                      "pool_unit_share", "trajectory_fraction", "end_fraction", "shift_fraction",
-                     "param_end_fraction", "prev_gate_fraction"):
+                     "param_end_fraction", "prev_gate_fraction", "reading_end_fraction"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"{name}={v!r}; allowed: a number in [0, 1]")
@@ -142,7 +146,7 @@ def _build_table_states(cfg: StatesConfig, out: Path) -> None:
             continue
         s = split_states(table, n, cfg.seed, split, cfg.trajectory_fraction, cfg.far_fraction, cfg.perturb_prev,
                          cfg.end_fraction, cfg.shift_fraction, cfg.digit_strata, cfg.param_end_fraction,
-                         cfg.prev_gate_fraction)
+                         cfg.prev_gate_fraction, reading_end_fraction=cfg.reading_end_fraction)
         units = None
         if table.unit is not None:
             units = draw_units(n, cfg.seed + (split == "test"), cfg.units if cfg.units != ["Q"] else [table.unit],
