@@ -271,6 +271,22 @@ def test_end_fraction_puts_readings_at_the_ends_of_their_ranges():
     assert ends["L"].min() >= 0 and ends["L"].max() <= 1000
 
 
+def test_reading_end_fraction_trains_each_readings_end_regions():
+    green = load_table("greenhouse")
+    plain = split_states(green, 20_000, 7, "train", trajectory_fraction=0.0)
+    ends = split_states(green, 20_000, 7, "train", trajectory_fraction=0.0, reading_end_fraction=0.3)
+    # H 10-15 %: in the low end region (0-15 %), far from every humidity limit (30-95 %)
+    teens = lambda s: float(((s["H"] >= 100) & (s["H"] < 150)).mean())  # noqa: E731
+    assert teens(ends) > 2 * teens(plain)
+    top = lambda s: float((s["T"] >= 410).mean())  # noqa: E731  T in 41-50 degC, its highest 15 %
+    assert top(ends) > top(plain) + 0.05
+    for q in green.readings:
+        lo, hi = (round(x * q.scale) for x in q.range)
+        assert ends[q.name].min() >= lo and ends[q.name].max() <= hi
+    a, _ = label(green, ends)
+    assert (a == ends["expert_action"]).all()
+
+
 def test_sampled_retries_are_asked_at_the_retry_temperature():
     from rulealign.table_eval import closed_loop
 
