@@ -287,6 +287,24 @@ def test_reading_end_fraction_trains_each_readings_end_regions():
     assert (a == ends["expert_action"]).all()
 
 
+def test_digit_boundary_fraction_trains_the_values_where_a_reading_gains_a_digit():
+    from rulealign.ruletable.sample import digit_boundaries
+
+    assert digit_boundaries(0, 1000, 10) == [100]  # H 0-100 %: 10.0 (100.0 is the range's end)
+    assert digit_boundaries(-1000, 2500, 10) == [-100, 100, 1000]  # T -100-250 degC
+    assert digit_boundaries(0, 99, 10) == []
+    green = load_table("greenhouse")
+    plain = split_states(green, 20_000, 7, "train", trajectory_fraction=0.0)
+    at = split_states(green, 20_000, 7, "train", trajectory_fraction=0.0, digit_boundary_fraction=0.05)
+    ten = lambda s: int((s["H"] == 100).sum())  # noqa: E731
+    assert ten(at) > 10 * max(ten(plain), 1)
+    near = lambda s: float((np.abs(s["H"] - 100) <= 10).mean())  # noqa: E731  9.0-11.0 %
+    assert near(at) > near(plain) + 0.02
+    assert at["H"].min() >= 0 and at["H"].max() <= 1000
+    a, _ = label(green, at)
+    assert (a == at["expert_action"]).all()
+
+
 def test_sampled_retries_are_asked_at_the_retry_temperature():
     from rulealign.table_eval import closed_loop
 

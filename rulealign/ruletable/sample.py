@@ -52,6 +52,17 @@ def digit_shifted(t: np.ndarray, lo: Any, hi: Any, scale: int, rng: np.random.Ge
     return np.where(w_up + w_dn > 0, v, t)
 
 
+def digit_boundaries(lo: int, hi: int, scale: int) -> list[int]:
+    """The values inside (lo, hi) (counts at `scale`) where the count of integer digits changes, of either sign:
+    0..100 -> [10.0] (the range's ends are end_fraction's). Shown, 10.0 and 100.0 share their leading digits, and a
+    tiny model that meets the end 100.0 far more often than 10.0 reads 10.0 as 100.0."""
+    out, k = [], 1
+    while 10 ** k * scale <= max(abs(lo), abs(hi)):
+        out += [b for b in (-(10 ** k) * scale, 10 ** k * scale) if lo < b < hi]
+        k += 1
+    return sorted(out)
+
+
 def digit_strata(lo: int, hi: int, scale: int, n: int, rng: np.random.Generator) -> np.ndarray:
     """n values in [lo, hi] (counts at `scale`) whose count of integer digits is uniform over the counts the range
     holds, each uniform within its count (either sign): -30..120 gives 1, 2 and 3 digits a third each, where a
@@ -222,11 +233,12 @@ _GATES: dict[int, tuple[RuleTable, dict[str, dict[str, list[int]]]]] = {}
 def _readings(table: RuleTable, n: int, rng: np.random.Generator, s: dict[str, np.ndarray], near_fraction: float,
               far_fraction: float, reading_ranges: dict[str, tuple[float, float]], end_fraction: float = 0.0,
               shift_fraction: float = 0.0, prev_gate_fraction: float = 0.0,
-              reading_end_fraction: float = 0.0) -> None:
+              reading_end_fraction: float = 0.0, digit_boundary_fraction: float = 0.0) -> None:
     """Fill each reading of s: near one of its thresholds, far (anywhere in range), at an end of its range
     (end_fraction: the end itself or within ten steps of it, where a reading can have one digit more), anywhere in
     the lowest or highest END_SHARE of its range (reading_end_fraction: the held-out `<reading>_low_end`/`_high_end`
-    families' regions), one integer digit fewer or more than one of its thresholds (shift_fraction,
+    families' regions), on or near a value where its count of integer digits changes (digit_boundary_fraction,
+    `digit_boundaries`), one integer digit fewer or more than one of its thresholds (shift_fraction,
     `digit_shifted`), else around its thresholds."""
     pairs = reading_pairs(table)
     for q in table.readings:
@@ -273,6 +285,11 @@ def _readings(table: RuleTable, n: int, rng: np.random.Generator, s: dict[str, n
             low = rng.random(len(reg)) < 0.5
             v[reg] = np.where(low, _draw_box(q, len(reg), rng, *range_end(lo_d, hi_d, "low")),
                               _draw_box(q, len(reg), rng, *range_end(lo_d, hi_d, "high")))
+        bounds = digit_boundaries(lo, hi, q.scale) if digit_boundary_fraction else []
+        if bounds:
+            at = np.flatnonzero(rng.random(n) < digit_boundary_fraction)
+            step = np.where(rng.random(len(at)) < 0.5, 0, rng.integers(-10, 11, len(at)))
+            v[at] = (np.asarray(bounds)[rng.integers(0, len(bounds), len(at))] + step).clip(lo, hi)
         if shift_fraction and others:
             sh = np.flatnonzero(rng.random(n) < shift_fraction)
             which = stack[rng.integers(0, len(others), len(sh)), sh]
@@ -286,11 +303,13 @@ def sample_states(table: RuleTable, n: int, rng: np.random.Generator,
                   rule_fraction: float = 0.4, far_fraction: float = 0.05,
                   end_fraction: float = 0.0, shift_fraction: float = 0.0,
                   digit_strata: bool = False, param_end_fraction: float = 0.0,
-                  prev_gate_fraction: float = 0.0, reading_end_fraction: float = 0.0) -> dict[str, np.ndarray]:
+                  prev_gate_fraction: float = 0.0, reading_end_fraction: float = 0.0,
+                  digit_boundary_fraction: float = 0.0) -> dict[str, np.ndarray]:
     """n labelled states: params over their ranges (narrowed by `params`), a_prev uniform over the actions, readings
     (within `readings` where given, else their declared ranges) near a threshold (near_fraction), anywhere in range
     (far_fraction), at either end of the range (end_fraction), anywhere in its lowest or highest 15 %
-    (reading_end_fraction), one integer digit off a threshold (shift_fraction)
+    (reading_end_fraction), on or near 10.0, 100.0, ... (digit_boundary_fraction), one integer digit off a threshold
+    (shift_fraction)
     or around the thresholds (digit_strata, param_end_fraction: the params' draw, `sample_params`; prev_gate_fraction:
     of the states near a comparison a rule reads only after given previous actions, the share that carry one,
     `prev_gates`); rule_fraction of the rows
@@ -304,7 +323,7 @@ def sample_states(table: RuleTable, n: int, rng: np.random.Generator,
     s.update(thresholds(table, s))
     s["a_prev"] = np.asarray(table.action_values, dtype=np.int64)[rng.integers(0, len(table.actions), n)]
     _readings(table, n, rng, s, near_fraction, far_fraction, readings, end_fraction, shift_fraction,
-              prev_gate_fraction, reading_end_fraction)
+              prev_gate_fraction, reading_end_fraction, digit_boundary_fraction)
     placed = np.flatnonzero(rng.random(n) < rule_fraction)
     want = rng.integers(0, len(table.rules), len(placed))
     for _ in range(MAX_REJECTION_ROUNDS):
@@ -320,7 +339,7 @@ def sample_states(table: RuleTable, n: int, rng: np.random.Generator,
         fresh.update(thresholds(table, fresh))
         fresh["a_prev"] = np.asarray(table.action_values)[rng.integers(0, len(table.actions), len(placed))]
         _readings(table, len(placed), rng, fresh, near_fraction, far_fraction, readings, end_fraction,
-                  shift_fraction, prev_gate_fraction, reading_end_fraction)
+                  shift_fraction, prev_gate_fraction, reading_end_fraction, digit_boundary_fraction)
         for k, v in fresh.items():
             s[k][placed] = v
     s["expert_action"], s["rule"] = label(table, s)

@@ -51,6 +51,10 @@ class StatesConfig:
         "help": "Tables with a linear plant: the chance that each reading of a sampled row, independently, is drawn "
                 "anywhere in the lowest or highest 15 % of its declared range (the held-out `<reading>_low_end`/"
                 "`_high_end` families), where few thresholds lie (H 10-15 % beside the end draw's 100.0)."})
+    digit_boundary_fraction: float = field(default=0.0, metadata={
+        "help": "Tables with a linear plant: the chance that each reading of a sampled row, independently, sits on or "
+                "within ten steps of a value inside its range where its count of integer digits changes (10.0, "
+                "100.0, -10.0, ...): shown, 10.0 and the end 100.0 share their leading digits."})
     trajectory_fraction: float = field(default=0.3, metadata={
         "help": "Tables with a linear plant: the share of rows from the plant's expert rollouts (the rest are "
                 "sampled over the declared ranges)."})
@@ -101,7 +105,8 @@ class StatesConfig:
             raise ValueError(f"min_rule_share={self.min_rule_share!r}; allowed: a number in [0, 1/7]")
         for name in ("threshold_fraction", "on_threshold_share", "perturb_prev", "spec_fraction", "far_fraction",
                      "pool_unit_share", "trajectory_fraction", "end_fraction", "shift_fraction",
-                     "param_end_fraction", "prev_gate_fraction", "reading_end_fraction"):
+                     "param_end_fraction", "prev_gate_fraction", "reading_end_fraction",
+                     "digit_boundary_fraction"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"{name}={v!r}; allowed: a number in [0, 1]")
@@ -146,7 +151,8 @@ def _build_table_states(cfg: StatesConfig, out: Path) -> None:
             continue
         s = split_states(table, n, cfg.seed, split, cfg.trajectory_fraction, cfg.far_fraction, cfg.perturb_prev,
                          cfg.end_fraction, cfg.shift_fraction, cfg.digit_strata, cfg.param_end_fraction,
-                         cfg.prev_gate_fraction, reading_end_fraction=cfg.reading_end_fraction)
+                         cfg.prev_gate_fraction, reading_end_fraction=cfg.reading_end_fraction,
+                         digit_boundary_fraction=cfg.digit_boundary_fraction)
         units = None
         if table.unit is not None:
             units = draw_units(n, cfg.seed + (split == "test"), cfg.units if cfg.units != ["Q"] else [table.unit],
