@@ -305,6 +305,24 @@ def test_digit_boundary_fraction_trains_the_values_where_a_reading_gains_a_digit
     assert (a == at["expert_action"]).all()
 
 
+def test_grpo_prompt_state_draws_come_from_the_states_stage_manifest(tmp_path):
+    from rulealign.artifacts import write_json_atomic
+    from rulealign.stages.grpo import state_draws
+
+    with pytest.raises(FileNotFoundError, match="prompt_state_draws"):
+        state_draws(str(tmp_path))
+    write_json_atomic(tmp_path / "manifest.json", {"config": {"end_fraction": 0.1, "digit_boundary_fraction": 0.05,
+                                                              "far_fraction": 0.1, "n": 80000}})
+    draws = state_draws(str(tmp_path))
+    assert draws == {"end_fraction": 0.1, "digit_boundary_fraction": 0.05}  # the rare-case draws, not n or far
+    green = load_table("greenhouse")
+    from rulealign.ruletable.sample import sample_states
+
+    pool = sample_states(green, 5000, np.random.default_rng(0), near_fraction=0.9, rule_fraction=0.05, **draws)
+    plain = sample_states(green, 5000, np.random.default_rng(0), near_fraction=0.9, rule_fraction=0.05)
+    assert (pool["H"] == 100).sum() > 5 * max((plain["H"] == 100).sum(), 1)
+
+
 def test_sampled_retries_are_asked_at_the_retry_temperature():
     from rulealign.table_eval import closed_loop
 

@@ -10,6 +10,8 @@ eval_families: [sampled, T_low_end, T_high_end, H_low_end, H_high_end, T_set_low
 eval_family_n: 500
 prompt_pool: 2000
 prompt_source: near_threshold
+# the pool draws the range ends and digit boundaries the states stage drew, so GRPO keeps them
+prompt_state_draws: true
 pass_rate_filter: true
 pass_rate_samples: 2
 pass_rate_temperature: 1.0

@@ -12,5 +12,7 @@ end_fraction: 0.1
 # and each reading, at 15 %, anywhere in its lowest or highest 15 % (H 10-15 % shares 100.0's leading digits:
 # trained less often than 100.0, the agent reads it as 100.0)
 reading_end_fraction: 0.15
+# each reading, at 5 %, on or near 10.0 (shown, 10.0 shares the end 100.0's leading digits)
+digit_boundary_fraction: 0.05
 # each param in the lowest or highest 15 % of its range for 15 % of the specs (a frost limit below 0 needs three)
 param_end_fraction: 0.15

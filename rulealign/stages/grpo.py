@@ -61,6 +61,11 @@ class GRPOScriptArguments(ActionScriptArguments):
         "help": "near_threshold source: share of the pool's states (of its spec-range share, for the default table) "
                 "whose reading is one integer digit off a threshold (the states stage's shift_fraction), where a "
                 "tiny model's digit alignment fails."})
+    prompt_state_draws: bool = field(default=False, metadata={
+        "help": "near_threshold source, a rule table: the pool also takes the rare-case draws of the states stage "
+                "that wrote train_data (its manifest's end_fraction, reading_end_fraction, digit_boundary_fraction, "
+                "param_end_fraction, prev_gate_fraction, digit_strata), so GRPO meets the range ends and digit "
+                "boundaries SFT trained on and does not unlearn them."})
     prompt_pool_unit_share: float = field(default=0.0, metadata={
         "help": "near_threshold source: share of prompts whose unit comes from the training pool (never F)."})
     symbol_shuffle: bool = field(default=False, metadata={
@@ -77,6 +82,22 @@ class GRPOScriptArguments(ActionScriptArguments):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"grpo: {name}={v!r}; allowed: a number in [0, 1]")
+
+STATE_DRAWS = ("end_fraction", "reading_end_fraction", "digit_boundary_fraction", "param_end_fraction",
+               "prev_gate_fraction", "digit_strata")
+
+
+def state_draws(train_data: str) -> dict[str, Any]:
+    """The rare-case draws (STATE_DRAWS) of the states stage that wrote `train_data`, from its manifest."""
+    from ..artifacts import read_manifest
+
+    manifest = read_manifest(train_data)
+    if manifest is None:
+        raise FileNotFoundError(f"grpo: prompt_state_draws=true reads the states stage's manifest, and "
+                                f"train_data={train_data!r} has none; allowed: a states stage's output, or false")
+    cfg = manifest.get("config", {})
+    return {k: cfg[k] for k in STATE_DRAWS if k in cfg}
+
 
 def _table(script_args: GRPOScriptArguments) -> dict[str, float] | None:
     t = script_args.reward_table
@@ -137,8 +158,9 @@ def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, s
         from ..table_states import columns
 
         n = script_args.prompt_pool * rounds
+        draws = state_draws(script_args.train_data) if script_args.prompt_state_draws else {}
         s = sample_states(table, n, rng_for(seed + 101, "train"), near_fraction=0.9, rule_fraction=0.05,
-                          shift_fraction=script_args.prompt_shift_fraction)
+                          shift_fraction=script_args.prompt_shift_fraction, **draws)
         units = None
         if table.unit is not None:
             from ..states import draw_units
