@@ -77,6 +77,10 @@ rules:
     then: idle
     hints: ["Wait... T and H are both inside their bands; which rule is left?"]
 
+# hot_dry and hot both test `T > T_high`, cold_humid, cold_dry and cold `T < T_low`: a failing test is written once
+reasoning:
+  skip_repeated: true
+
 rewards:
   correct: 1.0
   invalid: -1.0

@@ -161,11 +161,12 @@ def test_a_rule_failing_on_a_line_already_written_is_skipped():
     from rulealign.ruletable.schema import SHIPPED as shipped
 
     d = yaml.safe_load((shipped / "greenhouse.yaml").read_text())
-    plain = load_table("greenhouse")
+    plain = table_from_dict(dict(d, reasoning={"skip_repeated": False}))
     green = table_from_dict(dict(d, reasoning={"skip_repeated": True}))
+    assert load_table("greenhouse").reasoning == green.reasoning  # the shipped greenhouse skips them
     s = {"T": 150, "H": 500, "T_set": 150, "T_band": 30, "frost_gap": 80, "H_low": 400, "H_high": 800, "a_prev": 0}
     s.update(engine.thresholds(green, s))
-    assert ttext.reasoning_lines(plain, s)[0].count("T lo ++ 11 52 > no") == 3  # off by default: every rule's line
+    assert ttext.reasoning_lines(plain, s)[0].count("T lo ++ 11 52 > no") == 3  # off: every rule's line
     lines, action, rule = ttext.reasoning_lines(green, s)
     # hot_dry and hot both fail on `T hi`, cold_humid, cold_dry and cold on `T lo`: each written once
     assert lines == ["T frost ++ 10 > no", "T hi ++ 11 58 < no", "T lo ++ 11 52 > no", "H hmax ++ 58 < no",

@@ -17,14 +17,15 @@ use_cpu: true
 bf16: false
 activation_checkpointing: false
 max_length: 256
-per_device_train_batch_size: 16
-gradient_accumulation_steps: 4
+# 64 rows a step in micro-batches of 8 rows of like length (less padding than 16: ~8 % faster on 2 cores)
+per_device_train_batch_size: 8
+gradient_accumulation_steps: 8
 train_sampling_strategy: batch_rebalance
 learning_rate: 2.0e-3
 lr_scheduler_type: cosine
 warmup_steps: 100
 weight_decay: 0.01
-max_steps: 1000
+max_steps: 1300
 logging_steps: 25
 save_strategy: steps
 save_steps: 300
