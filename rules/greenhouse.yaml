@@ -77,9 +77,11 @@ rules:
     then: idle
     hints: ["Wait... T and H are both inside their bands; which rule is left?"]
 
-# hot_dry and hot both test `T > T_high`, cold_humid, cold_dry and cold `T < T_low`: a failing test is written once
+# hot_dry and hot both test `T > T_high`, cold_humid, cold_dry and cold `T < T_low`: a failing test is written once;
+# H's digit pairs run over four digits (10.0 is `0100`, 100.0 `1000`), as the prompt shows them
 reasoning:
   skip_repeated: true
+  full_width_pairs: true
 
 rewards:
   correct: 1.0

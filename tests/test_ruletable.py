@@ -163,7 +163,7 @@ def test_a_rule_failing_on_a_line_already_written_is_skipped():
     d = yaml.safe_load((shipped / "greenhouse.yaml").read_text())
     plain = table_from_dict(dict(d, reasoning={"skip_repeated": False}))
     green = table_from_dict(dict(d, reasoning={"skip_repeated": True}))
-    assert load_table("greenhouse").reasoning == green.reasoning  # the shipped greenhouse skips them
+    assert load_table("greenhouse").reasoning["skip_repeated"] == green.reasoning["skip_repeated"]  # shipped: skips
     s = {"T": 150, "H": 500, "T_set": 150, "T_band": 30, "frost_gap": 80, "H_low": 400, "H_high": 800, "a_prev": 0}
     s.update(engine.thresholds(green, s))
     assert ttext.reasoning_lines(plain, s)[0].count("T lo ++ 11 52 > no") == 3  # off: every rule's line
@@ -177,3 +177,27 @@ def test_a_rule_failing_on_a_line_already_written_is_skipped():
     assert lines[1:] == ["T hi ++ 21 > H hmin ++ 54 > no", "T hi ++ 21 > yes hot"] and rule == "hot"
     brief, _, _ = ttext.reasoning_lines(green, s, style="brief")
     assert brief[0].count("T>18.0 no") == 1 and brief[0].count("T<12.0 no") == 1
+
+
+def test_full_width_pairs_compare_every_number_in_the_same_digit_positions():
+    import yaml
+
+    from rulealign.ruletable.schema import SHIPPED as shipped
+
+    d = yaml.safe_load((shipped / "greenhouse.yaml").read_text())
+    plain = table_from_dict(dict(d, reasoning={}))
+    wide = table_from_dict(dict(d, reasoning={"full_width_pairs": True}))
+    assert ttext.pair_widths(wide)["H"] == 4 and ttext.pair_widths(wide)["T"] == 3  # 100.0 %: 1000 tenths
+
+    def lines(t, H):
+        s = {"T": 150, "H": H, "T_set": 150, "T_band": 30, "frost_gap": 80, "H_low": 400, "H_high": 888, "a_prev": 0}
+        s.update(engine.thresholds(t, s))
+        return ttext.reasoning_lines(t, s)[0]
+
+    # 10.0 and 100.0 against 88.8: without it 3 pairs for one and 4 for the other, with it 4 for both
+    assert "H hmax ++ 18 < no" in lines(plain, 100) and "H hmax ++ 10 > yes humid" in lines(plain, 1000)
+    assert "H hmax ++ 00 18 < no" in lines(wide, 100) and "H hmax ++ 10 > yes humid" in lines(wide, 1000)
+    assert [x for x in lines(wide, 573) if x.startswith("T ")] == [x for x in lines(plain, 573) if x.startswith("T ")]
+    assert lines(wide, 573)[-1] == lines(plain, 573)[-1] == "rest"
+    with pytest.raises(RuleTableError, match="full_width_pairs"):
+        table_from_dict(dict(d, reasoning={"full_width_pairs": "yes please"}))

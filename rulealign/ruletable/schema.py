@@ -380,9 +380,10 @@ def table_from_dict(d: Any, source: str = "<table>") -> RuleTable:
 
     rewards = _rewards(T, d.get("rewards") or {}, set(rule_names), set(action_names))
     reasoning = _mapping(T, "reasoning", d.get("reasoning") or {})
-    _check_keys(T, "reasoning", reasoning, ("prev_line", "brief_prev_line", "skip_repeated"))
-    if "skip_repeated" in reasoning and not isinstance(reasoning["skip_repeated"], bool):
-        raise RuleTableError(T, "reasoning", f"skip_repeated={reasoning['skip_repeated']!r}", "true or false")
+    _check_keys(T, "reasoning", reasoning, ("prev_line", "brief_prev_line", "skip_repeated", "full_width_pairs"))
+    for key in ("skip_repeated", "full_width_pairs"):
+        if key in reasoning and not isinstance(reasoning[key], bool):
+            raise RuleTableError(T, "reasoning", f"{key}={reasoning[key]!r}", "true or false")
     families = _mapping(T, "families", d.get("families") or {})
     plant = _mapping(T, "plant", d.get("plant") or {})
     return RuleTable(name, str(d.get("description", "")).strip(), readings, params, tuple(constraints), thresholds,

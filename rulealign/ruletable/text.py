@@ -223,6 +223,27 @@ def digit_pairs(a: int, b: int, min_digits: int = 3) -> tuple[str, str]:
     return " ".join(pairs), "="
 
 
+def pair_widths(table: RuleTable) -> dict[str, int]:
+    """Per reading and threshold, the digits of its largest magnitude (integer counts) over the declared ranges:
+    H 0-100 % -> 4 (100.0 is 1000 tenths), T -10-50 degC -> 3. With `reasoning: {full_width_pairs: true}` a
+    comparison's digit pairs run over the widest of its two operands, leading zeros included, so 10.0 against
+    88.8 (`00 18`) and 100.0 against 88.8 (`10`) are paired in the same positions, as the prompt shows them."""
+    hit = _PAIR_WIDTHS.get(id(table))
+    if hit is not None and hit[0] is table:
+        return hit[1]
+    out = {q.name: len(str(int(round(max(abs(q.range[0]), abs(q.range[1])) * q.scale)))) for q in table.readings}
+    out.update({name: len(str(max(abs(lo), abs(hi)))) for name, (lo, hi) in threshold_extremes(table).items()})
+    _PAIR_WIDTHS[id(table)] = (table, out)
+    return out
+
+
+_PAIR_WIDTHS: dict[int, tuple[RuleTable, dict[str, int]]] = {}
+
+
+def _names_of(node: Any) -> list[str]:
+    return [node[1]] if node[0] == "name" else _names_of(node[1]) if node[0] == "neg" else []
+
+
 def prev_tail(table: RuleTable) -> int:
     """Index of the first rule of the closing run of rules over the previous action alone (the last rule included)."""
     i = len(table.rules) - 1
@@ -267,11 +288,14 @@ def reasoning_lines(table: RuleTable, state: dict[str, Any], unit: str | None = 
     tail = prev_tail(table)
     action, rule = label_one(table, state)
 
+    widths = pair_widths(table) if table.reasoning.get("full_width_pairs") in (True, "True", "true") else {}
+
     def seg_digits(c: Any) -> str:
         if _mentions_prev(c):
             return f"{PREV} {prev_text}"
         _, op, a, b = c
-        pairs, rel = digit_pairs(_operand_value(table, a, state), _operand_value(table, b, state), min_digits)
+        digits = max([min_digits] + [widths.get(n, 0) for n in _names_of(a) + _names_of(b)])
+        pairs, rel = digit_pairs(_operand_value(table, a, state), _operand_value(table, b, state), digits)
         names = [x for x in (a, b) if not (one_reading and x == ("name", table.readings[0].name))]
         return f"{' '.join(_label(table, x) for x in names)} {pairs} {rel}"
 
