@@ -25,7 +25,7 @@ learning_rate: 2.0e-3
 lr_scheduler_type: cosine
 warmup_steps: 100
 weight_decay: 0.01
-max_steps: 1300
+max_steps: 1200
 logging_steps: 25
 save_strategy: steps
 save_steps: 300
