@@ -13,7 +13,7 @@ import numpy as np
 
 from .engine import PREV, condition_holds, label, thresholds
 from .expr import comparisons
-from .schema import RuleTable
+from .schema import RuleTable, per_table
 
 MAX_REJECTION_ROUNDS = 200
 
@@ -185,15 +185,13 @@ def reading_pairs(table: RuleTable) -> dict[str, list[str]]:
     return out
 
 
+@per_table
 def prev_gates(table: RuleTable) -> dict[str, dict[str, list[int]]]:
     """Per reading and what it is compared with, the previous actions under which a rule reads that comparison:
     `prev == alarm and L >= L_reset` reads L against L_reset only after ALARM (its line short-circuits on `prev`
     otherwise). Only rules whose condition is a conjunction (`and` alone) are read this way."""
     from .engine import _side
 
-    hit = _GATES.get(id(table))
-    if hit is not None and hit[0] is table:
-        return hit[1]
     out: dict[str, dict[str, list[int]]] = {q.name: {} for q in table.readings}
 
     def leaves(node: Any) -> list[Any] | None:
@@ -223,11 +221,7 @@ def prev_gates(table: RuleTable) -> dict[str, dict[str, list[int]]]:
                 if x in out and vals:
                     out[x].setdefault(y, [])
                     out[x][y] += [v for v in vals if v not in out[x][y]]
-    _GATES[id(table)] = (table, out)
     return out
-
-
-_GATES: dict[int, tuple[RuleTable, dict[str, dict[str, list[int]]]]] = {}
 
 
 def _readings(table: RuleTable, n: int, rng: np.random.Generator, s: dict[str, np.ndarray], near_fraction: float,

@@ -22,7 +22,7 @@ import numpy as np
 from .engine import comparison_holds, label_one, thresholds
 from .expr import comparisons
 from .grammar import COMPLETION_RE, HINT_PREFIX, WHITESPACE, ParsedCompletion, completion_text, hint_suffix
-from .schema import KEEP, PREV, RuleTable
+from .schema import KEEP, PREV, RuleTable, per_table
 
 _UNIT_OK = re.compile(r"\A[A-Za-z][A-Za-z_]*\Z")
 
@@ -103,21 +103,14 @@ def threshold_extremes(table: RuleTable) -> dict[str, tuple[int, int]]:
     return {t.name: (min(int(v[t.name]) for v in vals), max(int(v[t.name]) for v in vals)) for t in table.thresholds}
 
 
-_WIDTHS: dict[int, tuple[RuleTable, int]] = {}
-
-
+@per_table
 def compact_width(table: RuleTable) -> int:
     """Integer digits of every number in a compact prompt: enough for every declared reading and threshold."""
-    hit = _WIDTHS.get(id(table))
-    if hit is not None and hit[0] is table:
-        return hit[1]
     biggest = [max(abs(q.range[0]), abs(q.range[1])) for q in table.readings]
     for t in table.thresholds:
         lo, hi = threshold_extremes(table)[t.name]
         biggest.append(max(abs(lo), abs(hi)) / t.scale)
-    w = max(1, max(len(str(int(b))) for b in biggest))
-    _WIDTHS[id(table)] = (table, w)
-    return w
+    return max(1, max(len(str(int(b))) for b in biggest))
 
 
 # ------------------------------------------------------------------------------------------------
@@ -223,21 +216,15 @@ def digit_pairs(a: int, b: int, min_digits: int = 3) -> tuple[str, str]:
     return " ".join(pairs), "="
 
 
+@per_table
 def pair_widths(table: RuleTable) -> dict[str, int]:
     """Per reading and threshold, the digits of its largest magnitude (integer counts) over the declared ranges:
     H 0-100 % -> 4 (100.0 is 1000 tenths), T -10-50 degC -> 3. With `reasoning: {full_width_pairs: true}` a
     comparison's digit pairs run over the widest of its two operands, leading zeros included, so 10.0 against
     88.8 (`00 18`) and 100.0 against 88.8 (`10`) are paired in the same positions, as the prompt shows them."""
-    hit = _PAIR_WIDTHS.get(id(table))
-    if hit is not None and hit[0] is table:
-        return hit[1]
     out = {q.name: len(str(int(round(max(abs(q.range[0]), abs(q.range[1])) * q.scale)))) for q in table.readings}
     out.update({name: len(str(max(abs(lo), abs(hi)))) for name, (lo, hi) in threshold_extremes(table).items()})
-    _PAIR_WIDTHS[id(table)] = (table, out)
     return out
-
-
-_PAIR_WIDTHS: dict[int, tuple[RuleTable, dict[str, int]]] = {}
 
 
 def _names_of(node: Any) -> list[str]:
