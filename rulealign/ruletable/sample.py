@@ -110,6 +110,13 @@ def range_end(lo: float, hi: float, which: str) -> tuple[float, float]:
     return (lo, lo + w) if which == "low" else (hi - w, hi)
 
 
+def _draw_end_regions(q: Any, k: int, rng: np.random.Generator, lo: float, hi: float) -> np.ndarray:
+    """k values of q, each in the lowest or the highest END_SHARE of [lo, hi] (half and half)."""
+    low = rng.random(k) < 0.5
+    return np.where(low, _draw_box(q, k, rng, *range_end(lo, hi, "low")),
+                    _draw_box(q, k, rng, *range_end(lo, hi, "high")))
+
+
 def sample_params(table: RuleTable, n: int, rng: np.random.Generator,
                   ranges: dict[str, tuple[float, float]] | None = None, strata: bool = False,
                   end_fraction: float = 0.0) -> dict[str, np.ndarray]:
@@ -125,9 +132,7 @@ def sample_params(table: RuleTable, n: int, rng: np.random.Generator,
         v = _draw_box(p, k, rng, *ranges.get(p.name, (None, None)), strata=strata)
         if end_fraction and p.name not in ranges:
             end = np.flatnonzero(rng.random(k) < end_fraction)
-            low = rng.random(len(end)) < 0.5
-            v[end] = np.where(low, _draw_box(p, len(end), rng, *range_end(*p.range, "low")),
-                              _draw_box(p, len(end), rng, *range_end(*p.range, "high")))
+            v[end] = _draw_end_regions(p, len(end), rng, *p.range)
         return v
 
     out = {p.name: draw(p, n) for p in table.params}
@@ -276,9 +281,7 @@ def _readings(table: RuleTable, n: int, rng: np.random.Generator, s: dict[str, n
             # H 10-15 % of 0-100 sits in its low end, rarely near a threshold: an end-region draw trains it
             # beside the 100.0 the end draw gives, which shares its leading digits
             reg = np.flatnonzero(rng.random(n) < reading_end_fraction)
-            low = rng.random(len(reg)) < 0.5
-            v[reg] = np.where(low, _draw_box(q, len(reg), rng, *range_end(lo_d, hi_d, "low")),
-                              _draw_box(q, len(reg), rng, *range_end(lo_d, hi_d, "high")))
+            v[reg] = _draw_end_regions(q, len(reg), rng, lo_d, hi_d)
         bounds = digit_boundaries(lo, hi, q.scale) if digit_boundary_fraction else []
         if bounds:
             at = np.flatnonzero(rng.random(n) < digit_boundary_fraction)
