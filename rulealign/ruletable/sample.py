@@ -11,9 +11,10 @@ from typing import Any
 
 import numpy as np
 
+from .cache import per_table
 from .engine import PREV, condition_holds, label, thresholds
 from .expr import comparisons
-from .schema import RuleTable, per_table
+from .schema import RuleTable
 
 MAX_REJECTION_ROUNDS = 200
 

@@ -9,33 +9,13 @@ states (a rule no state reaches, thresholds that can cross) are in check.py.
 
 from __future__ import annotations
 
-import functools
 import math
 import re
-from collections.abc import Callable
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any, TypeVar
+from typing import Any
 
 from .expr import ExprError, comparisons, names_in, parse_condition, parse_formula
-
-_T = TypeVar("_T")
-
-
-def per_table(fn: Callable[[Any], _T]) -> Callable[[Any], _T]:
-    """Cache fn(table) per table object (tables are immutable; keyed by identity, as they hold dicts)."""
-    cache: dict[int, tuple[Any, _T]] = {}
-
-    @functools.wraps(fn)
-    def cached(table: Any) -> _T:
-        hit = cache.get(id(table))
-        if hit is not None and hit[0] is table:
-            return hit[1]
-        out = fn(table)
-        cache[id(table)] = (table, out)
-        return out
-
-    return cached
 
 _NAME = re.compile(r"\A[A-Za-z][A-Za-z0-9_]*\Z")
 _UNIT_RE = re.compile(r"\A[A-Za-z][A-Za-z_]{0,11}\Z")

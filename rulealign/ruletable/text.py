@@ -19,10 +19,11 @@ from typing import Any
 
 import numpy as np
 
+from .cache import per_table
 from .engine import comparison_holds, label_one, thresholds
 from .expr import comparisons
 from .grammar import COMPLETION_RE, HINT_PREFIX, WHITESPACE, ParsedCompletion, completion_text, hint_suffix
-from .schema import KEEP, PREV, RuleTable, per_table
+from .schema import KEEP, PREV, RuleTable
 
 _UNIT_OK = re.compile(r"\A[A-Za-z][A-Za-z_]*\Z")
 
