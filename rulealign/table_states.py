@@ -42,12 +42,10 @@ def trajectory_states(table: RuleTable, n: int, rng: np.random.Generator, pertur
 
 
 def split_states(table: RuleTable, n: int, seed: int, stream: str, trajectory_fraction: float = 0.3,
-                 far_fraction: float = 0.1, perturb_prev: float = 0.3,
-                 end_fraction: float = 0.0, shift_fraction: float = 0.0,
-                 digit_strata: bool = False, param_end_fraction: float = 0.0,
-                 prev_gate_fraction: float = 0.0, reading_end_fraction: float = 0.0,
-                 digit_boundary_fraction: float = 0.0) -> dict[str, np.ndarray]:
-    """n labelled states of a split: trajectory_fraction from plant rollouts, the rest sampled over the ranges."""
+                 perturb_prev: float = 0.3, **draws: Any) -> dict[str, np.ndarray]:
+    """n labelled states of a split: trajectory_fraction from plant rollouts, the rest sampled over the ranges
+    (`draws`: sample_states' keyword draws, far_fraction 0.1 unless given)."""
+    draws.setdefault("far_fraction", 0.1)
     rng = rng_for(seed, stream)
     k = int(round(n * trajectory_fraction))
     parts, sources = [], []
@@ -57,11 +55,7 @@ def split_states(table: RuleTable, n: int, seed: int, stream: str, trajectory_fr
     else:
         parts.append(traj)
         sources.append(np.zeros(k, dtype=np.int64))
-    sampled = sample_states(table, n - k, rng, far_fraction=far_fraction, end_fraction=end_fraction,
-                            shift_fraction=shift_fraction, digit_strata=digit_strata,
-                            param_end_fraction=param_end_fraction, prev_gate_fraction=prev_gate_fraction,
-                            reading_end_fraction=reading_end_fraction,
-                            digit_boundary_fraction=digit_boundary_fraction)
+    sampled = sample_states(table, n - k, rng, **draws)
     parts.append(sampled)
     sources.append(np.ones(n - k, dtype=np.int64))
     keys = [key for key in parts[-1] if all(key in p for p in parts)]

@@ -287,6 +287,27 @@ def test_reading_end_fraction_trains_each_readings_end_regions():
     assert (a == ends["expert_action"]).all()
 
 
+def test_near_fraction_sets_the_share_of_readings_on_or_beside_a_threshold():
+    from rulealign.ruletable.sample import reading_pairs
+
+    green = load_table("greenhouse")
+    plain = split_states(green, 20_000, 7, "train", trajectory_fraction=0.0, far_fraction=0.0)
+    near = split_states(green, 20_000, 7, "train", trajectory_fraction=0.0, far_fraction=0.0, near_fraction=0.7)
+
+    def beside(s, reading):  # within ten steps (1.0 degC, 1.0 %) of a threshold the reading is compared with
+        gap = np.min([np.abs(s[reading] - s[o]) for o in reading_pairs(green)[reading]], axis=0)
+        return float((gap <= 10).mean())
+
+    for q in green.readings:
+        assert beside(near, q.name) > beside(plain, q.name) + 0.2
+    a, _ = label(green, near)
+    assert (a == near["expert_action"]).all()
+    from rulealign.stages.states import StatesConfig
+
+    with pytest.raises(ValueError, match="near_fraction"):
+        StatesConfig(rules="greenhouse", near_fraction=1.5)
+
+
 def test_digit_boundary_fraction_trains_the_values_where_a_reading_gains_a_digit():
     from rulealign.ruletable.sample import digit_boundaries
 

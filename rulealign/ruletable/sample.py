@@ -7,6 +7,7 @@ All values are integer counts of their shown decimals (engine.py); `label` gives
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Any
 
 import numpy as np
@@ -230,10 +231,20 @@ def prev_gates(table: RuleTable) -> dict[str, dict[str, list[int]]]:
     return out
 
 
-def _readings(table: RuleTable, n: int, rng: np.random.Generator, s: dict[str, np.ndarray], near_fraction: float,
-              far_fraction: float, reading_ranges: dict[str, tuple[float, float]], end_fraction: float = 0.0,
-              shift_fraction: float = 0.0, prev_gate_fraction: float = 0.0,
-              reading_end_fraction: float = 0.0, digit_boundary_fraction: float = 0.0) -> None:
+@dataclass(frozen=True)
+class ReadingDraws:
+    """How the readings of sampled states are drawn (each a chance per reading; `_readings` documents each draw)."""
+    near_fraction: float = 0.35
+    far_fraction: float = 0.05
+    end_fraction: float = 0.0
+    shift_fraction: float = 0.0
+    prev_gate_fraction: float = 0.0
+    reading_end_fraction: float = 0.0
+    digit_boundary_fraction: float = 0.0
+
+
+def _readings(table: RuleTable, n: int, rng: np.random.Generator, s: dict[str, np.ndarray],
+              reading_ranges: dict[str, tuple[float, float]], draws: ReadingDraws) -> None:
     """Fill each reading of s: near one of its thresholds, far (anywhere in range), at an end of its range
     (end_fraction: the end itself or within ten steps of it, where a reading can have one digit more), anywhere in
     the lowest or highest END_SHARE of its range (reading_end_fraction: the held-out `<reading>_low_end`/`_high_end`
@@ -253,7 +264,7 @@ def _readings(table: RuleTable, n: int, rng: np.random.Generator, s: dict[str, n
             empty = e_lo > e_hi  # a narrowed reading range that misses the thresholds: uniform over it
             e_lo, e_hi = np.where(empty, lo, e_lo), np.where(empty, hi, e_hi)
             v = rng.integers(e_lo, e_hi + 1)
-            near = rng.random(n) < near_fraction
+            near = rng.random(n) < draws.near_fraction
             k = int(near.sum())
             pick = rng.integers(0, len(others), k)
             which = stack[pick, np.flatnonzero(near)]
@@ -263,33 +274,33 @@ def _readings(table: RuleTable, n: int, rng: np.random.Generator, s: dict[str, n
             # prev_gate_fraction of the states near a comparison some rule reads only after given previous actions
             # get one of them (near L_reset the alarm's latch is read only after ALARM: a uniform a_prev reads it a
             # fifth as often)
-            gates = prev_gates(table)[q.name] if prev_gate_fraction else {}
+            gates = prev_gates(table)[q.name] if draws.prev_gate_fraction else {}
             rows = np.flatnonzero(near)
             for j, o in enumerate(others):
                 if gates.get(o):
-                    sel = rows[(pick == j) & (rng.random(k) < prev_gate_fraction)]
+                    sel = rows[(pick == j) & (rng.random(k) < draws.prev_gate_fraction)]
                     s["a_prev"][sel] = rng.choice(np.asarray(gates[o], dtype=np.int64), len(sel))
         else:
             v = rng.integers(lo, hi + 1, n)
-        far = (rng.random(n) < far_fraction) | (v < lo) | (v > hi)  # outside the range: anywhere in it instead
+        far = (rng.random(n) < draws.far_fraction) | (v < lo) | (v > hi)  # outside the range: anywhere in it instead
         v[far] = rng.integers(lo, hi + 1, int(far.sum()))
-        if end_fraction:
-            end = rng.random(n) < end_fraction
+        if draws.end_fraction:
+            end = rng.random(n) < draws.end_fraction
             k = int(end.sum())
             step = np.where(rng.random(k) < 0.5, 0, rng.integers(1, 11, k))
             v[end] = np.where(rng.random(k) < 0.5, lo + step, hi - step).clip(lo, hi)
-        if reading_end_fraction:
+        if draws.reading_end_fraction:
             # H 10-15 % of 0-100 sits in its low end, rarely near a threshold: an end-region draw trains it
             # beside the 100.0 the end draw gives, which shares its leading digits
-            reg = np.flatnonzero(rng.random(n) < reading_end_fraction)
+            reg = np.flatnonzero(rng.random(n) < draws.reading_end_fraction)
             v[reg] = _draw_end_regions(q, len(reg), rng, lo_d, hi_d)
-        bounds = digit_boundaries(lo, hi, q.scale) if digit_boundary_fraction else []
+        bounds = digit_boundaries(lo, hi, q.scale) if draws.digit_boundary_fraction else []
         if bounds:
-            at = np.flatnonzero(rng.random(n) < digit_boundary_fraction)
+            at = np.flatnonzero(rng.random(n) < draws.digit_boundary_fraction)
             step = np.where(rng.random(len(at)) < 0.5, 0, rng.integers(-10, 11, len(at)))
             v[at] = (np.asarray(bounds)[rng.integers(0, len(bounds), len(at))] + step).clip(lo, hi)
-        if shift_fraction and others:
-            sh = np.flatnonzero(rng.random(n) < shift_fraction)
+        if draws.shift_fraction and others:
+            sh = np.flatnonzero(rng.random(n) < draws.shift_fraction)
             which = stack[rng.integers(0, len(others), len(sh)), sh]
             v[sh] = digit_shifted(which, lo, hi, q.scale, rng)
         s[q.name] = v
@@ -320,8 +331,9 @@ def sample_states(table: RuleTable, n: int, rng: np.random.Generator,
     s: dict[str, np.ndarray] = sample_params(table, n, rng, params, digit_strata, param_end_fraction)
     s.update(thresholds(table, s))
     s["a_prev"] = np.asarray(table.action_values, dtype=np.int64)[rng.integers(0, len(table.actions), n)]
-    _readings(table, n, rng, s, near_fraction, far_fraction, readings, end_fraction, shift_fraction,
-              prev_gate_fraction, reading_end_fraction, digit_boundary_fraction)
+    draws = ReadingDraws(near_fraction, far_fraction, end_fraction, shift_fraction, prev_gate_fraction,
+                         reading_end_fraction, digit_boundary_fraction)
+    _readings(table, n, rng, s, readings, draws)
     placed = np.flatnonzero(rng.random(n) < rule_fraction)
     want = rng.integers(0, len(table.rules), len(placed))
     for _ in range(MAX_REJECTION_ROUNDS):
@@ -336,8 +348,7 @@ def sample_states(table: RuleTable, n: int, rng: np.random.Generator,
         fresh.update(sample_params(table, len(placed), rng, params, digit_strata, param_end_fraction))
         fresh.update(thresholds(table, fresh))
         fresh["a_prev"] = np.asarray(table.action_values)[rng.integers(0, len(table.actions), len(placed))]
-        _readings(table, len(placed), rng, fresh, near_fraction, far_fraction, readings, end_fraction,
-                  shift_fraction, prev_gate_fraction, reading_end_fraction, digit_boundary_fraction)
+        _readings(table, len(placed), rng, fresh, readings, draws)
         for k, v in fresh.items():
             s[k][placed] = v
     s["expert_action"], s["rule"] = label(table, s)

@@ -44,6 +44,9 @@ class StatesConfig:
     scenario_kinds: list[str] = field(default_factory=lambda: ["paper", "feasible", "hard"], metadata={
         "help": "Scenario generators whose HRBC trajectories give the rows (hard: setpoints near the ambient limits, "
                 "so negative limits are covered)."})
+    near_fraction: float = field(default=0.35, metadata={
+        "help": "Tables with a linear plant: the chance that each reading of a sampled row is drawn on or within ten "
+                "steps of one of its thresholds (the rest around them), before the draws below."})
     end_fraction: float = field(default=0.0, metadata={
         "help": "Tables with a linear plant: the share of sampled rows whose readings sit at an end of their declared "
                 "range (the end itself or within ten steps of it: 100.0 has a digit more than 99.9)."})
@@ -106,7 +109,7 @@ class StatesConfig:
         for name in ("threshold_fraction", "on_threshold_share", "perturb_prev", "spec_fraction", "far_fraction",
                      "pool_unit_share", "trajectory_fraction", "end_fraction", "shift_fraction",
                      "param_end_fraction", "prev_gate_fraction", "reading_end_fraction",
-                     "digit_boundary_fraction"):
+                     "digit_boundary_fraction", "near_fraction"):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"{name}={v!r}; allowed: a number in [0, 1]")
@@ -137,6 +140,11 @@ def spec_range_of(cfg: StatesConfig) -> SpecRange:
                      unit_letters=(min(lengths), max(lengths)), T=PAPER_GRID.T)
 
 
+# the fields of a table's sampled rows (rulealign.ruletable.sample.sample_states' draws)
+TABLE_DRAWS = ("near_fraction", "far_fraction", "end_fraction", "shift_fraction", "digit_strata", "param_end_fraction",
+               "prev_gate_fraction", "reading_end_fraction", "digit_boundary_fraction")
+
+
 def _build_table_states(cfg: StatesConfig, out: Path) -> None:
     """States of a rule table with its own plant: expert rollouts and states sampled over its declared ranges."""
     from datasets import Dataset, DatasetDict
@@ -149,10 +157,8 @@ def _build_table_states(cfg: StatesConfig, out: Path) -> None:
     for split, n in (("train", cfg.n), ("test", cfg.n_test)):
         if n == 0:
             continue
-        s = split_states(table, n, cfg.seed, split, cfg.trajectory_fraction, cfg.far_fraction, cfg.perturb_prev,
-                         cfg.end_fraction, cfg.shift_fraction, cfg.digit_strata, cfg.param_end_fraction,
-                         cfg.prev_gate_fraction, reading_end_fraction=cfg.reading_end_fraction,
-                         digit_boundary_fraction=cfg.digit_boundary_fraction)
+        s = split_states(table, n, cfg.seed, split, cfg.trajectory_fraction, cfg.perturb_prev,
+                         **{k: getattr(cfg, k) for k in TABLE_DRAWS})
         units = None
         if table.unit is not None:
             units = draw_units(n, cfg.seed + (split == "test"), cfg.units if cfg.units != ["Q"] else [table.unit],
