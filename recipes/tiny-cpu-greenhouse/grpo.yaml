@@ -4,7 +4,7 @@ model_name_or_path: runs/tiny-cpu-greenhouse/sft
 dtype: float32
 train_data: runs/tiny-cpu-greenhouse/states
 eval_states: runs/tiny-cpu-greenhouse/states
-eval_n: 2000
+eval_n: 1000
 eval_families: [sampled, T_low_end, T_high_end, H_low_end, H_high_end, T_set_low, T_set_high, T_band_low,
                 T_band_high, frost_gap_low, frost_gap_high, H_low_low, H_low_high, H_high_low, H_high_high, past_limits]
 eval_family_n: 500
