@@ -20,11 +20,12 @@ eval_family_n: 500
 symbol_embeddings: shuffled
 # std of the fixed letter vectors: 0.05 learned the copy fastest (docs/results.md)
 symbol_embedding_std: 0.05
-# 700 steps of unit-copy drills (short synthetic rows) before the traces: copying a symbol is learned first
-copy_warmup_steps: 700
-# three drill rows in four copy the unit from the prompt's `unit=` field into the answer after a rule line (`yes
-# safety_low` -> `+2HaW`), where the agent's unparsable answers were (HaW -> HaH, rU -> rUU)
-copy_warmup_rule_share: 0.75
+# 600 steps of unit-copy drills (short synthetic rows) before the traces: copying a symbol is learned first; 300
+# were not enough on every host (an unseen unit's letter doubled, docs/history.md)
+copy_warmup_steps: 600
+# half the drill rows copy the unit from the prompt's `unit=` field into the answer after a rule line (`yes
+# safety_low` -> `+2HaW`): the shipped agent's unparsable answers were such copies (HaW -> HaH, rU -> rUU)
+copy_warmup_rule_share: 0.5
 # Trainer
 output_dir: runs/tiny-cpu/sft
 use_cpu: true
