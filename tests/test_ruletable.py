@@ -98,6 +98,25 @@ def test_sampler_covers_every_rule_previous_action_and_threshold():
         sample.sample_states(THERMAL, 10, np.random.default_rng(0), readings={"X": (0, 1)})
 
 
+@pytest.mark.parametrize("name", ["thermal", "tank", "greenhouse"])
+def test_one_state_labels_and_conditions_agree_with_the_vectorized_engine(name):
+    from rulealign.ruletable import table_named
+    from rulealign.ruletable.expr import comparisons
+
+    table = table_named(name)
+    s = sample.sample_states(table, 3000, np.random.default_rng(5), near_fraction=0.6, far_fraction=0.2)
+    action, idx = engine.label(table, s)
+    nodes = [r.when for r in table.rules if r.when is not None]
+    nodes += [c for n in nodes for c in comparisons(n)]
+    held = [engine.condition_holds(table, n, s) for n in nodes]
+    for i in range(3000):
+        one = {k: int(v[i]) for k, v in s.items()}
+        assert engine.label_scalar(table, one) == (action[i], idx[i])
+        assert [engine.holds_scalar(table, n, one) for n in nodes] == [bool(np.broadcast_to(h, (3000,))[i])
+                                                                        for h in held]
+    assert len(set(idx.tolist())) == len(table.rules)  # every rule fires somewhere: each branch is compared
+
+
 def _thermal_dict():
     import yaml
 

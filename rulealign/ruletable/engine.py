@@ -185,6 +185,16 @@ def _compile_operand(table: RuleTable, node: Any, prev_side: bool):
 
 
 _COMPILED: dict[int, Any] = {}
+_NODES: dict[tuple[int, int], Any] = {}
+
+
+def holds_scalar(table: RuleTable, node: Any, state: dict[str, int]) -> bool:
+    """Whether one condition (or comparison) of a table holds for one state of Python ints, as
+    `condition_holds` computes it (the teacher's traces ask this once per line written)."""
+    c = _NODES.get((id(table), id(node)))
+    if c is None or c[0] is not table or c[1] is not node:
+        c = _NODES[(id(table), id(node))] = (table, node, _compile(table, node))
+    return bool(c[2](state))
 
 
 def label_scalar(table: RuleTable, state: dict[str, int]) -> tuple[int, int]:

@@ -20,7 +20,7 @@ from typing import Any
 import numpy as np
 
 from .cache import per_table
-from .engine import comparison_holds, label_one, thresholds
+from .engine import holds_scalar, label_scalar, thresholds
 from .expr import comparisons
 from .grammar import COMPLETION_RE, HINT_PREFIX, WHITESPACE, ParsedCompletion, completion_text, hint_suffix
 from .schema import KEEP, PREV, RuleTable
@@ -249,7 +249,7 @@ def _eval_lines(table: RuleTable, node: Any, s: dict[str, Any], seg) -> tuple[bo
     """A condition's value and the segments written for the comparisons evaluated (and/or short-circuit)."""
     kind = node[0]
     if kind in ("cmp", "in"):
-        return bool(comparison_holds(table, node, s)), [seg(node)]
+        return holds_scalar(table, node, s), [seg(node)]
     if kind == "not":
         v, parts = _eval_lines(table, node[1], s, seg)
         return (not v), parts
@@ -274,7 +274,8 @@ def reasoning_lines(table: RuleTable, state: dict[str, Any], unit: str | None = 
     one_reading = len(table.readings) == 1
     prev_text = action_text(table, state["a_prev"], unit)
     tail = prev_tail(table)
-    action, rule = label_one(table, state)
+    action, i = label_scalar(table, state)
+    rule = table.rules[i].name
 
     widths = pair_widths(table) if table.reasoning.get("full_width_pairs") in (True, "True", "true") else {}
 

@@ -108,6 +108,21 @@ def _add_hinted(ds, cfg: TracesConfig):
     return concatenate_datasets([ds, sub.map(add, with_indices=True)])
 
 
+def _with_columns(ds, idx: np.ndarray, columns: dict[str, list]):
+    """The rows `idx` of ds with `columns` appended, built in Arrow: `select(...).add_column` rewrote all rows through
+    the Python writer, 16 s of a 60,000-row stage (the same rows, features and values)."""
+    import pyarrow as pa
+    from datasets import Dataset
+    from datasets.table import InMemoryTable
+
+    if ds._indices is not None:  # a view: its rows in order first
+        ds = ds.flatten_indices()
+    tbl = ds.data.table.take(pa.array(np.asarray(idx, dtype=np.int64)))
+    for name, values in columns.items():
+        tbl = tbl.append_column(name, pa.array(values))
+    return Dataset(InMemoryTable(tbl))
+
+
 def build_traces(cfg: TracesConfig, api: APITeacherConfig | None = None) -> Path:
     from datasets import DatasetDict, load_from_disk
 
@@ -138,11 +153,9 @@ def build_traces(cfg: TracesConfig, api: APITeacherConfig | None = None) -> Path
                   for c, r in zip(completions, state_rows)]
         keep = [p is not None and p == r["expert_action"] for p, r in zip(parsed, state_rows)]
         kept_idx = [i for i, k in enumerate(keep) if k]
-        ds = rows.select(kept_idx).add_column("completion", [
-            [{"role": "assistant", "content": completions[i]}] for i in kept_idx
-        ])
-        ds = ds.add_column("teacher", [teacher.name] * len(ds))
-        ds = ds.add_column("hinted", [False] * len(ds))
+        ds = _with_columns(train, idx[kept_idx], {
+            "completion": [[{"role": "assistant", "content": completions[i]}] for i in kept_idx],
+            "teacher": [teacher.name] * len(kept_idx), "hinted": [False] * len(kept_idx)})
         if cfg.hinted_fraction > 0 and len(ds):
             ds = _add_hinted(ds, cfg)
         kept = len(kept_idx) / max(n, 1)
