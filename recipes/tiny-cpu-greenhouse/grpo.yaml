@@ -8,7 +8,8 @@ eval_n: 1000
 eval_families: [sampled, T_low_end, T_high_end, H_low_end, H_high_end, T_set_low, T_set_high, T_band_low,
                 T_band_high, frost_gap_low, frost_gap_high, H_low_low, H_low_high, H_high_low, H_high_high, past_limits]
 eval_family_n: 500
-prompt_pool: 2000
+# the pass-rate filter samples each prompt twice: 2,000 found 43 unsure in ~60 s
+prompt_pool: 1200
 prompt_source: near_threshold
 # the pool draws the range ends and digit boundaries the states stage drew, so GRPO keeps them
 prompt_state_draws: true
