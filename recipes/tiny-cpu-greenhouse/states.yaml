@@ -8,9 +8,6 @@ trajectory_fraction: 0.3
 # each reading of a sampled row, at 60 % (default 35 %), on or within 1.0 of one of its thresholds: comparisons
 # that run to the tenths pair, where the agent's errors were
 near_fraction: 0.6
-# of the readings drawn beside T mid, half carry a heating previous action, so the latch (warm_up) reads them:
-# 8 of a seed's last 13 errors were T mid's digits miscopied on the latch's line
-prev_gate_fraction: 0.5
 # of the sampled rows, 10 % draw each reading anywhere in its declared range
 far_fraction: 0.1
 # 10 % sit at an end of a reading's range (H 100.0 has a digit more than its limits)
