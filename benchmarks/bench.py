@@ -15,6 +15,9 @@
   the loop takes since session 23 (a step record without dataclasses.asdict's per-leaf deepcopy, the rules and the
   rounding to tenths without numpy's array machinery); same results; then protocol (i) with the rule controller
   (HRBC) in one lockstep pool, where this work is all there is.
+- traces: the rule teacher's traces of 20,000 greenhouse states, each state labelled and its comparisons checked
+  through the vectorized engine (one-element arrays, before session 37) against the one-state paths; then the
+  traces stage's rows, `select(...).add_column` against built in Arrow (`stages.traces._with_columns`); same output.
 The model sections need a trained checkpoint (default runs/tiny-cpu/grpo; `make demo` makes it).
 """
 
@@ -223,9 +226,64 @@ def bench_per_step() -> list[tuple[str, float, str]]:
     return out
 
 
+def _greenhouse_traces(n: int):
+    from rulealign.ruletable import sample, table_named
+    from rulealign.ruletable.rows import state_keys
+    from rulealign.table_states import columns
+
+    table = table_named("greenhouse")
+    cols = columns(table, sample.sample_states(table, n, np.random.default_rng(0), near_fraction=0.6), None,
+                   "compact")
+    keys = (*state_keys(table), "expert_action", "rule", "prompt")
+    return table, [{k: cols[k][i] for k in keys if k in cols} for i in range(n)]
+
+
+def bench_traces() -> list[tuple[str, float, str]]:
+    from unittest import mock
+
+    from datasets import Dataset
+
+    from rulealign.ruletable import engine
+    from rulealign.stages.traces import _with_columns
+    from rulealign.teachers import RuleTeacher
+
+    table, rows = _greenhouse_traces(20_000)
+    teacher = RuleTeacher(table=table)
+
+    def vector_label(t, state):
+        a, idx = engine.label(t, {k: np.asarray([v]) for k, v in state.items()})
+        return int(a[0]), int(idx[0])
+
+    def old():
+        with mock.patch("rulealign.ruletable.text.label_scalar", vector_label), \
+                mock.patch("rulealign.ruletable.text.holds_scalar",
+                           lambda t, node, st: bool(np.asarray(engine.condition_holds(t, node, st)))):
+            return teacher.traces(rows, 7)
+
+    t_old, t_new = timed(old, 1), timed(lambda: teacher.traces(rows, 7), 1)
+    same = old() == teacher.traces(rows, 7)
+    ds = Dataset.from_list(rows)
+    idx = np.random.default_rng(1).permutation(len(ds))[:15_000]
+    cols = {"completion": [[{"role": "assistant", "content": f"c{i}"}] for i in idx], "hinted": [False] * len(idx)}
+
+    def old_rows():
+        out = ds.select(idx.tolist())
+        for k, v in cols.items():
+            out = out.add_column(k, v)
+        return out
+
+    d_old, d_new = timed(old_rows, 1), timed(lambda: _with_columns(ds, idx, cols), 1)
+    same_rows = old_rows().data.table.equals(_with_columns(ds, idx, cols).data.table)
+    return [("20,000 greenhouse traces, vectorized engine", t_old, ""),
+            ("20,000 greenhouse traces, one-state paths", t_new, f"{t_old / t_new:.1f}x faster; same traces: {same}"),
+            ("15,000 trace rows, select + add_column", d_old, ""),
+            ("15,000 trace rows, built in Arrow", d_new, f"{d_old / d_new:.1f}x faster; same rows: {same_rows}")]
+
+
 SECTIONS = {"states": bench_states, "lockstep": bench_lockstep, "latency": bench_latency,
             "decision_cache": bench_decision_cache,
-            "kv_cache": bench_kv_cache, "drop_finished": bench_drop_finished, "per_step": bench_per_step}
+            "kv_cache": bench_kv_cache, "drop_finished": bench_drop_finished, "per_step": bench_per_step,
+            "traces": bench_traces}
 
 
 def main() -> None:
@@ -242,7 +300,7 @@ def main() -> None:
     print(f"{'benchmark':<48} {'seconds':>10}  note")
     for name in args.only.split(","):
         fn = SECTIONS[name]
-        if name in ("states", "per_step"):
+        if name in ("states", "per_step", "traces"):
             rows = fn()
         elif name == "lockstep":
             rows = fn(args.model, args.episodes, args.steps)

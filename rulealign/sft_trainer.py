@@ -15,10 +15,6 @@ def sft_trainer(**kwargs: Any) -> Any:
     from trl import SFTTrainer
 
     args = kwargs["args"]
-    if (kwargs.get("train_dataset") is not None and kwargs.get("processing_class") is not None
-            and not args.packing and not args.assistant_only_loss
-            and not (args.dataset_kwargs or {}).get("skip_prepare_dataset")):
-        kwargs["train_dataset"] = pretokenized(kwargs["train_dataset"], kwargs["processing_class"])
     plain = (args.loss_type == "nll" and not args.label_smoothing_factor and kwargs.get("compute_loss_func") is None
              and args.device.type == "cpu")
     return (_logits_loss_class() if plain else SFTTrainer)(**kwargs)
@@ -66,41 +62,3 @@ def _logits_loss_class() -> type:
             return (loss, outputs) if return_outputs else loss
 
     return LogitsLossSFTTrainer
-
-
-def pretokenized(ds: Any, tok: Any, check_rows: int = 64) -> Any:
-    """A prompt-completion chat dataset with trl's `input_ids` and `completion_mask` added, computed in batch.
-
-    trl's SFTTrainer tokenizes such a dataset one row at a time, the prompt and the whole conversation each through
-    the chat template (38 s of the greenhouse recipe's 66,000 rows on 2 cores). Rendered as one batch and tokenized
-    by the fast tokenizer's batch call, the ids are the same, and trl skips its own tokenization when `input_ids` is
-    there (it still builds the labels from `completion_mask` and truncates). `check_rows` rows spread over the
-    dataset are tokenized trl's way as well; on any difference the dataset is returned as it came, for trl to
-    tokenize."""
-    import numpy as np
-    import pyarrow as pa
-    from datasets import Dataset
-    from datasets.table import InMemoryTable
-    from trl.data_utils import _tokenize, common_prefix_length
-
-    if (not isinstance(ds, Dataset) or sorted(ds.column_names) != ["completion", "prompt"] or not len(ds)
-            or getattr(tok, "chat_template", None) is None or not isinstance(ds[0]["prompt"], list)):
-        return ds
-    if ds._indices is not None:
-        ds = ds.flatten_indices()
-    prompts, completions = (ds.data.table.column(c).to_pylist() for c in ("prompt", "completion"))
-    convs = [p + c for p, c in zip(prompts, completions)]
-    prompt_ids = tok(tok.apply_chat_template(prompts, add_generation_prompt=True, tokenize=False),
-                     add_special_tokens=False)["input_ids"]
-    ids = tok(tok.apply_chat_template(convs, tokenize=False), add_special_tokens=False)["input_ids"]
-    for i in np.unique(np.linspace(0, len(ds) - 1, min(check_rows, len(ds))).astype(int)).tolist():
-        if (_tokenize(tok, prompts[i], add_generation_prompt=True)["input_ids"] != prompt_ids[i]
-                or _tokenize(tok, convs[i])["input_ids"] != ids[i]):
-            return ds
-    masks = []
-    for p, full in zip(prompt_ids, ids):
-        n = common_prefix_length(p, full)
-        masks.append([0] * n + [1] * (len(full) - n))
-    tbl = ds.data.table.append_column("input_ids", pa.array(ids, type=pa.list_(pa.int64())))
-    tbl = tbl.append_column("completion_mask", pa.array(masks, type=pa.list_(pa.int64())))
-    return Dataset(InMemoryTable(tbl))

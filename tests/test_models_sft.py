@@ -191,30 +191,6 @@ def test_cpu_logits_loss_equals_trl_fused_lm_head(tiny, hinted_traces, tmp_path,
     assert m2["num_tokens"] == m1["num_tokens"] > 0
 
 
-def test_batch_tokenized_traces_are_the_rows_trl_tokenizes(tiny, hinted_traces, tmp_path, monkeypatch):
-    """The SFT stages hand trl the traces tokenized in one batch (`pretokenized`): trl then trains on the same
-    input ids and labels it builds row by row; a row that would tokenize otherwise leaves the dataset to trl."""
-    import trl.data_utils
-    from trl import SFTTrainer
-
-    from rulealign.models import load_tokenizer
-    from rulealign.sft_trainer import pretokenized
-
-    tok = load_tokenizer(str(tiny))
-    ours = pretokenized(hinted_traces, tok)
-    assert "input_ids" in ours.column_names and len(ours) == len(hinted_traces)
-    prepared = []
-    for ds in (hinted_traces, ours):
-        args = SFTConfig(output_dir=str(tmp_path), use_cpu=True, max_length=256, report_to="none", max_steps=1)
-        prepared.append(SFTTrainer(model=AutoModelForCausalLM.from_pretrained(tiny), args=args, train_dataset=ds,
-                                   processing_class=tok).train_dataset)
-    theirs, mine = prepared
-    assert theirs["input_ids"] == mine["input_ids"] and theirs["labels"] == mine["labels"]
-    assert any(-100 in row and row[-1] != -100 for row in mine["labels"])  # prompt masked, completion trained
-    monkeypatch.setattr(trl.data_utils, "_tokenize", lambda *a, **k: {"input_ids": [0]})
-    assert pretokenized(hinted_traces, tok) is hinted_traces
-
-
 def test_batch_rebalance_micro_batches_take_the_step_one_batch_takes(tiny, hinted_traces, tmp_path):
     """The recipes' `train_sampling_strategy: batch_rebalance` cuts each optimizer step's rows into length-sorted
     micro-batches (less padding). With the loss divided by the whole step's completion tokens the step is the one
