@@ -14,6 +14,8 @@ from typing import Any
 
 import numpy as np
 
+from .cache import per_table
+from .expr import comparisons
 from .schema import KEEP, PREV, RuleTable
 
 MAX_ABS_VALUE = 1e6
@@ -184,27 +186,26 @@ def _compile_operand(table: RuleTable, node: Any, prev_side: bool):
     return lambda s: -g(s)
 
 
-_COMPILED: dict[int, Any] = {}
-_NODES: dict[tuple[int, int], Any] = {}
+@per_table
+def _one_state(table: RuleTable) -> tuple[list[Any], list[int | None], dict[int, Any]]:
+    """The table compiled for one state: each rule's condition but the last's, each rule's action (None: keep), and
+    each comparison of the conditions (keyed by the node's identity)."""
+    conds = [_compile(table, r.when) for r in table.rules[:-1]]
+    acts = [None if r.then == KEEP else table.value_of_action(r.then) for r in table.rules]
+    nodes = {id(c): _compile(table, c) for r in table.rules if r.when is not None for c in comparisons(r.when)}
+    return conds, acts, nodes
 
 
 def holds_scalar(table: RuleTable, node: Any, state: dict[str, int]) -> bool:
-    """Whether one condition (or comparison) of a table holds for one state of Python ints, as
+    """Whether one comparison of the table's conditions (or any condition) holds for one state of Python ints, as
     `condition_holds` computes it (the teacher's traces ask this once per line written)."""
-    c = _NODES.get((id(table), id(node)))
-    if c is None or c[0] is not table or c[1] is not node:
-        c = _NODES[(id(table), id(node))] = (table, node, _compile(table, node))
-    return bool(c[2](state))
+    f = _one_state(table)[2].get(id(node)) or _compile(table, node)
+    return bool(f(state))
 
 
 def label_scalar(table: RuleTable, state: dict[str, int]) -> tuple[int, int]:
     """(action value, rule index) of one state of Python ints, as `label` computes it."""
-    c = _COMPILED.get(id(table))
-    if c is None or c[0] is not table:
-        conds = [_compile(table, r.when) for r in table.rules[:-1]]
-        acts = [None if r.then == KEEP else table.value_of_action(r.then) for r in table.rules]
-        c = _COMPILED[id(table)] = (table, conds, acts)
-    _, conds, acts = c
+    conds, acts, _ = _one_state(table)
     i = next((j for j, f in enumerate(conds) if f(state)), len(conds))
     a = acts[i]
     return (int(state["a_prev"]) if a is None else a), i
