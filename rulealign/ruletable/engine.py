@@ -139,12 +139,6 @@ def label(table: RuleTable, s: dict[str, Any]) -> tuple[np.ndarray, np.ndarray]:
     return action.astype(np.int64), idx
 
 
-def label_one(table: RuleTable, state: dict[str, Any]) -> tuple[int, str]:
-    """(action value, rule name) of one integer state."""
-    a, idx = label(table, {k: np.asarray([v]) for k, v in state.items()})
-    return int(a[0]), table.rules[int(idx[0])].name
-
-
 # ------------------------------------------------------------------------------------------------
 # one state at a time, without numpy (the control loop's per-step decision)
 # ------------------------------------------------------------------------------------------------
