@@ -41,6 +41,8 @@ COMMANDS: dict[str, Command] = {
     "grpo": Command("GRPO of the action agent with the reward table (stage 4)", "rulealign.stages.grpo", "run_grpo",
                     ("rulealign.stages.grpo:GRPOScriptArguments", "rulealign.grpo.config:RuleGRPOConfig",
                      f"{_TRL}:ModelConfig")),
+    "visits": Command("the expert closed loop's states and the action agent's verified answers on them",
+                      "rulealign.stages.visits", "run_visits", ("rulealign.stages.visits:VisitsConfig",)),
     "profile": Command("error profiling of the action agent (stage 5)", "rulealign.stages.profile", "run_profile",
                        ("rulealign.stages.profile:ProfileConfig",)),
     "hints": Command("teacher Wait... hints with the STaR filter (stage 6)", "rulealign.stages.hints", "run_hints",

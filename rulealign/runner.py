@@ -62,7 +62,8 @@ def shift_seeds(configs: tuple[Any, ...], recipe_seed: int) -> None:
 
 
 def seeded_spec(recipe: Path, spec: dict[str, Any], seed: int) -> dict[str, Any]:
-    """The pipeline of recipe seed N: every `<out>/` path moved to `<out>-seed<N>/` (seed 0: the pipeline as is)."""
+    """The pipeline of recipe seed N: every `<out>/` path (stage outputs and the paths in stage args) moved to
+    `<out>-seed<N>/` (seed 0: the pipeline as is)."""
     if not seed:
         return dict(spec, out=str(spec.get("out", f"runs/{recipe.name}")))
     root = str(spec.get("out", f"runs/{recipe.name}")).rstrip("/")
@@ -71,7 +72,13 @@ def seeded_spec(recipe: Path, spec: dict[str, Any], seed: int) -> dict[str, Any]
     def move(text: str) -> str:
         return text.replace(f"{root}/", f"{new_root}/")
 
-    out = dict(spec, out=new_root, stages=[dict(st, output=move(str(st["output"]))) for st in spec["stages"]])
+    def moved(st: dict[str, Any]) -> dict[str, Any]:  # its output and every path among its args
+        st = dict(st, output=move(str(st["output"])))
+        if "args" in st:
+            st["args"] = [move(a) if isinstance(a, str) else a for a in st["args"]]
+        return st
+
+    out = dict(spec, out=new_root, stages=[moved(st) for st in spec["stages"]])
     if spec.get("report"):
         out["report"] = move(str(spec["report"]))
     return out

@@ -20,6 +20,7 @@ STREAMS: dict[str, int] = {
     "heldout_failures": 5,  # failures the agents never trained on
     "feasible": 7,  # the feasible scenario set
     "generalization": 8,  # the generalization families' held-out states
+    "visits": 9,  # the expert closed loop's episodes whose states the action agent answers (stages/visits.py)
     "starts": 99,  # process noise of the cold/hot-start runs
 }
 SCENARIO_KINDS = ("paper", "feasible", "hard", "tclab")

@@ -93,3 +93,22 @@ def test_a_recipe_seed_moves_every_output_and_shifts_every_seed(tmp_path, monkey
                 shifted.setdefault(st["name"], []).append(name)
     assert {"states", "traces", "sft", "grpo", "profile", "hints", "reprompt", "eval"} <= set(shifted)
     assert "tiny_seed" in shifted["sft"] and "seed" in shifted["grpo"]
+
+
+def test_a_recipe_seed_moves_the_paths_in_stage_args_too(tmp_path, monkeypatch):
+    """The paper recipe's extra states stage and its hint refresh name their paths in `args`: seed N writes and reads
+    them under `<out>-seedN` (seed 1 once wrote its GRPO prompts to seed 0's folder and then could not find them)."""
+    from rulealign.runner import seeded_recipe
+
+    monkeypatch.chdir(tmp_path)
+    recipe = REPO / "recipes" / "tiny-cpu-paper"
+    pipe = yaml.safe_load((recipe / "pipeline.yaml").read_text())
+    spec, _ = seeded_recipe(recipe, pipe, 1)
+    with_args = [st for st in spec["stages"] if st.get("args")]
+    assert {st["name"] for st in with_args} >= {"grpo_states", "refresh"}
+    for st, st0 in zip(spec["stages"], pipe["stages"]):
+        for a, a0 in zip(st.get("args", []), st0.get("args", [])):
+            assert "runs/tiny-cpu-paper/" not in a
+            assert a == a0.replace("runs/tiny-cpu-paper/", "runs/tiny-cpu-paper-seed1/")
+    refresh = next(st for st in spec["stages"] if st["name"] == "refresh")
+    assert refresh["args"][refresh["args"].index("--output_dir") + 1] == "runs/tiny-cpu-paper-seed1/refresh"

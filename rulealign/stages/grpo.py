@@ -75,6 +75,9 @@ class GRPOScriptArguments(ActionScriptArguments):
 
     def __post_init__(self) -> None:
         super().__post_init__()
+        if self.extra_train_data:
+            raise ValueError(f"grpo: extra_train_data={self.extra_train_data!r} joins SFT rows; GRPO's prompts come "
+                             "from train_data (prompt_source); allowed: []")
         if self.pass_rate_filter and not (isinstance(self.pass_rate_samples, int) and self.pass_rate_samples >= 1):
             raise ValueError(f"grpo: pass_rate_samples={self.pass_rate_samples!r} selects no prompts; allowed: an "
                              "integer >= 1, or pass_rate_filter=false")

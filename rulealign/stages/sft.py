@@ -36,6 +36,9 @@ class ActionScriptArguments:
     rules: str = field(default="thermal", metadata={
         "help": "The rule table the agent follows (a file or a shipped name): prompts, answers, held-out families."})
     train_data: str = field(default="runs/traces", metadata={"help": "Training DatasetDict (its train split)."})
+    extra_train_data: list[str] = field(default_factory=list, metadata={
+        "help": "SFT: more DatasetDicts whose train split (prompt, completion) joins train_data's, e.g. a visits "
+                "stage's verified answers on the closed loop's states (rulealign.stages.visits)."})
     eval_states: str = field(default="runs/states", metadata={"help": "States DatasetDict; its test split is "
                                                                       "the held-out set for greedy accuracy."})
     eval_n: int = field(default=2000, metadata={"help": "Held-out states to score after training (0: skip)."})
@@ -128,6 +131,20 @@ def copy_warmup(model: Any, tok: Any, script_args: ActionScriptArguments, traini
     release_model(model)
 
 
+def with_extra_rows(train: Any, paths: list[str], seed: int) -> Any:
+    """`train` (prompt, completion) with the train splits of `paths` joined and the whole shuffled (seeded), so the
+    extra rows are spread over the steps like the others."""
+    from datasets import concatenate_datasets, load_from_disk
+
+    parts = [train]
+    for p in paths:
+        if not Path(p).exists():
+            raise FileNotFoundError(f"sft: extra_train_data entry {p!r} does not exist; run the stage that writes it "
+                                    "first (e.g. `rulealign visits`)")
+        parts.append(load_from_disk(p, keep_in_memory=True)["train"].select_columns(["prompt", "completion"]))
+    return concatenate_datasets(parts).shuffle(seed=seed)
+
+
 def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: Any) -> Path:
     from datasets import load_from_disk
 
@@ -140,7 +157,7 @@ def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: 
     ensure_tiny_model(script_args, model_args)
     out, key, fresh = trainer_stage_start("sft", script_args, training_args, model_args,
                                           (script_args.train_data, script_args.eval_states,
-                                           model_args.model_name_or_path))
+                                           model_args.model_name_or_path, *script_args.extra_train_data))
     if fresh:
         return out
     data_path = Path(script_args.train_data)
@@ -150,6 +167,8 @@ def run_sft(script_args: ActionScriptArguments, training_args: Any, model_args: 
     if script_args.max_train_rows:
         train = train.select(range(min(script_args.max_train_rows, len(train))))
     train = train.select_columns(["prompt", "completion"])
+    if script_args.extra_train_data:
+        train = with_extra_rows(train, script_args.extra_train_data, training_args.seed)
     model, tok = load_model(model_args)
     table = table_of(script_args)
     rows = heldout_rows(script_args.eval_states, script_args.eval_n, table) if script_args.eval_n else []
