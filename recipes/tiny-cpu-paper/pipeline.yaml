@@ -12,14 +12,10 @@ stages:
   - {name: grpo_states, kind: states, config: states.yaml, output: runs/tiny-cpu-paper/grpo-states,
      args: [--out, runs/tiny-cpu-paper/grpo-states, --n, "30000", --n_test, "0", --seed, "8"]}
   - {name: grpo,     kind: grpo,     config: grpo.yaml,     output: runs/tiny-cpu-paper/grpo}
-  # the states protocol (i) reads (the expert's closed loop on other scenarios) and the GRPO agent's verified answers
-  - {name: visits,   kind: visits,   config: visits.yaml,   output: runs/tiny-cpu-paper/visits}
   # the hint refresh: GRPO's prompts carry no hints and the agent stops reading them; 100 SFT steps on the recipe's
-  # own 5,000 teacher rows from the GRPO agent bring hint reading back (no new teacher row); the visits rows beside
-  # them keep (and mend) its answers on the closed loop's states
+  # own 5,000 teacher rows from the GRPO agent bring hint reading back (no new teacher row)
   - {name: refresh,  kind: sft,      config: sft.yaml,      output: runs/tiny-cpu-paper/refresh,
      args: [--model_name_or_path, runs/tiny-cpu-paper/grpo, --build_tiny_model, "false", --copy_warmup_steps, "0",
-            --extra_train_data, runs/tiny-cpu-paper/visits,
             --output_dir, runs/tiny-cpu-paper/refresh, --max_steps, "100", --learning_rate, "2.0e-4",
             --lr_scheduler_type, constant, --warmup_steps, "0", --curve_every, "0", --save_steps, "100"]}
   - {name: profile,  kind: profile,  config: profile.yaml,  output: runs/tiny-cpu-paper/profile}
