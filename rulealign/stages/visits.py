@@ -12,7 +12,7 @@ samples `samples` more at `temperature` and keeps the first that is (verified: t
 state, never a teacher call). The `train` split holds `rows` rows drawn over the loop's steps (a state held for
 many steps drawn as often), each the agent's own verified completion of its state; states the agent never answered
 on the trace give no row. An SFT stage can train on them beside its teacher rows (`extra_train_data`); in the
-paper recipe's hint refresh they made protocol (i) worse (docs/history.md, session 38), so no recipe does. The
+paper recipe's hint refresh they made protocol (i) worse (docs/method.md §6, 4b), so no recipe does. The
 `visits` split keeps every distinct state with its step count and the agent's greedy answer, so the stage's
 statistics are protocol (i)'s first-attempt accuracy on these scenarios and the states that would hold it.
 """
