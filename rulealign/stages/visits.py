@@ -150,14 +150,16 @@ def run_visits(cfg: VisitsConfig) -> Path:
     table = table_named(cfg.rules)
     s, episode = expert_visits(table, cfg)
     n_steps = len(episode)
-    cols = to_columns(table, s, cfg.prompt_style)
-    text = [p[-1]["content"] for p in cols["prompt"]]
-    _, first, inverse, held = np.unique(np.asarray(text, dtype=object), return_index=True, return_inverse=True,
-                                        return_counts=True)
-    pairs = np.unique(np.stack([inverse.reshape(-1), episode]), axis=1)  # (state, episode) pairs that occur
+    # distinct states by what the prompt shows (integers), each rendered once, not once a step
+    shown = np.stack([np.asarray(s[q], dtype=np.int64) for q in (*table.shown, "a_prev")], axis=1)
+    _, first, inverse, held = np.unique(shown, axis=0, return_index=True, return_inverse=True, return_counts=True)
+    inverse = inverse.reshape(-1)
+    pairs = np.unique(np.stack([inverse, episode]), axis=1)  # (state, episode) pairs that occur
     episodes_of = np.bincount(pairs[0], minlength=len(first))
+    cols = to_columns(table, {k: np.asarray(v)[first] for k, v in s.items()}, cfg.prompt_style)
+    text = [p[-1]["content"] for p in cols["prompt"]]
     keys = (*prompt_keys(table), "expert_action", "rule")
-    rows = [{k: cols[k][i] for k in keys} for i in first.tolist()]
+    rows = [{k: cols[k][i] for k in keys} for i in range(len(first))]
     teacher = RuleTeacher("digits", table=table)
     traces = [teacher.trace(r) for r in rows]
     backend = TransformersBackend.from_path(cfg.model, cfg.device, max_new_tokens=cfg.max_new_tokens,
@@ -169,7 +171,7 @@ def run_visits(cfg: VisitsConfig) -> Path:
     rng = np.random.default_rng([int(cfg.seed), 4242])
     drawn = inverse[rng.integers(0, n_steps, cfg.rows)] if cfg.rows else np.zeros(0, dtype=np.int64)
     drawn = drawn[has[drawn]]
-    prompts = [cols["prompt"][int(first[j])] for j in drawn.tolist()]
+    prompts = [cols["prompt"][j] for j in drawn.tolist()]
     train = {k: [rows[j][k] for j in drawn.tolist()] for k in keys}
     train.update(prompt=prompts, completion=[[{"role": "assistant", "content": answer[j]}] for j in drawn.tolist()],
                  steps_held=held[drawn].tolist(), source=[source[j] for j in drawn.tolist()])
@@ -190,7 +192,7 @@ def run_visits(cfg: VisitsConfig) -> Path:
         "seconds": round(time.perf_counter() - t0, 1),
     }
     for j in worst.tolist():
-        stats[f"wrong: {text[int(first[j])]}"] = f"{int(held[j])} steps, rule {rows[j]['rule']}, agent " \
+        stats[f"wrong: {text[j]}"] = f"{int(held[j])} steps, rule {rows[j]['rule']}, agent " \
                                                  f"{greedy[j].action}, {source[j] or 'no verified answer'}"
     card = dataset_card(
         f"rulealign closed-loop visits ({table.name})",
