@@ -27,6 +27,8 @@ def grpo_args(**kw):
     return RuleGRPOConfig(**{**base, **kw})
 
 
+_CONFIDENT = dict(sampler_refresh_steps=2, sampler_ratio=True, verified_bonus=1.0, skip_zero_advantage=True)
+
 # (what, the config before, the config after): each change alters what training computes
 TRAINING_CHANGES = [
     ("sft learning_rate", sft_args(), sft_args(learning_rate=3e-4)),
@@ -47,6 +49,7 @@ TRAINING_CHANGES = [
     ("grpo mask_truncated_completions", grpo_args(), grpo_args(mask_truncated_completions=True)),
     ("grpo verified_bonus", grpo_args(), grpo_args(verified_bonus=1.0)),
     ("grpo skip_zero_advantage", grpo_args(), grpo_args(skip_zero_advantage=True)),
+    ("grpo skip_confident", grpo_args(**_CONFIDENT), grpo_args(**_CONFIDENT, skip_confident=0.01)),
 ]
 
 

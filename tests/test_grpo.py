@@ -317,6 +317,73 @@ def test_merge_identical_rows_scales_each_kept_rows_advantage_by_its_copies():
     assert merge_identical_rows(batch)["completion_ids"].size(0) == 4
 
 
+def test_drop_confident_zeroes_only_the_sure_verified_rows_of_groups_that_scored_alike():
+    import math
+
+    from rulealign.grpo.rows import drop_confident
+
+    sure, unsure = math.log(0.999), math.log(0.9)
+    logps = torch.tensor([[sure, sure, -9.0],      # verified, alike, sure (the -9 is padding)
+                          [sure, unsure, sure],    # verified, alike, one token unsure
+                          [sure, sure, sure],      # verified, but its group scored apart (GRPO's advantage 0.5)
+                          [sure, sure, sure]])     # sure, alike, not the rules' trace
+    mask = torch.tensor([[1, 1, 0], [1, 1, 1], [1, 1, 1], [1, 1, 1]])
+    base = torch.tensor([0.0, 0.0, 0.5, 0.0])
+    adv = base[:, None].expand(-1, 3) + torch.tensor([1.0, 1.0, 1.0, 0.0])[:, None]
+    out, drop = drop_confident(adv, base, [None, None, None, 1], logps, mask, eps=0.01)
+    assert drop.tolist() == [True, False, False, False]
+    assert out[0].tolist() == [0.0, 0.0, 0.0] and torch.equal(out[1:], adv[1:])
+    # eps below the sampler's doubt: nothing is dropped
+    assert not drop_confident(adv, base, [None, None, None, 1], logps, mask, eps=1e-4)[1].any()
+
+
+def test_skip_confident_drops_sure_verified_rows_from_the_loss(sft_model, monkeypatch):
+    import rulealign.grpo.trainer as training
+
+    dropped, real = [], training.drop_confident
+
+    def spy(*a):
+        out = real(*a)
+        dropped.append(int(out[1].sum()))
+        return out
+
+    monkeypatch.setattr(training, "drop_confident", spy)
+    d = sft_model
+    kept = {}
+    for eps in (0.0, 0.9):
+        sizes, real_cut = [], training.rows_with_gradient
+
+        def cut(inputs, sizes=sizes, real_cut=real_cut):
+            out = real_cut(inputs)
+            sizes.append(out["completion_ids"].size(0))
+            return out
+
+        monkeypatch.setattr(training, "rows_with_gradient", cut)
+        script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
+                                     pass_rate_filter=False, prompt_pool=32)
+        out = d / f"grpo_confident{eps}"
+        run_grpo(script, grpo_args(out, sampler_refresh_steps=2, sampler_ratio=True, verified_bonus=1.0, max_steps=3,
+                                   num_generations=2, generation_kwargs={"temperature": 0.1},
+                                   skip_zero_advantage=True, skip_confident=eps),
+                 ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
+        monkeypatch.setattr(training, "rows_with_gradient", real_cut)
+        kept[eps] = sum(sizes)
+        logs = [h for h in json.loads((out / "manifest.json").read_text())["log_history"] if "loss" in h]
+        assert ("credit/confident_dropped" in logs[0]) == bool(eps)
+    assert len(dropped) == 3 and sum(dropped) > 0  # only the eps run calls it, and it drops verified rows ...
+    assert kept[0.9] < kept[0.0]  # ... which then leave the forward and backward passes
+
+
+def test_skip_confident_refuses_a_run_without_the_terms_it_reads(tmp_path):
+    ok = dict(sampler_refresh_steps=2, sampler_ratio=True, verified_bonus=1.0, skip_zero_advantage=True)
+    assert grpo_args(tmp_path, skip_confident=0.01, **ok).skip_confident == 0.01
+    for name in ("verified_bonus", "sampler_ratio", "skip_zero_advantage"):
+        with pytest.raises(ValueError, match=f"skip_confident=0.01 reads .*{name}=.*allowed: {name} set with it"):
+            grpo_args(tmp_path, skip_confident=0.01, **{**ok, name: 0.0 if name == "verified_bonus" else False})
+    with pytest.raises(ValueError, match=r"skip_confident=1.0; allowed: a number in \[0, 1\)"):
+        grpo_args(tmp_path, skip_confident=1.0, **ok)
+
+
 def test_round_fresh_optimizer_restarts_adams_state_at_each_rounds_first_step(sft_model, monkeypatch):
     import rulealign.grpo.trainer as training
 

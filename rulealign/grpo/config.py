@@ -10,7 +10,7 @@ from trl import GRPOConfig
 
 # fields the subclass adds: part of a GRPO stage's key (rulealign.training.train_key)
 _OWN_FIELDS = ("verified_bonus", "sampler_refresh_steps", "sampler_reuse", "sampler_greedy_first", "sampler_ratio",
-              "sampler_fresh_pool", "round_fresh_optimizer", "skip_zero_advantage", "merge_identical")
+              "sampler_fresh_pool", "round_fresh_optimizer", "skip_zero_advantage", "merge_identical", "skip_confident")
 
 
 def check_linear_loss(args: Any, option: str) -> None:
@@ -59,6 +59,11 @@ class RuleGRPOConfig(GRPOConfig):
     merge_identical: bool = field(default=False, metadata={
         "help": "A prompt's identical completions go through the loss once, their advantage times the copies: the "
                 "same gradient for less compute (skip_zero_advantage's conditions)."})
+    skip_confident: float = field(default=0.0, metadata={
+        "help": "eps > 0: a verified completion of a group whose completions all scored alike leaves the loss when "
+                "the sampler gives every one of its tokens p >= 1 - eps (its SFT term's gradient is at most ~eps a "
+                "token): the verified term stops at 1 - eps. Needs verified_bonus, sampler_ratio and "
+                "skip_zero_advantage. 0: off."})
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -76,6 +81,14 @@ class RuleGRPOConfig(GRPOConfig):
                              "sampler_refresh_steps=0")
         if not self.verified_bonus >= 0:
             raise ValueError(f"verified_bonus={self.verified_bonus!r}; allowed: a number >= 0 (0: off)")
+        if not 0.0 <= self.skip_confident < 1.0:
+            raise ValueError(f"skip_confident={self.skip_confident!r}; allowed: a number in [0, 1) (0: off)")
+        if self.skip_confident:
+            for name in ("verified_bonus", "sampler_ratio", "skip_zero_advantage"):
+                if not getattr(self, name):
+                    raise ValueError(f"skip_confident={self.skip_confident} reads the sampler's log-probabilities of "
+                                     f"the verified completions and drops them from the loss; {name}="
+                                     f"{getattr(self, name)!r}; allowed: {name} set with it, or skip_confident 0")
         for name in ("skip_zero_advantage", "merge_identical"):
             if getattr(self, name):
                 check_linear_loss(self, name)

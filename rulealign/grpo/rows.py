@@ -51,6 +51,30 @@ def verified_advantages(advantages: Any, length: int, divergence: list[int | Non
     return out
 
 
+def drop_confident(advantages: Any, base: Any, divergence: list[int | None], logps: Any, mask: Any,
+                   eps: float) -> tuple[Any, Any]:
+    """Per-token advantages with the rows that teach only what the sampler already writes set to 0 (GRPO,
+    `skip_confident`): a completion that is the rules' trace to its end (`divergence` None), in a group whose
+    completions all scored alike (GRPO's own advantage `base` 0, so only the verified term moves it), and whose every
+    token the sampler gives p >= 1 - eps (`logps`, the sampler's per-token log-probabilities, `mask` its tokens).
+    The SFT term's gradient on such a token is at most ~sqrt(2) eps / (1 - eps) with respect to its logits while the
+    policy stays at least as sure as the sampler, so the row adds next to nothing; `skip_zero_advantage` then
+    leaves it out of the forward and backward passes. The normaliser (the generation batch's token count) is as it
+    was. Returns the advantages and the (B,) bool of the rows dropped."""
+    import math
+
+    import torch
+
+    m = mask.bool()
+    width = min(logps.size(1), m.size(1))
+    sure = ((logps[:, :width] >= math.log1p(-eps)) | ~m[:, :width]).all(dim=1) & m.any(dim=1)
+    verified = torch.tensor([j is None for j in divergence], dtype=torch.bool, device=sure.device)
+    drop = sure & verified & (base == 0)
+    out = advantages.clone()
+    out[drop] = 0
+    return out, drop
+
+
 def fit_advantages(inputs: dict[str, Any]) -> dict[str, Any]:
     """trl cuts a generation batch into `steps_per_generation` batches and drops each one's trailing completion
     columns that are padding in all its rows; per-token (B, T) advantages are not among the tensors it cuts, so cut

@@ -14,6 +14,7 @@ from trl import GRPOTrainer
 
 from .config import RuleGRPOConfig
 from .rows import (
+    drop_confident,
     fit_advantages,
     merge_identical_rows,
     rows_with_gradient,
@@ -52,10 +53,16 @@ class RuleGRPOTrainer(GRPOTrainer):
 
     def _generate_and_score_completions(self, inputs):
         out = super()._generate_and_score_completions(inputs)
+        base, divergence = out["advantages"], None
         if self.args.verified_bonus:
-            out = self._verified(inputs, out)
+            out, divergence = self._verified(inputs, out)
         if self.args.sampler_ratio:
             out["old_per_token_logps"] = sampler_logps(self, out, self.args.skip_zero_advantage)
+        if self.args.skip_confident:
+            out["advantages"], drop = drop_confident(out["advantages"], base, divergence, out["old_per_token_logps"],
+                                                     out["completion_mask"], self.args.skip_confident)
+            mode = "train" if self.model.training else "eval"
+            self._metrics[mode]["credit/confident_dropped"].append(float(drop.float().mean()))
         return out
 
     def _verified(self, inputs, out):
@@ -75,7 +82,7 @@ class RuleGRPOTrainer(GRPOTrainer):
         self._metrics[mode]["credit/off_trace"].append(len(left) / max(len(divergence), 1))
         if left:
             self._metrics[mode]["credit/first_wrong_token"].append(sum(left) / len(left))
-        return out
+        return out, divergence
 
     def _get_train_sampler(self, dataset=None):
         args = self.args
