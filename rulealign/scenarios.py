@@ -21,6 +21,7 @@ STREAMS: dict[str, int] = {
     "feasible": 7,  # the feasible scenario set
     "generalization": 8,  # the generalization families' held-out states
     "visits": 9,  # the expert closed loop's episodes whose states the action agent answers (stages/visits.py)
+    "profile_more": 10,  # the profile's further blocks of near-threshold states (max_threshold_states)
     "starts": 99,  # process noise of the cold/hot-start runs
 }
 SCENARIO_KINDS = ("paper", "feasible", "hard", "tclab")

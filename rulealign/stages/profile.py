@@ -34,7 +34,11 @@ class ProfileConfig:
                 "scenarios, tclab_model the TCLab's."})
     episodes: int = field(default=30, metadata={"help": "Hard closed-loop scenarios."})
     steps: int = field(default=300, metadata={"help": "Steps per hard scenario."})
-    threshold_states: int = field(default=20000, metadata={"help": "States packed near thresholds."})
+    threshold_states: int = field(default=20000, metadata={"help": "States packed near thresholds (a block)."})
+    max_threshold_states: int = field(default=0, metadata={
+        "help": "Draw further blocks of threshold_states (another seed stream) while fewer than target_failures "
+                "failures are found, up to this many states in all: a strong agent still yields failures to learn "
+                "hints from. 0: one block."})
     sample_passes: int = field(default=2, metadata={"help": "Sampled passes over the threshold states."})
     temperature: float = field(default=1.0, metadata={"help": "Sampling temperature of the sampled passes."})
     heldout_states: int = field(default=20000, metadata={"help": "Threshold states of the held-out failure set."})
@@ -47,6 +51,9 @@ class ProfileConfig:
 
     def __post_init__(self) -> None:
         PlantConfig(plant=self.plant)  # validates the name
+        if self.max_threshold_states and self.max_threshold_states < self.threshold_states:
+            raise ValueError(f"profile: max_threshold_states={self.max_threshold_states} is below threshold_states="
+                             f"{self.threshold_states}; allowed: 0 (one block) or >= threshold_states")
 
 
 def _threshold_rows(n: int, seed: int, stream: str) -> list[dict[str, Any]]:
@@ -76,13 +83,21 @@ def run_profile(cfg: ProfileConfig) -> Path:
     recs = run_closed_loop(scn, agent, LoopConfig(n_max=1), None, plant=plant.build(cfg.seed), unit="Q",
                            protocol="profile", seed=cfg.seed, scenario_sets=kind)
     fails += first_attempt_failures(recs, "closed_loop_hard")
-    # 2) states packed near thresholds, greedy then sampled
-    rows = _threshold_rows(cfg.threshold_states, cfg.seed, "profile")
-    fails += wrong_decisions(rows, agent.act(rows, do_sample=False), "threshold_greedy")
-    for k in range(cfg.sample_passes):
-        if len(fails) >= cfg.target_failures:
+    # 2) states packed near thresholds, greedy then sampled, a block at a time while failures are short
+    blocks = max(1, cfg.max_threshold_states // cfg.threshold_states)
+    drawn = 0
+    for b in range(blocks):
+        if b and len(fails) >= cfg.target_failures:
             break
-        fails += wrong_decisions(rows, agent.act(rows, do_sample=True, seed=cfg.seed + k), f"threshold_sampled_{k}")
+        rows = (_threshold_rows(cfg.threshold_states, cfg.seed, "profile") if b == 0
+                else _threshold_rows(cfg.threshold_states, cfg.seed + b - 1, "profile_more"))
+        drawn += len(rows)
+        fails += wrong_decisions(rows, agent.act(rows, do_sample=False), "threshold_greedy")
+        for k in range(cfg.sample_passes):
+            if len(fails) >= cfg.target_failures:
+                break
+            fails += wrong_decisions(rows, agent.act(rows, do_sample=True, seed=cfg.seed + k + 10_000 * b),
+                                     f"threshold_sampled_{k}")
     fails = fails[: cfg.target_failures]
     held_rows = _threshold_rows(cfg.heldout_states, cfg.seed, "heldout_failures")
     # held-out failures: the greedy agent's own (what a deployed agent gets wrong), then sampled slips
@@ -90,7 +105,7 @@ def run_profile(cfg: ProfileConfig) -> Path:
     held += wrong_decisions(held_rows, agent.act(held_rows, do_sample=True, seed=cfg.seed + 1000), "heldout_sampled")
     seconds = time.perf_counter() - t0
     by_rule = {r: sum(f["rule"] == r for f in fails) for r in RULES}
-    stats = {"failures": len(fails), "heldout_failures": len(held),
+    stats = {"failures": len(fails), "heldout_failures": len(held), "threshold_states": drawn,
              "heldout_greedy": sum(f["source"] == "heldout_greedy" for f in held), "seconds": round(seconds, 1),
              **{f"share {r}": round(c / max(len(fails), 1), 3) for r, c in by_rule.items()},
              **{f"source {s}": sum(f["source"] == s for f in fails) for s in sorted({f["source"] for f in fails})}}
@@ -102,6 +117,7 @@ def run_profile(cfg: ProfileConfig) -> Path:
                         "scenarios; near-threshold states, greedy and sampled). `heldout` comes from a seed stream "
                         "no training stage uses.", cfg, stats)
     save_dataset_dir(dd, out, key, "profile", card, {"stats": stats})
-    print(f"profile: {len(fails)} failures ({len(held)} held out) in {seconds:.0f} s; by rule: "
+    print(f"profile: {len(fails)} failures ({len(held)} held out) from {drawn} threshold states in {seconds:.0f} s; "
+          "by rule: "
           + ", ".join(f"{r} {100 * c / max(len(fails), 1):.1f} %" for r, c in by_rule.items()))
     return out
