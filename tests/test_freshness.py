@@ -49,6 +49,7 @@ TRAINING_CHANGES = [
     ("grpo mask_truncated_completions", grpo_args(), grpo_args(mask_truncated_completions=True)),
     ("grpo verified_bonus", grpo_args(), grpo_args(verified_bonus=1.0)),
     ("grpo skip_zero_advantage", grpo_args(), grpo_args(skip_zero_advantage=True)),
+    ("grpo loss_buckets", grpo_args(), grpo_args(loss_buckets=2)),
     ("grpo skip_confident", grpo_args(**_CONFIDENT), grpo_args(**_CONFIDENT, skip_confident=0.01)),
 ]
 

@@ -317,6 +317,58 @@ def test_merge_identical_rows_scales_each_kept_rows_advantage_by_its_copies():
     assert merge_identical_rows(batch)["completion_ids"].size(0) == 4
 
 
+def test_loss_buckets_train_the_same_weights_from_fewer_padded_cells(sft_model, monkeypatch):
+    import rulealign.grpo.trainer as training
+
+    d = sft_model
+    cells, real = [], training.length_buckets
+
+    def spy(inputs, buckets):
+        out = real(inputs, buckets)
+        size = inputs["completion_ids"].size(0)
+        cells.append((size * (inputs["prompt_ids"].size(1) + inputs["completion_ids"].size(1)),
+                      sum(p["completion_ids"].size(0) * (p["prompt_ids"].size(1) + p["completion_ids"].size(1))
+                          for p in out), sum(p["completion_ids"].size(0) for p in out), size))
+        return out
+
+    monkeypatch.setattr(training, "length_buckets", spy)
+    weights = {}
+    for buckets in (1, 3):
+        script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
+                                     pass_rate_filter=False, prompt_pool=32)
+        out = d / f"grpo_buckets{buckets}"
+        # plain SGD: the update is the gradient (Adam would magnify rounding where a gradient is about 0)
+        run_grpo(script, grpo_args(out, max_steps=3, num_generations=2, generation_kwargs={"temperature": 1.0},
+                                   sampler_refresh_steps=2, sampler_ratio=True, verified_bonus=1.0,
+                                   skip_zero_advantage=True, loss_buckets=buckets, optim="sgd", learning_rate=0.1),
+                 ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
+        weights[buckets] = AutoModelForCausalLM.from_pretrained(out).state_dict()
+    assert len(cells) == 3  # one cut a step, only with buckets
+    assert all(rows == size for _, _, rows, size in cells)  # every row in exactly one bucket ...
+    assert sum(after for _, after, _, _ in cells) < sum(before for before, _, _, _ in cells)  # ... less padding ...
+    assert any(not torch.equal(weights[3][k], before_sft(d)[k]) for k in weights[3])
+    for k in weights[1]:  # ... and the training is the same, up to rounding
+        assert torch.allclose(weights[1][k], weights[3][k], atol=1e-5, rtol=1e-4), k
+
+
+def test_length_buckets_sort_rows_by_completion_length_and_trim_each_bucket(tmp_path):
+    from rulealign.grpo.rows import length_buckets
+
+    lengths = [5, 1, 3, 2, 6, 4]
+    cmask = torch.tensor([[1] * n + [0] * (6 - n) for n in lengths])
+    batch = {"prompt_ids": torch.ones(6, 2, dtype=torch.long), "prompt_mask": torch.ones(6, 2, dtype=torch.long),
+             "completion_ids": cmask.clone(), "completion_mask": cmask, "advantages": torch.arange(6.0)}
+    parts = length_buckets(batch, 2)
+    assert [p["completion_mask"].sum(dim=1).tolist() for p in parts] == [[1, 3, 2], [5, 6, 4]]
+    assert [p["completion_ids"].size(1) for p in parts] == [3, 6]
+    assert sorted(sum((p["advantages"].tolist() for p in parts), [])) == list(range(6))
+    assert length_buckets(batch, 4) == [batch]  # fewer than two rows a bucket: whole
+    with pytest.raises(ValueError, match="loss_buckets=0; allowed: an integer >= 1"):
+        grpo_args(tmp_path, loss_buckets=0)
+    with pytest.raises(ValueError, match="loss_buckets=2 sums .*loss_type='grpo'; allowed: loss_type 'dapo'"):
+        grpo_args(tmp_path, loss_buckets=2, loss_type="grpo")
+
+
 def test_drop_confident_zeroes_only_the_sure_verified_rows_of_groups_that_scored_alike():
     import math
 

@@ -39,6 +39,8 @@ round_fresh_optimizer: true
 # the same gradient for less compute: zero-advantage rows skipped, a prompt's identical completions trained once
 skip_zero_advantage: true
 merge_identical: true
+# the loss in four parts by completion length, each cut to its own longest row: the same gradient, less padding
+loss_buckets: 4
 # a verified answer whose every token the sampler already writes at p >= 0.99 leaves the round's loss
 skip_confident: 0.01
 # Trainer

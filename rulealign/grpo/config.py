@@ -10,7 +10,7 @@ from trl import GRPOConfig
 
 # fields the subclass adds: part of a GRPO stage's key (rulealign.training.train_key)
 _OWN_FIELDS = ("verified_bonus", "sampler_refresh_steps", "sampler_reuse", "sampler_greedy_first", "sampler_ratio",
-              "sampler_fresh_pool", "round_fresh_optimizer", "skip_zero_advantage", "merge_identical", "skip_confident")
+              "sampler_fresh_pool", "round_fresh_optimizer", "skip_zero_advantage", "merge_identical", "skip_confident", "loss_buckets")
 
 
 def check_linear_loss(args: Any, option: str) -> None:
@@ -59,6 +59,9 @@ class RuleGRPOConfig(GRPOConfig):
     merge_identical: bool = field(default=False, metadata={
         "help": "A prompt's identical completions go through the loss once, their advantage times the copies: the "
                 "same gradient for less compute (skip_zero_advantage's conditions)."})
+    loss_buckets: int = field(default=1, metadata={
+        "help": "k > 1: the loss runs a batch's rows in k parts sorted by completion length, each cut to its own "
+                "longest row: the same loss and gradient with less padding (dapo or cispo). 1: one batch."})
     skip_confident: float = field(default=0.0, metadata={
         "help": "eps > 0: a verified completion of a group whose completions all scored alike leaves the loss when "
                 "the sampler gives every one of its tokens p >= 1 - eps (its SFT term's gradient is at most ~eps a "
@@ -81,6 +84,12 @@ class RuleGRPOConfig(GRPOConfig):
                              "sampler_refresh_steps=0")
         if not self.verified_bonus >= 0:
             raise ValueError(f"verified_bonus={self.verified_bonus!r}; allowed: a number >= 0 (0: off)")
+        if not (isinstance(self.loss_buckets, int) and self.loss_buckets >= 1):
+            raise ValueError(f"loss_buckets={self.loss_buckets!r}; allowed: an integer >= 1 (1: one batch)")
+        if self.loss_buckets > 1 and self.loss_type not in ("dapo", "cispo"):
+            raise ValueError(f"grpo: loss_buckets={self.loss_buckets} sums the parts' losses, which is the batch's "
+                             f"loss only when the normaliser is the generation batch's token count; loss_type="
+                             f"{self.loss_type!r}; allowed: loss_type 'dapo' or 'cispo' with it, or loss_buckets 1")
         if not 0.0 <= self.skip_confident < 1.0:
             raise ValueError(f"skip_confident={self.skip_confident!r}; allowed: a number in [0, 1) (0: off)")
         if self.skip_confident:

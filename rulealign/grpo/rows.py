@@ -155,6 +155,29 @@ def merge_identical_rows(inputs: dict[str, Any]) -> dict[str, Any]:
 
 
 
+def length_buckets(inputs: dict[str, Any], buckets: int) -> list[dict[str, Any]]:
+    """A GRPO batch cut into `buckets` batches of about equal rows, the rows sorted by their completion's length (then
+    their prompt's), each trimmed of the columns that are padding in all its rows (`take_rows`; GRPO,
+    `loss_buckets`). trl pads a batch to its longest completion, so the short answers carry columns of padding. With
+    dapo (or cispo) the loss is a sum over tokens divided by the generation batch's token count
+    (`num_items_in_batch`, which the buckets keep), so the buckets' losses add up to the batch's loss and their
+    gradients to its gradient (up to rounding). A batch of fewer than two rows a bucket comes back whole."""
+    import torch
+
+    n = inputs["completion_ids"].size(0)
+    if buckets <= 1 or n < 2 * buckets:
+        return [inputs]
+    clen = inputs["completion_mask"].sum(dim=1)
+    plen = inputs["prompt_mask"].sum(dim=1)
+    order = torch.argsort(clen * (int(plen.max()) + 1) + plen, stable=True)  # by completion, then prompt length
+    out = []
+    for b in range(buckets):
+        keep = torch.zeros(n, dtype=torch.bool, device=clen.device)
+        keep[order[b * n // buckets: (b + 1) * n // buckets]] = True
+        out.append(take_rows(inputs, keep))
+    return out
+
+
 def take_rows(inputs: dict[str, Any], keep: Any) -> dict[str, Any]:
     """The rows `keep` (B,) bool of a GRPO batch, less the prompt's leading and the completion's trailing columns
     that are padding in every kept row (`rows_with_gradient`)."""

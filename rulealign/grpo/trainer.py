@@ -16,6 +16,7 @@ from .config import RuleGRPOConfig
 from .rows import (
     drop_confident,
     fit_advantages,
+    length_buckets,
     merge_identical_rows,
     rows_with_gradient,
     rule_divergence,
@@ -102,4 +103,7 @@ class RuleGRPOTrainer(GRPOTrainer):
             inputs = rows_with_gradient(inputs)
         if self.args.merge_identical and self.model.training:
             inputs = merge_identical_rows(inputs)
+        if self.args.loss_buckets > 1 and self.model.training:
+            parts = length_buckets(inputs, self.args.loss_buckets)
+            return sum(super(RuleGRPOTrainer, self)._compute_loss(model, part) for part in parts)
         return super()._compute_loss(model, inputs)
