@@ -11,6 +11,8 @@
 - drop_finished: greedy decisions with transformers' `generate` (every row decoded until the batch's longest ends)
   against rulealign.decoding.greedy_generate (answered rows leave the batch), 512 and 2,000 prompts (the seven
   generalization families) at batch 512; same completions.
+- loss_buckets: GRPO's loss (forward + backward) on 128 verified answers in one padded batch against four parts
+  by completion length (`loss_buckets: 4`); same gradient.
 - per_step: the Python work of one loop step for one state, the general (array) code against the one-state paths
   the loop takes since session 23 (a step record without dataclasses.asdict's per-leaf deepcopy, the rules and the
   rounding to tenths without numpy's array machinery); same results; then protocol (i) with the rule controller
@@ -185,6 +187,68 @@ def bench_drop_finished(model: str = "runs/tiny-cpu/grpo"):
     return out
 
 
+def bench_loss_buckets(model: str = "runs/tiny-cpu/grpo", n: int = 128, buckets: int = 4):
+    """GRPO's loss (forward + backward) on a batch of verified answers as `merge_identical` leaves it (the rules'
+    traces of `n` held-out family states, half of them merged pairs of advantage 2), in one padded batch against
+    `loss_buckets` parts by completion length (`rulealign.grpo.rows.length_buckets`); same gradient."""
+    import torch
+    from transformers import AutoModelForCausalLM, AutoTokenizer
+
+    from rulealign.data import load_eval_set
+    from rulealign.grpo.rows import length_buckets
+    from rulealign.states import FAMILIES
+    from rulealign.teachers import RuleTeacher
+
+    rows = [r for f in FAMILIES for r in load_eval_set(f"generalization/{f}")[:64]]
+    rows = [rows[i] for i in np.random.default_rng(0).permutation(len(rows))[:n]]
+    tok = AutoTokenizer.from_pretrained(model)
+    net = AutoModelForCausalLM.from_pretrained(model, dtype=torch.float32)
+    prompts = _agent(model).prompts(rows)
+    teacher = RuleTeacher("digits")
+    pids = [list(tok.apply_chat_template(p, add_generation_prompt=True, tokenize=True, return_dict=True)["input_ids"])
+            for p in prompts]
+    cids = [tok.encode(teacher.trace(r), add_special_tokens=False) + [tok.eos_token_id] for r in rows]
+    P, C = max(map(len, pids)), max(map(len, cids))
+    pad = tok.pad_token_id
+    batch = {"prompt_ids": torch.tensor([[pad] * (P - len(p)) + p for p in pids]),
+             "prompt_mask": torch.tensor([[0] * (P - len(p)) + [1] * len(p) for p in pids]),
+             "completion_ids": torch.tensor([c + [pad] * (C - len(c)) for c in cids]),
+             "completion_mask": torch.tensor([[1] * len(c) + [0] * (C - len(c)) for c in cids]),
+             "advantages": torch.tensor([2.0 if i % 2 else 1.0 for i in range(n)])}
+    total = batch["completion_mask"].sum()
+
+    def loss_of(b):
+        ids = torch.cat([b["prompt_ids"], b["completion_ids"]], dim=1)
+        mask = torch.cat([b["prompt_mask"], b["completion_mask"]], dim=1)
+        w = b["completion_ids"].size(1)
+        logits = net(input_ids=ids, attention_mask=mask).logits[:, -w - 1:-1]
+        logp = logits.log_softmax(-1).gather(-1, b["completion_ids"][..., None]).squeeze(-1)
+        return -(logp * b["advantages"][:, None] * b["completion_mask"]).sum() / total
+
+    def grad(parts):
+        net.zero_grad()
+        sum(loss_of(p) for p in parts).backward()
+        return torch.cat([p.grad.reshape(-1) for p in net.parameters() if p.grad is not None])
+
+    parts = length_buckets(batch, buckets)
+    cells = [p["completion_ids"].size(0) * (p["prompt_ids"].size(1) + p["completion_ids"].size(1))
+             for p in (batch, *parts)]
+    secs: dict[int, float] = {}
+    for k, split in ((1, [batch]), (buckets, parts), (1, [batch]), (buckets, parts)):  # interleaved: drift
+        t = time.perf_counter()
+        g = grad(split)
+        secs[k] = min(secs.get(k, float("inf")), time.perf_counter() - t)
+        if k == 1:
+            g_one = g
+        else:
+            g_parts = g
+    diff = float((g_one - g_parts).abs().max() / g_one.abs().max())
+    return [(f"GRPO loss, {n} rows in one batch", secs[1], f"{cells[0]:,} cells"),
+            (f"GRPO loss, {n} rows in {buckets} length buckets", secs[buckets],
+             f"{secs[1] / secs[buckets]:.2f}x faster; {sum(cells[1:]):,} cells; gradients differ by {diff:.1e} "
+             "of their largest entry")]
+
+
 def bench_per_step() -> list[tuple[str, float, str]]:
     from dataclasses import asdict
 
@@ -283,7 +347,7 @@ def bench_traces() -> list[tuple[str, float, str]]:
 SECTIONS = {"states": bench_states, "lockstep": bench_lockstep, "latency": bench_latency,
             "decision_cache": bench_decision_cache,
             "kv_cache": bench_kv_cache, "drop_finished": bench_drop_finished, "per_step": bench_per_step,
-            "traces": bench_traces}
+            "traces": bench_traces, "loss_buckets": bench_loss_buckets}
 
 
 def main() -> None:

@@ -10,7 +10,8 @@ from trl import GRPOConfig
 
 # fields the subclass adds: part of a GRPO stage's key (rulealign.training.train_key)
 _OWN_FIELDS = ("verified_bonus", "sampler_refresh_steps", "sampler_reuse", "sampler_greedy_first", "sampler_ratio",
-              "sampler_fresh_pool", "round_fresh_optimizer", "skip_zero_advantage", "merge_identical", "skip_confident", "loss_buckets")
+              "sampler_fresh_pool", "round_fresh_optimizer", "skip_zero_advantage", "merge_identical",
+              "skip_confident", "loss_buckets")
 
 
 def check_linear_loss(args: Any, option: str) -> None:
