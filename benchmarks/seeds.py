@@ -59,18 +59,23 @@ def _families(res: dict[str, Any]) -> dict[str, dict[str, float]]:
             for k, v in gen.items() if k.startswith("set:")}
 
 
-def _grpo_cut(stage_dir: Path) -> dict[str, Any] | None:
-    """Errors of the GRPO stage's input and result over its held-out and family states (its heldout_eval.json)."""
+def _grpo_cut(stage_dir: Path, families: tuple[str, ...] | None = None) -> dict[str, Any] | None:
+    """Errors of the GRPO stage's input and result over its held-out and family states (its heldout_eval.json):
+    every family it scored, or those named in `families`."""
     p = stage_dir / "heldout_eval.json"
     if not p.is_file():
         return None
     d = json.loads(p.read_text())
     n = d.get("n", 0)
+
+    def kept(per: dict | None) -> list[dict]:
+        return [v for f, v in (per or {}).items() if families is None or f in families]
+
     before = round(n * d.get("error_rate_before", 0.0)) + sum(
-        round(v["n"] * (1 - v["accuracy"])) for v in (d.get("per_family_before") or {}).values())
+        round(v["n"] * (1 - v["accuracy"])) for v in kept(d.get("per_family_before")))
     after = round(n * d.get("error_rate_after", 1 - d.get("accuracy", 1.0))) + sum(
-        round(v["n"] * (1 - v["accuracy"])) for v in (d.get("per_family") or {}).values())
-    states = n + sum(v["n"] for v in (d.get("per_family") or {}).values())
+        round(v["n"] * (1 - v["accuracy"])) for v in kept(d.get("per_family")))
+    states = n + sum(v["n"] for v in kept(d.get("per_family")))
     return {"errors_before": before, "errors_after": after, "states": states,
             "cut": (before - after) / before if before else None}
 
@@ -87,7 +92,8 @@ def _reprompt(report: dict[str, Any]) -> dict[str, Any] | None:
             "best_plain_retry": max(plain) if plain else None}
 
 
-def summarize(recipe: Path, seed: int, judged: tuple[str, ...] = ("families", "closed_loop")) -> dict[str, Any]:
+def summarize(recipe: Path, seed: int, judged: tuple[str, ...] = ("families", "closed_loop"),
+              cut_families: tuple[str, ...] | None = None) -> dict[str, Any]:
     """One seed's row, from the files its run saved (a run not finished: the stages it has, `finished` false)."""
     from rulealign.runner import load_pipeline, seeded_spec
 
@@ -123,7 +129,7 @@ def summarize(recipe: Path, seed: int, judged: tuple[str, ...] = ("families", "c
             row["reprompt"] = rep
     grpo = [st for st in spec["stages"] if st["kind"] == "grpo"]
     if grpo:
-        cut = _grpo_cut(Path(grpo[-1]["output"]))
+        cut = _grpo_cut(Path(grpo[-1]["output"]), cut_families)
         if cut:
             row["grpo"] = cut
     row["bars"] = {k: v for k, v in bars(row).items() if k in judged}
@@ -192,6 +198,9 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
     ap.add_argument("--bars", nargs="+", default=["families", "closed_loop"], choices=JUDGED,
                     help="the bars judged per seed (the rule tables' issue: families, closed_loop; the paper "
                          "recipe's: closed_loop grpo_cut distilled)")
+    ap.add_argument("--cut_families", nargs="+", default=None,
+                    help="the families GRPO's error cut counts beside its held-out states (default: every family "
+                         "the stage scored)")
     args = ap.parse_args(argv)
     recipe = Path(args.recipe)
     if not (recipe / "pipeline.yaml").is_file():
@@ -213,7 +222,8 @@ def main(argv: list[str] | None = None) -> list[dict[str, Any]]:
                 rc = subprocess.call([sys.executable, "-m", "rulealign.cli", "run", str(recipe), "--seed", str(seed)],
                                      stdout=fh, stderr=subprocess.STDOUT)
             print(f"seeds: seed {seed} exited {rc} after {time.perf_counter() - t0:.0f} s", flush=True)
-        rows.append(summarize(recipe, seed, tuple(args.bars)))
+        rows.append(summarize(recipe, seed, tuple(args.bars),
+                              tuple(args.cut_families) if args.cut_families else None))
         write(out, recipe, rows, host_name)
     print(markdown(recipe, rows, host_name))
     return rows

@@ -85,6 +85,10 @@ def test_collect_only_tables_an_unfinished_run_and_runs_nothing(recipe, tmp_path
     assert not row["finished"] and row["wall_s"] == 60.0 and "families" not in row
     assert row["bars"] == {"grpo_cut": True}  # only the judged bars it has numbers for
     assert "(unfinished)" in (tmp_path / "runs/seeds/micro/seeds.md").read_text()
+    # the cut over the held-out states and the named families alone: 8 + 5 before, 2 + 0 after
+    (row,) = seeds.main(["--recipe", "recipes/micro", "--seeds", "2", "--collect_only", "--bars", "grpo_cut",
+                         "--cut_families", "sampled"])
+    assert row["grpo"] == {"errors_before": 13, "errors_after": 2, "states": 2500, "cut": pytest.approx(11 / 13)}
 
 
 def test_seeds_benchmark_rejects_a_folder_without_a_pipeline(tmp_path, monkeypatch):
