@@ -8,12 +8,9 @@ stages:
   - {name: states,   kind: states,   config: states.yaml,   output: runs/tiny-cpu-paper/states}
   - {name: traces,   kind: traces,   config: traces.yaml,   output: runs/tiny-cpu-paper/traces}
   - {name: sft,      kind: sft,      config: sft.yaml,      output: runs/tiny-cpu-paper/sft}
-  # GRPO's prompts: 30,000 more states from another seed (a fresh block of 2,000 a round), over the whole declared
-  # range as the demo draws it (no teacher: the reward needs none): temperatures anywhere in -100-250 degC, setpoints
-  # of 1-3 integer digits, readings one digit off a threshold
+  # GRPO's prompts: 30,000 more states over the same range from another seed (a fresh block of 2,000 a round)
   - {name: grpo_states, kind: states, config: states.yaml, output: runs/tiny-cpu-paper/grpo-states,
-     args: [--out, runs/tiny-cpu-paper/grpo-states, --n, "30000", --n_test, "0", --seed, "8",
-            --far_fraction, "0.2", --shift_fraction, "0.1", --digit_strata, "true"]}
+     args: [--out, runs/tiny-cpu-paper/grpo-states, --n, "30000", --n_test, "0", --seed, "8"]}
   - {name: grpo,     kind: grpo,     config: grpo.yaml,     output: runs/tiny-cpu-paper/grpo}
   # the hint refresh: GRPO's prompts carry no hints and the agent stops reading them; 100 SFT steps on the recipe's
   # own 5,000 teacher rows from the GRPO agent bring hint reading back (no new teacher row)
