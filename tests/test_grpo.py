@@ -693,3 +693,99 @@ def test_pass_rate_filter_splits_the_pool_across_ranks_and_gathers_every_count(m
     assert out[0].tolist() == out[1].tolist() == one.tolist()  # every rank sees every row's count
 
 
+
+
+def test_sampler_retries_serve_the_first_on_trace_draw_where_the_greedy_answer_is_off_it():
+    from types import SimpleNamespace
+
+    from rulealign.grpo.sampler import LaggedSampler
+
+    # prompts A, B, C (two slots each); completions are lists of ints, "on trace" = ends with 1
+    greedy = {"A": [5, 0], "B": [5, 1], "C": [5, 0]}
+    draws = {"A": [[7, 0], [7, 1], [8, 1]], "B": [[6, 0], [6, 1], [6, 1]], "C": [[9, 0], [9, 0], [9, 0]]}
+    calls = []
+
+    class Fake(LaggedSampler):
+        def _generate(self, prompt_ids, trainer, is_greedy):
+            if not prompt_ids:  # as the real one: nothing to write, no call
+                return []
+            calls.append((is_greedy, [chr(p[0]) for p in prompt_ids]))
+            out, seen = [], {}
+            for p in prompt_ids:
+                k = chr(p[0])
+                if is_greedy:
+                    out.append(greedy[k])
+                else:
+                    n = seen.get(k, 0)
+                    seen[k] = n + 1
+                    out.append(draws[k][n])
+            self.generated += len(out)
+            return out
+
+    checked = []
+
+    def verify(prompt, ids):
+        checked.append(prompt)
+        return ids[-1] == 1
+
+    sampler = Fake(torch.nn.Linear(2, 2), refresh_steps=10, reuse=True, greedy_first=True, retries=3, verify=verify)
+    metrics = {"train": {"sampler/retried": [], "sampler/rescued": []}}
+    trainer = SimpleNamespace(state=SimpleNamespace(global_step=0), _metrics=metrics,
+                              _tokenize_prompts=lambda ps: ([[ord(p)] for p in ps], None, None))
+    out = sampler(["A", "A", "B", "B", "C", "C"], trainer)
+    # A: greedy off, draws off/on/on: the first on-trace draw; B: greedy on, one ordinary draw; C: no draw on
+    assert out["completion_ids"] == [[5, 0], [7, 1], [5, 1], [6, 0], [5, 0], [9, 0]]
+    assert calls == [(True, ["A", "B", "C"]), (False, ["B"]), (False, ["A"] * 3 + ["C"] * 3)]
+    assert (sampler.retried, sampler.rescued, sampler.generated) == (2, 1, 10)
+    assert metrics["train"]["sampler/retried"] == [2 / 6] and metrics["train"]["sampler/rescued"] == [0.5]
+    # a later batch of the round reuses the served completions: nothing drawn again
+    assert sampler(["A", "A"], trainer)["completion_ids"] == [[5, 0], [7, 1]]
+    assert sampler.generated == 10 and len(calls) == 3
+
+
+def test_sampler_retries_train_with_the_trainers_own_trace_check(sft_model, monkeypatch):
+    import json
+
+    import rulealign.grpo.trainer as training
+    from rulealign.text import unit_of_prompt
+
+    checks, real = [], training.RuleGRPOTrainer._on_trace
+
+    def spy(self, prompt, ids):
+        if not checks:  # the rules' own trace of the prompt's state passes, the same trace with a digit changed fails
+            row = next(r for r in self.train_dataset if repr(r["prompt"]) == repr(prompt))
+            trace = self._expected_trace({**row, "unit": row.get("unit") or unit_of_prompt(row["prompt"])})
+            tok = self.processing_class
+            eos = [tok.convert_tokens_to_ids("<|im_end|>")]
+            assert real(self, prompt, tok(trace)["input_ids"] + eos)
+            i = next(j for j, ch in enumerate(trace) if ch.isdigit())
+            wrong = trace[:i] + str((int(trace[i]) + 1) % 10) + trace[i + 1:]
+            assert not real(self, prompt, tok(wrong)["input_ids"] + eos)
+            assert not real(self, [{"role": "user", "content": "not a training prompt"}], tok(trace)["input_ids"])
+        ok = real(self, prompt, ids)
+        checks.append(ok)
+        return ok
+
+    monkeypatch.setattr(training.RuleGRPOTrainer, "_on_trace", spy)
+    d = sft_model
+    script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
+                                 pass_rate_filter=False, prompt_pool=8)
+    # two steps of 4 prompts x 2 completions, one round over a pool of 8: every prompt's group written once
+    run_grpo(script, grpo_args(d / "grpo_retry", sampler_refresh_steps=2, sampler_reuse=True, sampler_greedy_first=True,
+                               verified_bonus=1.0, sampler_retries=2, max_steps=2, num_generations=2,
+                               per_device_train_batch_size=8),
+             ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
+    manifest = json.loads((d / "grpo_retry" / "manifest.json").read_text())["sampler"]
+    # 8 greedy answers; one draw for a prompt answered on the trace, two for the others
+    assert manifest["completions_written"] == 8 + 8 + manifest["retried"]
+    assert 0 <= manifest["rescued"] <= manifest["retried"] <= 8
+    assert len(checks) >= 8
+
+
+def test_sampler_retries_outside_their_values_or_without_their_terms_are_errors_naming_the_fields():
+    with pytest.raises(ValueError, match="sampler_retries=-1; allowed: an integer >= 0"):
+        grpo_args("x", sampler_retries=-1)
+    with pytest.raises(ValueError, match="sampler_retries=2 .*sampler_greedy_first=False; allowed"):
+        grpo_args("x", sampler_retries=2, sampler_refresh_steps=2, verified_bonus=1.0)
+    with pytest.raises(ValueError, match="sampler_retries=2 .*verified_bonus=0.0; allowed"):
+        grpo_args("x", sampler_retries=2, sampler_refresh_steps=2, sampler_greedy_first=True)

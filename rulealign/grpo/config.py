@@ -11,7 +11,7 @@ from trl import GRPOConfig
 # fields the subclass adds: part of a GRPO stage's key (rulealign.training.train_key)
 _OWN_FIELDS = ("verified_bonus", "sampler_refresh_steps", "sampler_reuse", "sampler_greedy_first", "sampler_ratio",
               "sampler_fresh_pool", "round_fresh_optimizer", "skip_zero_advantage", "merge_identical",
-              "skip_confident", "loss_buckets")
+              "skip_confident", "loss_buckets", "sampler_retries")
 
 
 def check_linear_loss(args: Any, option: str) -> None:
@@ -45,6 +45,10 @@ class RuleGRPOConfig(GRPOConfig):
     sampler_greedy_first: bool = field(default=False, metadata={
         "help": "With sampler_refresh_steps: each group's first completion is the sampler's greedy answer, the "
                 "others sampled (generation_kwargs)."})
+    sampler_retries: int = field(default=0, metadata={
+        "help": "With sampler_greedy_first and verified_bonus: R >= 1 draws a sampled slot R times over when its "
+                "group's greedy answer is off the rules' trace, and serves the first draw that is on it (else the "
+                "first draw): the groups of the prompts the model gets wrong hold a right answer more often. 0: off."})
     sampler_ratio: bool = field(default=False, metadata={
         "help": "With sampler_refresh_steps: trl's ratio is policy / sampler, so epsilon and epsilon_high bound how "
                 "far a round moves a reused completion. Off: the ratio is 1 (trl's on-policy case)."})
@@ -79,6 +83,14 @@ class RuleGRPOConfig(GRPOConfig):
             if getattr(self, name) and not self.sampler_refresh_steps:
                 raise ValueError(f"{name}=true needs a lagged sampler; allowed: sampler_refresh_steps >= 1 with it, "
                                  f"or {name}=false (sampler_refresh_steps={self.sampler_refresh_steps})")
+        if not (isinstance(self.sampler_retries, int) and self.sampler_retries >= 0):
+            raise ValueError(f"sampler_retries={self.sampler_retries!r}; allowed: an integer >= 0 (0: off)")
+        if self.sampler_retries:
+            for name in ("sampler_greedy_first", "verified_bonus"):
+                if not getattr(self, name):
+                    raise ValueError(f"sampler_retries={self.sampler_retries} draws again where the greedy answer "
+                                     f"is off the rules' trace; {name}={getattr(self, name)!r}; allowed: {name} set "
+                                     "with it, or sampler_retries 0")
         if self.sampler_refresh_steps and self.use_vllm:
             raise ValueError(f"grpo: sampler_refresh_steps={self.sampler_refresh_steps} samples with transformers' "
                              "generate on a frozen copy of the policy; use_vllm=true; allowed: use_vllm=false, or "
