@@ -789,3 +789,57 @@ def test_sampler_retries_outside_their_values_or_without_their_terms_are_errors_
         grpo_args("x", sampler_retries=2, sampler_refresh_steps=2, verified_bonus=1.0)
     with pytest.raises(ValueError, match="sampler_retries=2 .*verified_bonus=0.0; allowed"):
         grpo_args("x", sampler_retries=2, sampler_refresh_steps=2, sampler_greedy_first=True)
+
+
+def test_select_round_ships_the_round_with_the_fewest_validation_errors(sft_model, monkeypatch, tmp_path):
+    import json
+
+    from safetensors.torch import load_file
+
+    import rulealign.stages.grpo as stage
+
+    d = sft_model
+    val = tmp_path / "val"
+    main(["states", "--n", "40", "--n_test", "12", "--seed", "3", "--out", str(val)])
+    real, calls = stage.evaluate_heldout, []
+
+    def scored(model, tok, rows, *a, **kw):  # the real decisions; round 2 of 3 made the fewest errors
+        res = real(model, tok, rows, *a, **kw)
+        calls.append(len(rows))
+        return {**res, "errors": {1: 5, 2: 3, 3: 4}[len(calls)]}
+
+    monkeypatch.setattr(stage, "evaluate_heldout", scored)
+    script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
+                                 pass_rate_filter=False, prompt_pool=8, select_round=True, select_states=str(val),
+                                 select_n=10)
+    out = d / "grpo_select"
+    run_grpo(script, grpo_args(out, sampler_refresh_steps=1, sampler_fresh_pool=True, max_steps=3, num_generations=2,
+                               per_device_train_batch_size=8, save_strategy="steps", save_steps=1,
+                               learning_rate=5e-2),
+             ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
+    assert calls == [10, 10, 10]
+    sel = json.loads((out / "manifest.json").read_text())["round_selection"]
+    assert sel == {"errors": {"checkpoint-1": 5, "checkpoint-2": 3, "checkpoint-3": 4}, "n": 10,
+                   "selected": "checkpoint-2", "last": "checkpoint-3"}
+    shipped = load_file(str(out / "model.safetensors"))
+    second, third = (load_file(str(out / f"checkpoint-{k}" / "model.safetensors")) for k in (2, 3))
+    assert all(torch.equal(v, second[k]) for k, v in shipped.items())
+    assert any(not torch.equal(v, third[k]) for k, v in shipped.items())
+    rows = [json.loads(line) for line in (out / "select_decisions.jsonl").read_text().splitlines()]
+    assert [r["checkpoint"] for r in rows] == ["checkpoint-1"] * 10 + ["checkpoint-2"] * 10 + ["checkpoint-3"] * 10
+    assert all("completion" in r and "expert_action" in r for r in rows)
+
+
+def test_select_round_refuses_the_judged_set_a_missing_split_or_a_run_without_rounds(sft_model, tmp_path):
+    d = sft_model
+    with pytest.raises(ValueError, match="select_round=true .*select_states='' names none"):
+        GRPOScriptArguments(train_data="x", eval_states="s", select_round=True)
+    with pytest.raises(ValueError, match="select_states='s' is eval_states, the judged held-out set"):
+        GRPOScriptArguments(train_data="x", eval_states="s", select_round=True, select_states="s")
+    with pytest.raises(ValueError, match="select_n=0; allowed: an integer >= 1"):
+        GRPOScriptArguments(train_data="x", eval_states="s", select_round=True, select_states="v", select_n=0)
+    script = GRPOScriptArguments(train_data=str(d / "states"), eval_states=str(d / "states"), eval_n=0,
+                                 pass_rate_filter=False, prompt_pool=8, select_round=True, select_states=str(tmp_path))
+    with pytest.raises(ValueError, match="select_round=true picks among the rounds' checkpoints; rounds=1"):
+        run_grpo(script, grpo_args(tmp_path / "g", max_steps=2), ModelConfig(model_name_or_path=str(d / "sft"),
+                                                                             dtype="float32"))

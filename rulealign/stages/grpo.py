@@ -68,6 +68,14 @@ class GRPOScriptArguments(ActionScriptArguments):
                 "boundaries SFT trained on and does not unlearn them."})
     prompt_pool_unit_share: float = field(default=0.0, metadata={
         "help": "near_threshold source: share of prompts whose unit comes from the training pool (never F)."})
+    select_round: bool = field(default=False, metadata={
+        "help": "With rounds (sampler_fresh_pool, save_steps = sampler_refresh_steps): after training, score each "
+                "round's checkpoint greedily on select_states' test split and ship the one with the fewest errors "
+                "(the later on a tie) as the stage's model: early stopping on a validation split."})
+    select_states: str = field(default="", metadata={
+        "help": "select_round: a states dataset whose test split is the validation set; never eval_states (the "
+                "judged held-out set)."})
+    select_n: int = field(default=2000, metadata={"help": "select_round: validation states scored per round."})
     symbol_shuffle: bool = field(default=False, metadata={
         "help": "For a checkpoint trained with symbol_embeddings: shuffled: deal the letter vectors anew every step, "
                 "as its SFT did, instead of training on the one deal it saved (needs steps_per_generation 1 and "
@@ -85,6 +93,16 @@ class GRPOScriptArguments(ActionScriptArguments):
             v = getattr(self, name)
             if not 0.0 <= v <= 1.0:
                 raise ValueError(f"grpo: {name}={v!r}; allowed: a number in [0, 1]")
+        if self.select_round:
+            if not self.select_states:
+                raise ValueError("grpo: select_round=true scores each round on a validation split; select_states="
+                                 "'' names none; allowed: a states dataset with a test split (e.g. the grpo_states "
+                                 "stage's, written with --n_test)")
+            if Path(self.select_states).resolve() == Path(self.eval_states).resolve():
+                raise ValueError(f"grpo: select_states={self.select_states!r} is eval_states, the judged held-out "
+                                 "set; allowed: another states dataset (a validation split drawn apart)")
+            if not (isinstance(self.select_n, int) and self.select_n >= 1):
+                raise ValueError(f"grpo: select_n={self.select_n!r}; allowed: an integer >= 1")
 
 STATE_DRAWS = ("end_fraction", "reading_end_fraction", "digit_boundary_fraction", "param_end_fraction",
                "prev_gate_fraction", "digit_strata")
@@ -140,6 +158,71 @@ def _sampled_hits(agent: Any, rows: list[dict[str, Any]], samples: int, seed: in
 
     return _sharded_counts(rows, count)
 
+
+
+def select_round(trainer: Any, tok: Any, script_args: GRPOScriptArguments, out: Path, table: Any,
+                 symbols: dict[str, Any] | None) -> dict[str, Any]:
+    """Early stopping by rounds (`select_round`): every round's checkpoint under `out` (each a round's end) scored
+    greedily on `select_n` states of select_states' test split; the one with the fewest errors (the later on a tie)
+    is loaded into the trainer's model and saved as the stage's model. A checkpoint of a `symbol_shuffle` run holds
+    its step's letter deal: it is scored, and shipped, with the saved model's deal (letter i gets vector i). The
+    per-state decisions go to `select_decisions.jsonl` (a `checkpoint` field a row). Returns the per-round errors
+    and the choice (the manifest's `round_selection`)."""
+    from tqdm.auto import tqdm
+
+    from ..artifacts import write_jsonl_atomic
+    from ..models import assign_symbol_rows, load_for_inference, symbol_vectors
+
+    if not Path(script_args.select_states).exists():
+        raise FileNotFoundError(f"grpo: select_states={script_args.select_states!r} does not exist; write it with "
+                                "the states stage (its test split is the validation set)")
+    rows = heldout_rows(script_args.select_states, script_args.select_n, table)
+    if not rows:
+        raise ValueError(f"grpo: select_states={script_args.select_states!r} has no test split rows; allowed: a "
+                         "states dataset written with --n_test >= 1")
+    cks = sorted(out.glob("checkpoint-*"), key=lambda p: int(p.name.split("-")[1]))
+    policy = trainer.accelerator.unwrap_model(trainer.model)
+    device = str(next(policy.parameters()).device)
+    errors: dict[str, int] = {}
+    saved: list[dict[str, Any]] = []
+    best = None
+    for ck in tqdm(cks, desc="grpo: rounds on the validation split"):
+        model, _ = load_for_inference(str(ck), device, dtype=str(next(policy.parameters()).dtype).split(".")[-1])
+        if symbols and script_args.symbol_shuffle:
+            ids = symbols["token_ids"]
+            assign_symbol_rows(model, ids, symbol_vectors(len(ids), model.get_input_embeddings().weight.shape[1],
+                                                          symbols["std"], symbols["seed"]))
+        res = evaluate_heldout(model, tok, rows, script_args.eval_batch_size, script_args.max_new_tokens,
+                               script_args.prompt_style, table)
+        errors[ck.name] = res["errors"]
+        saved += [{**r, "checkpoint": ck.name, "completion": d.completion, "agent_action": d.action,
+                   "tokens": d.tokens} for r, d in zip(rows, res["decisions"])]
+        if best is None or res["errors"] <= errors[best[0]]:
+            best = (ck.name, model)
+        else:
+            del model
+    write_jsonl_atomic(out / "select_decisions.jsonl", saved)
+    if best is None:
+        raise FileNotFoundError(f"grpo: select_round=true found no checkpoint-* under {out}; allowed: save_strategy "
+                                "steps with save_steps = sampler_refresh_steps and save_total_limit >= the rounds")
+    name, model = best
+    last = cks[-1].name
+    if name != last:  # the last checkpoint is the trained model itself
+        import torch
+
+        with torch.no_grad():
+            if (out / name / "adapter_config.json").is_file():  # LoRA: the round's adapter into the policy's
+                from peft import set_peft_model_state_dict
+                from safetensors.torch import load_file
+
+                set_peft_model_state_dict(policy, load_file(str(out / name / "adapter_model.safetensors")))
+            else:
+                policy.load_state_dict(model.state_dict())
+        trainer.save_model(str(out))
+    print(f"grpo: validation errors per round ({len(rows)} states of {script_args.select_states}): "
+          + " ".join(f"{k.split('-')[1]}:{v}" for k, v in errors.items()) + f"; shipping {name}"
+          + ("" if name != last else " (the last round)"))
+    return {"errors": errors, "n": len(rows), "selected": name, "last": last}
 
 
 def build_grpo_prompts(script_args: GRPOScriptArguments, model: Any, tok: Any, seed: int,
@@ -282,6 +365,16 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
         print(f"grpo: held-out greedy accuracy before GRPO {before['accuracy']:.4f} on {before['n']} states"
               + (" (the input checkpoint's saved decisions)" if reused is not None else ""))
     rounds = training_args.rounds
+    if script_args.select_round:
+        ok = (rounds > 1 and training_args.save_strategy == "steps"
+              and training_args.save_steps == training_args.sampler_refresh_steps
+              and (training_args.save_total_limit is None or training_args.save_total_limit >= rounds))
+        if not ok:
+            raise ValueError(f"grpo: select_round=true picks among the rounds' checkpoints; rounds={rounds}, "
+                             f"save_strategy={training_args.save_strategy!r}, save_steps={training_args.save_steps}, "
+                             f"sampler_refresh_steps={training_args.sampler_refresh_steps}, save_total_limit="
+                             f"{training_args.save_total_limit}; allowed: sampler_fresh_pool with >= 2 rounds, "
+                             "save_strategy steps, save_steps = sampler_refresh_steps, save_total_limit >= rounds")
     train, prompt_stats = build_grpo_prompts(script_args, model, tok, training_args.seed, rounds)
     if rounds > 1:
         prompt_stats["rounds"] = rounds
@@ -290,6 +383,8 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
     _, train_seconds = train_resumable(trainer, tok, training_args, "grpo", key)
     extra: dict[str, Any] = {"train_seconds": round(train_seconds, 1), "global_step": trainer.state.global_step,
                              "prompts": prompt_stats, "log_history": trainer.state.log_history}
+    if script_args.select_round and trainer.is_world_process_zero():
+        extra["round_selection"] = select_round(trainer, tok, script_args, out, table, symbols)
     sampler = trainer.rollout_func
     if sampler is not None:  # how much of the training the lagged sampler wrote (the rest reused)
         extra["sampler"] = {"completions_written": sampler.generated, "completions_served": sampler.served}
