@@ -703,13 +703,14 @@ def test_sampler_retries_serve_the_first_on_trace_draw_where_the_greedy_answer_i
     # prompts A, B, C (two slots each); completions are lists of ints, "on trace" = ends with 1
     greedy = {"A": [5, 0], "B": [5, 1], "C": [5, 0]}
     draws = {"A": [[7, 0], [7, 1], [8, 1]], "B": [[6, 0], [6, 1], [6, 1]], "C": [[9, 0], [9, 0], [9, 0]]}
-    calls = []
+    calls, temps = [], []
 
     class Fake(LaggedSampler):
-        def _generate(self, prompt_ids, trainer, is_greedy):
+        def _generate(self, prompt_ids, trainer, is_greedy, temperature=None):
             if not prompt_ids:  # as the real one: nothing to write, no call
                 return []
             calls.append((is_greedy, [chr(p[0]) for p in prompt_ids]))
+            temps.append(temperature)
             out, seen = [], {}
             for p in prompt_ids:
                 k = chr(p[0])
@@ -728,7 +729,8 @@ def test_sampler_retries_serve_the_first_on_trace_draw_where_the_greedy_answer_i
         checked.append(prompt)
         return ids[-1] == 1
 
-    sampler = Fake(torch.nn.Linear(2, 2), refresh_steps=10, reuse=True, greedy_first=True, retries=3, verify=verify)
+    sampler = Fake(torch.nn.Linear(2, 2), refresh_steps=10, reuse=True, greedy_first=True, retries=3, verify=verify,
+                   retry_temperature=1.3)
     metrics = {"train": {"sampler/retried": [], "sampler/rescued": []}}
     trainer = SimpleNamespace(state=SimpleNamespace(global_step=0), _metrics=metrics,
                               _tokenize_prompts=lambda ps: ([[ord(p)] for p in ps], None, None))
@@ -736,6 +738,7 @@ def test_sampler_retries_serve_the_first_on_trace_draw_where_the_greedy_answer_i
     # A: greedy off, draws off/on/on: the first on-trace draw; B: greedy on, one ordinary draw; C: no draw on
     assert out["completion_ids"] == [[5, 0], [7, 1], [5, 1], [6, 0], [5, 0], [9, 0]]
     assert calls == [(True, ["A", "B", "C"]), (False, ["B"]), (False, ["A"] * 3 + ["C"] * 3)]
+    assert temps == [None, None, 1.3]  # only the retried draws run hotter
     assert (sampler.retried, sampler.rescued, sampler.generated) == (2, 1, 10)
     assert metrics["train"]["sampler/retried"] == [2 / 6] and metrics["train"]["sampler/rescued"] == [0.5]
     # a later batch of the round reuses the served completions: nothing drawn again
@@ -772,8 +775,8 @@ def test_sampler_retries_train_with_the_trainers_own_trace_check(sft_model, monk
                                  pass_rate_filter=False, prompt_pool=8)
     # two steps of 4 prompts x 2 completions, one round over a pool of 8: every prompt's group written once
     run_grpo(script, grpo_args(d / "grpo_retry", sampler_refresh_steps=2, sampler_reuse=True, sampler_greedy_first=True,
-                               verified_bonus=1.0, sampler_retries=2, max_steps=2, num_generations=2,
-                               per_device_train_batch_size=8),
+                               verified_bonus=1.0, sampler_retries=2, sampler_retry_temperature=1.5, max_steps=2,
+                               num_generations=2, per_device_train_batch_size=8),
              ModelConfig(model_name_or_path=str(d / "sft"), dtype="float32"))
     manifest = json.loads((d / "grpo_retry" / "manifest.json").read_text())["sampler"]
     # 8 greedy answers; one draw for a prompt answered on the trace, two for the others
@@ -789,6 +792,10 @@ def test_sampler_retries_outside_their_values_or_without_their_terms_are_errors_
         grpo_args("x", sampler_retries=2, sampler_refresh_steps=2, verified_bonus=1.0)
     with pytest.raises(ValueError, match="sampler_retries=2 .*verified_bonus=0.0; allowed"):
         grpo_args("x", sampler_retries=2, sampler_refresh_steps=2, sampler_greedy_first=True)
+    with pytest.raises(ValueError, match="sampler_retry_temperature=-1; allowed: a number >= 0"):
+        grpo_args("x", sampler_retry_temperature=-1)
+    with pytest.raises(ValueError, match="sampler_retry_temperature=1.0 .*sampler_retries=0 draws none; allowed"):
+        grpo_args("x", sampler_retry_temperature=1.0)
 
 
 def test_select_round_ships_the_round_with_the_fewest_validation_errors(sft_model, monkeypatch, tmp_path):

@@ -25,10 +25,11 @@ class LaggedSampler:
     `retries` (`sampler_retries`, with greedy_first and a `verify(prompt, completion_ids) -> bool`): a sampled slot
     of a group whose greedy answer `verify` rejects is drawn `retries` times, and the first accepted draw is served
     (the first draw when none is): rejection sampling where the model errs, so that more of those groups hold a
-    right answer for GRPO's advantage and the verified term (every draw counts in `generated`)."""
+    right answer for GRPO's advantage and the verified term (every draw counts in `generated`), at
+    `retry_temperature` (`sampler_retry_temperature`; 0: the generation config's)."""
 
     def __init__(self, model: Any, refresh_steps: int, reuse: bool = False, greedy_first: bool = False,
-                 retries: int = 0, verify: Any = None) -> None:
+                 retries: int = 0, verify: Any = None, retry_temperature: float = 0.0) -> None:
         import copy
 
         if refresh_steps < 1:
@@ -38,6 +39,7 @@ class LaggedSampler:
         self.refresh_steps = refresh_steps
         self.reuse = reuse
         self.retries = retries
+        self.retry_temperature = retry_temperature  # the retried draws' temperature (0: the generation config's)
         self.verify = verify
         self.retried = 0  # sampled slots drawn again (their greedy answer off the trace; all rounds)
         self.rescued = 0  # of them, those served an accepted draw
@@ -65,7 +67,8 @@ class LaggedSampler:
         self.memo = {}
         self.logps = {}
 
-    def _generate(self, prompt_ids: list[list[int]], trainer: Any, greedy: bool) -> list[list[int]]:
+    def _generate(self, prompt_ids: list[list[int]], trainer: Any, greedy: bool,
+                  temperature: float | None = None) -> list[list[int]]:
         import torch
         from trl.trainer.utils import pad
 
@@ -100,6 +103,11 @@ class LaggedSampler:
                 config.do_sample = False
                 for name in ("temperature", "top_p", "top_k", "min_p"):  # unset: transformers warns of unused ones
                     setattr(config, name, None)
+            elif temperature:
+                import copy
+
+                config = copy.deepcopy(config)
+                config.temperature = temperature
             with torch.no_grad():
                 out = self.snapshot.generate(input_ids=ids, attention_mask=mask, generation_config=config, **extra)
             completions = through_first_end(out[:, ids.size(1):].tolist(), trainer.eos_token_ids)
@@ -143,7 +151,8 @@ class LaggedSampler:
             memo.setdefault(k, {})[slot[i]] = c
         if retry:
             r = self.retries
-            draws = self._generate([prompt_ids[i] for i, _ in retry for _ in range(r)], trainer, False)
+            draws = self._generate([prompt_ids[i] for i, _ in retry for _ in range(r)], trainer, False,
+                                   self.retry_temperature or None)
             for n, (i, k) in enumerate(retry):
                 mine = draws[n * r:(n + 1) * r]
                 good = next((c for c in mine if self.verify(prompts[i], c)), None)

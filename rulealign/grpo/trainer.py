@@ -40,7 +40,8 @@ class RuleGRPOTrainer(GRPOTrainer):
                                  f"not the name {model!r}")
             kwargs["rollout_func"] = LaggedSampler(model, args.sampler_refresh_steps, reuse=args.sampler_reuse,
                                                    greedy_first=args.sampler_greedy_first,
-                                                   retries=args.sampler_retries, verify=self._on_trace)
+                                                   retries=args.sampler_retries, verify=self._on_trace,
+                                                   retry_temperature=args.sampler_retry_temperature)
         if args.round_fresh_optimizer:
             callbacks = [*(callbacks or []), fresh_optimizer_callback(args.sampler_refresh_steps)]
         self._teacher = None
