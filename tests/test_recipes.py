@@ -66,6 +66,23 @@ def test_the_paper_budget_recipe_uses_at_most_5000_teacher_rows():
     assert float(stage_value(source, states, "spec_fraction")) > 0
 
 
+def test_the_paper_recipe_picks_grpos_round_on_a_validation_split_written_before_it_apart_from_the_judged_set():
+    folder = REPO / "recipes" / "tiny-cpu-paper"
+    pipe = yaml.safe_load((folder / "pipeline.yaml").read_text())
+    names = [st["name"] for st in pipe["stages"]]
+    grpo_st = next(st for st in pipe["stages"] if st["kind"] == "grpo")
+    grpo = yaml.safe_load((folder / grpo_st["config"]).read_text())
+    assert grpo["select_round"] is True
+    assert grpo["save_steps"] == grpo["sampler_refresh_steps"] and grpo["save_total_limit"] >= (
+        grpo["max_steps"] // grpo["sampler_refresh_steps"])
+    val = next(st for st in pipe["stages"] if st["output"] == grpo["select_states"])
+    assert val["kind"] == "states" and names.index(val["name"]) < names.index(grpo_st["name"])
+    states = yaml.safe_load((folder / val["config"]).read_text())
+    assert int(stage_value(val, states, "n_test")) >= grpo["select_n"]
+    judged = next(st for st in pipe["stages"] if st["output"] == grpo["eval_states"])
+    assert judged is not val and int(stage_value(val, states, "seed")) != int(stage_value(judged, states, "seed"))
+
+
 def test_a_recipe_seed_moves_every_output_and_shifts_every_seed(tmp_path, monkeypatch):
     """`rulealign run RECIPE --seed N`: outputs under `<out>-seedN`, every seed field of every stage shifted (the
     tiny model's init seed included), and what ran is kept beside the runs; seed 0 is the recipe as written."""

@@ -36,6 +36,11 @@ sampler_reuse: true
 sampler_greedy_first: true
 sampler_ratio: true
 round_fresh_optimizer: true
+# early stopping: each round's checkpoint scored on 2,000 validation states (the grpo_states stage's test split, drawn
+# apart from the judged held-out set); the round with the fewest errors is the stage's model
+select_round: true
+select_states: runs/tiny-cpu-paper/grpo-states
+select_n: 2000
 # the same gradient for less compute: zero-advantage rows skipped, a prompt's identical completions trained once
 skip_zero_advantage: true
 merge_identical: true

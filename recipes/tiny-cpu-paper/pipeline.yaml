@@ -8,9 +8,10 @@ stages:
   - {name: states,   kind: states,   config: states.yaml,   output: runs/tiny-cpu-paper/states}
   - {name: traces,   kind: traces,   config: traces.yaml,   output: runs/tiny-cpu-paper/traces}
   - {name: sft,      kind: sft,      config: sft.yaml,      output: runs/tiny-cpu-paper/sft}
-  # GRPO's prompts: 30,000 more states over the same range from another seed (a fresh block of 2,000 a round)
+  # GRPO's prompts: 30,000 more states over the same range from another seed (a fresh block of 2,000 a round); its
+  # test split, 2,000 states, is the validation set that picks GRPO's best round (never the judged held-out set)
   - {name: grpo_states, kind: states, config: states.yaml, output: runs/tiny-cpu-paper/grpo-states,
-     args: [--out, runs/tiny-cpu-paper/grpo-states, --n, "30000", --n_test, "0", --seed, "8"]}
+     args: [--out, runs/tiny-cpu-paper/grpo-states, --n, "30000", --n_test, "2000", --seed, "8"]}
   - {name: grpo,     kind: grpo,     config: grpo.yaml,     output: runs/tiny-cpu-paper/grpo}
   # the hint refresh: GRPO's prompts carry no hints and the agent stops reading them; 100 SFT steps on the recipe's
   # own 5,000 teacher rows from the GRPO agent bring hint reading back (no new teacher row)

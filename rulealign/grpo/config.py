@@ -11,8 +11,7 @@ from trl import GRPOConfig
 # fields the subclass adds: part of a GRPO stage's key (rulealign.training.train_key)
 _OWN_FIELDS = ("verified_bonus", "sampler_refresh_steps", "sampler_reuse", "sampler_greedy_first", "sampler_ratio",
               "sampler_fresh_pool", "round_fresh_optimizer", "skip_zero_advantage", "merge_identical",
-              "skip_confident", "loss_buckets", "sampler_retries",
-              "sampler_retry_temperature")
+              "skip_confident", "loss_buckets")
 
 
 def check_linear_loss(args: Any, option: str) -> None:
@@ -46,13 +45,6 @@ class RuleGRPOConfig(GRPOConfig):
     sampler_greedy_first: bool = field(default=False, metadata={
         "help": "With sampler_refresh_steps: each group's first completion is the sampler's greedy answer, the "
                 "others sampled (generation_kwargs)."})
-    sampler_retries: int = field(default=0, metadata={
-        "help": "With sampler_greedy_first and verified_bonus: R >= 1 draws a sampled slot R times over when its "
-                "group's greedy answer is off the rules' trace, and serves the first draw that is on it (else the "
-                "first draw): the groups of the prompts the model gets wrong hold a right answer more often. 0: off."})
-    sampler_retry_temperature: float = field(default=0.0, metadata={
-        "help": "With sampler_retries: the sampling temperature of the retried draws (only an on-trace draw is "
-                "served for its own sake, so a hotter search costs no noise there). 0: the generation's."})
     sampler_ratio: bool = field(default=False, metadata={
         "help": "With sampler_refresh_steps: trl's ratio is policy / sampler, so epsilon and epsilon_high bound how "
                 "far a round moves a reused completion. Off: the ratio is 1 (trl's on-policy case)."})
@@ -87,20 +79,6 @@ class RuleGRPOConfig(GRPOConfig):
             if getattr(self, name) and not self.sampler_refresh_steps:
                 raise ValueError(f"{name}=true needs a lagged sampler; allowed: sampler_refresh_steps >= 1 with it, "
                                  f"or {name}=false (sampler_refresh_steps={self.sampler_refresh_steps})")
-        if not (isinstance(self.sampler_retries, int) and self.sampler_retries >= 0):
-            raise ValueError(f"sampler_retries={self.sampler_retries!r}; allowed: an integer >= 0 (0: off)")
-        if self.sampler_retries:
-            for name in ("sampler_greedy_first", "verified_bonus"):
-                if not getattr(self, name):
-                    raise ValueError(f"sampler_retries={self.sampler_retries} draws again where the greedy answer "
-                                     f"is off the rules' trace; {name}={getattr(self, name)!r}; allowed: {name} set "
-                                     "with it, or sampler_retries 0")
-        if not self.sampler_retry_temperature >= 0:
-            raise ValueError(f"sampler_retry_temperature={self.sampler_retry_temperature!r}; allowed: a number >= 0 "
-                             "(0: the generation's temperature)")
-        if self.sampler_retry_temperature and not self.sampler_retries:
-            raise ValueError(f"sampler_retry_temperature={self.sampler_retry_temperature} sets the retried draws' "
-                             "temperature; sampler_retries=0 draws none; allowed: sampler_retries >= 1 with it, or 0")
         if self.sampler_refresh_steps and self.use_vllm:
             raise ValueError(f"grpo: sampler_refresh_steps={self.sampler_refresh_steps} samples with transformers' "
                              "generate on a frozen copy of the policy; use_vllm=true; allowed: use_vllm=false, or "

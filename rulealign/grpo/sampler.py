@@ -21,28 +21,15 @@ class LaggedSampler:
     K steps over a pool of P prompts trains K * batch / P passes over one model's answers for the cost of one pass,
     as the offline self-training rounds do (docs/method.md §4). `greedy_first` (`sampler_greedy_first`): the first
     completion of each group is the snapshot's greedy answer, the others sampled: a group holds the answer the model
-    gives and its sampled tries (the offline rounds' greedy answer plus sampled tries on what it gets wrong).
-    `retries` (`sampler_retries`, with greedy_first and a `verify(prompt, completion_ids) -> bool`): a sampled slot
-    of a group whose greedy answer `verify` rejects is drawn `retries` times, and the first accepted draw is served
-    (the first draw when none is): rejection sampling where the model errs, so that more of those groups hold a
-    right answer for GRPO's advantage and the verified term (every draw counts in `generated`), at
-    `retry_temperature` (`sampler_retry_temperature`; 0: the generation config's)."""
+    gives and its sampled tries (the offline rounds' greedy answer plus sampled tries on what it gets wrong)."""
 
-    def __init__(self, model: Any, refresh_steps: int, reuse: bool = False, greedy_first: bool = False,
-                 retries: int = 0, verify: Any = None, retry_temperature: float = 0.0) -> None:
+    def __init__(self, model: Any, refresh_steps: int, reuse: bool = False, greedy_first: bool = False) -> None:
         import copy
 
         if refresh_steps < 1:
             raise ValueError(f"sampler_refresh_steps={refresh_steps}; allowed: an integer >= 1 here")
-        if retries and (not greedy_first or verify is None):
-            raise ValueError(f"sampler_retries={retries} needs greedy_first and a verify function")
         self.refresh_steps = refresh_steps
         self.reuse = reuse
-        self.retries = retries
-        self.retry_temperature = retry_temperature  # the retried draws' temperature (0: the generation config's)
-        self.verify = verify
-        self.retried = 0  # sampled slots drawn again (their greedy answer off the trace; all rounds)
-        self.rescued = 0  # of them, those served an accepted draw
         self.greedy_first = greedy_first
         self.snapshot = copy.deepcopy(model).eval()
         for p in self.snapshot.parameters():
@@ -67,8 +54,7 @@ class LaggedSampler:
         self.memo = {}
         self.logps = {}
 
-    def _generate(self, prompt_ids: list[list[int]], trainer: Any, greedy: bool,
-                  temperature: float | None = None) -> list[list[int]]:
+    def _generate(self, prompt_ids: list[list[int]], trainer: Any, greedy: bool) -> list[list[int]]:
         import torch
         from trl.trainer.utils import pad
 
@@ -103,11 +89,6 @@ class LaggedSampler:
                 config.do_sample = False
                 for name in ("temperature", "top_p", "top_k", "min_p"):  # unset: transformers warns of unused ones
                     setattr(config, name, None)
-            elif temperature:
-                import copy
-
-                config = copy.deepcopy(config)
-                config.temperature = temperature
             with torch.no_grad():
                 out = self.snapshot.generate(input_ids=ids, attention_mask=mask, generation_config=config, **extra)
             completions = through_first_end(out[:, ids.size(1):].tolist(), trainer.eos_token_ids)
@@ -136,34 +117,9 @@ class LaggedSampler:
         todo = [(i, k) for i, (k, j) in enumerate(zip(keys, slot)) if j not in memo.get(k, {})]
         greedy = [(i, k) for i, k in todo if self.greedy_first and slot[i] == 0]
         sampled = [(i, k) for i, k in todo if not (self.greedy_first and slot[i] == 0)]
-        for (i, k), c in zip(greedy, self._generate([prompt_ids[i] for i, _ in greedy], trainer, True)):
-            memo.setdefault(k, {})[0] = c
-        retry: list[tuple[int, str]] = []
-        if self.retries:
-            wrong: dict[str, bool] = {}
-            for i, k in sampled:
-                g = memo.get(k, {}).get(0)
-                if g is not None and k not in wrong:
-                    wrong[k] = not self.verify(prompts[i], g)
-            retry = [(i, k) for i, k in sampled if wrong.get(k)]
-            sampled = [(i, k) for i, k in sampled if not wrong.get(k)]
-        for (i, k), c in zip(sampled, self._generate([prompt_ids[i] for i, _ in sampled], trainer, False)):
-            memo.setdefault(k, {})[slot[i]] = c
-        if retry:
-            r = self.retries
-            draws = self._generate([prompt_ids[i] for i, _ in retry for _ in range(r)], trainer, False,
-                                   self.retry_temperature or None)
-            for n, (i, k) in enumerate(retry):
-                mine = draws[n * r:(n + 1) * r]
-                good = next((c for c in mine if self.verify(prompts[i], c)), None)
-                self.rescued += good is not None
-                memo.setdefault(k, {})[slot[i]] = good if good is not None else mine[0]
-            self.retried += len(retry)
-            found = sum(1 for i, k in retry if self.verify(prompts[i], memo[k][slot[i]]))
-            metrics = getattr(trainer, "_metrics", None)
-            if metrics is not None:  # logged with the step's other metrics (trl averages them per logging window)
-                metrics["train"]["sampler/retried"].append(len(retry) / len(prompts))
-                metrics["train"]["sampler/rescued"].append(found / len(retry))
+        for group, is_greedy in ((greedy, True), (sampled, False)):
+            for (i, k), c in zip(group, self._generate([prompt_ids[i] for i, _ in group], trainer, is_greedy)):
+                memo.setdefault(k, {})[slot[i]] = c
         completions = [memo[k][j] for k, j in zip(keys, slot)]
         self.last_keys = list(zip(keys, slot))
         return {"prompt_ids": prompt_ids, "completion_ids": completions, "logprobs": None}

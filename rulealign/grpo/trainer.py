@@ -39,14 +39,11 @@ class RuleGRPOTrainer(GRPOTrainer):
                 raise ValueError("RuleGRPOTrainer: sampler_refresh_steps copies the policy; pass a loaded model, "
                                  f"not the name {model!r}")
             kwargs["rollout_func"] = LaggedSampler(model, args.sampler_refresh_steps, reuse=args.sampler_reuse,
-                                                   greedy_first=args.sampler_greedy_first,
-                                                   retries=args.sampler_retries, verify=self._on_trace,
-                                                   retry_temperature=args.sampler_retry_temperature)
+                                                   greedy_first=args.sampler_greedy_first)
         if args.round_fresh_optimizer:
             callbacks = [*(callbacks or []), fresh_optimizer_callback(args.sampler_refresh_steps)]
-        self._teacher = None
-        self._row_of: dict[str, int] | None = None
         super().__init__(model=model, reward_funcs=reward_funcs, args=args, callbacks=callbacks, **kwargs)
+        self._teacher = None
 
     def _expected_trace(self, row: dict) -> str:
         if self._teacher is None:
@@ -54,22 +51,6 @@ class RuleGRPOTrainer(GRPOTrainer):
 
             self._teacher = RuleTeacher("digits")
         return self._teacher.trace(row)
-
-    def _on_trace(self, prompt: Any, completion_ids: list[int]) -> bool:
-        """Whether a completion of a training prompt is the rules' own trace of its state to its end (the test of
-        the verified term; `sampler_retries` asks it of the greedy answers and of the retried draws)."""
-        from ..text import unit_of_prompt
-
-        data = self.train_dataset
-        if self._row_of is None:
-            self._row_of = {repr(p): i for i, p in enumerate(data["prompt"])}
-        i = self._row_of.get(repr(prompt))
-        if i is None or not completion_ids:
-            return False
-        row = data[i]
-        unit = row.get("unit") or unit_of_prompt(row["prompt"])
-        text = self.processing_class.decode(completion_ids, skip_special_tokens=True)
-        return rule_divergence(text, self._expected_trace({**row, "unit": unit})) is None
 
     def _generate_and_score_completions(self, inputs):
         out = super()._generate_and_score_completions(inputs)

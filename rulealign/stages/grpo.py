@@ -388,8 +388,6 @@ def run_grpo(script_args: GRPOScriptArguments, training_args: Any, model_args: A
     sampler = trainer.rollout_func
     if sampler is not None:  # how much of the training the lagged sampler wrote (the rest reused)
         extra["sampler"] = {"completions_written": sampler.generated, "completions_served": sampler.served}
-        if training_args.sampler_retries:  # sampled slots drawn again where the greedy answer was off the trace
-            extra["sampler"].update(retried=sampler.retried, rescued=sampler.rescued)
         if training_args.sampler_ratio:  # rows whose sampler log-probs were computed (reuse: once a round)
             extra["sampler"]["logps_computed"] = sampler.logps_computed
     if rows and trainer.is_world_process_zero():
