@@ -95,7 +95,7 @@ def run(args) -> list[dict]:
         sec_per_step = sft_m["train_seconds"] / max(sft_m["global_step"], 1)
         stage(["grpo", "--config", str(rec / "grpo.yaml"), "--model_name_or_path", str(d / "sft"), "--output_dir",
                str(d / "grpo"), "--train_data", str(states), "--eval_states", str(states),
-               "--max_steps", str(args.grpo_steps), *grpo_over])
+               "--max_steps", str(args.grpo_steps), "--select_round", "false", *grpo_over])  # its steps, not rounds
         g = manifest(d / "grpo")
         grpo_s = g["train_seconds"] + g.get("prompts", {}).get("filter_seconds", 0.0)
         more = max(int(round(grpo_s / sec_per_step)), 1)
